@@ -1,0 +1,1 @@
+"""The ``biofoot`` command line: one module per subcommand in :mod:`biofoot.cli.commands`."""

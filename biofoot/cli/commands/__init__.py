@@ -1,0 +1,1 @@
+"""One module per ``biofoot`` subcommand (NAME, HELP, add_arguments, run)."""

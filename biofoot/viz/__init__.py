@@ -1,0 +1,1 @@
+"""Pictures of results (matplotlib / pyvista off-screen), always written as PNG files."""
