@@ -34,28 +34,29 @@ def _commands() -> dict[str, object]:
     return mods
 
 
-def _common() -> argparse.ArgumentParser:
+def _common(default: object = 0) -> argparse.ArgumentParser:
+    """-v/-q options; subcommands get ``SUPPRESS`` defaults so they don't reset the top level."""
     p = argparse.ArgumentParser(add_help=False)
     g = p.add_argument_group("output")
     g.add_argument(
         "-v",
         "--verbose",
         action="count",
-        default=0,
+        default=default,
         help="more log output (-vv for debug); tracebacks on errors",
     )
     g.add_argument(
         "-q",
         "--quiet",
         action="count",
-        default=0,
+        default=default,
         help="only warnings and errors; no progress bars",
     )
     return p
 
 
 def build_parser() -> argparse.ArgumentParser:
-    common = _common()
+    common, sub_common = _common(), _common(argparse.SUPPRESS)
     parser = argparse.ArgumentParser(
         prog="biofoot",
         description="biofoot: the human foot from CT imaging to FE mechanics to fit "
@@ -65,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"biofoot {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, mod in _commands().items():
-        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP, parents=[common])
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP, parents=[sub_common])
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser

@@ -290,6 +290,30 @@ def _slice_pixels(f: Path, shape: tuple[int, int]) -> tuple[np.ndarray, float, f
     return arr, slope, intercept
 
 
+def _rescale(raw: list[np.ndarray], rescale: np.ndarray) -> np.ndarray:
+    """Apply per-slice slope/intercept slice by slice (no full-volume temporaries).
+
+    int16 when every slope and intercept is an integer and the HU range fits, else float32.
+    """
+    shape = (len(raw), *raw[0].shape)
+    integral = bool(np.all(rescale == np.round(rescale)))
+    if integral:
+        lims = [
+            (float(a.min()) * m + b, float(a.max()) * m + b)
+            for a, (m, b) in zip(raw, rescale, strict=True)
+        ]
+        lo = min(min(t) for t in lims)
+        hi = max(max(t) for t in lims)
+        integral = np.iinfo(np.int16).min <= lo and hi <= np.iinfo(np.int16).max
+    out = np.zeros(shape, np.int16 if integral else np.float32)
+    for k, (a, (m, b)) in enumerate(zip(raw, rescale, strict=True)):
+        if integral:
+            out[k] = a.astype(np.int32) * int(m) + int(b)
+        else:
+            out[k] = a.astype(np.float32) * np.float32(m) + np.float32(b)
+    return out
+
+
 def read_ct(
     path: str | os.PathLike[str],
     series: str | int | None = None,
@@ -347,19 +371,7 @@ def read_ct(
         arr, slope, intercept = _slice_pixels(f, shape)
         raw.append(arr)
         rescale[k] = slope, intercept
-    stack = np.stack(raw)
-    slope, intercept = rescale[:, 0][:, None, None], rescale[:, 1][:, None, None]
-    integral = np.all(rescale[:, 0] == np.round(rescale[:, 0])) and np.all(
-        rescale[:, 1] == np.round(rescale[:, 1])
-    )
-    if integral:
-        hu64 = stack.astype(np.int32) * slope.astype(np.int32) + intercept.astype(np.int32)
-        if hu64.min() >= np.iinfo(np.int16).min and hu64.max() <= np.iinfo(np.int16).max:
-            hu = hu64.astype(np.int16)
-        else:
-            hu = hu64.astype(np.float32)
-    else:
-        hu = (stack.astype(np.float32) * slope + intercept).astype(np.float32)
+    hu = _rescale(raw, rescale)
 
     row_dir, col_dir = iop[:3], iop[3:]
     normal = np.cross(row_dir, col_dir)
