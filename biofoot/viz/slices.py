@@ -10,6 +10,9 @@ import numpy as np
 from biofoot.imaging.volume import Volume
 from biofoot.io.atomic import atomic_path
 
+#: HU above which a voxel counts as bone when choosing where to cut the slices.
+BONE_HU = 300
+
 
 def save_orthogonal_slices(
     vol: Volume,
@@ -26,7 +29,8 @@ def save_orthogonal_slices(
     path : path-like
         Output PNG (written atomically).
     center : (3,) int, optional
-        Voxel index (plane, row, col) the slices pass through; default the volume centre.
+        Voxel index (plane, row, col) the slices pass through; default the median position
+        of voxels above :data:`BONE_HU` (the volume centre if there are none).
     window : (2,) float
         HU display window.
     overlay : (planes, rows, cols) int, optional
@@ -38,7 +42,10 @@ def save_orthogonal_slices(
     import matplotlib.pyplot as plt
 
     hu = vol.hu
-    c = np.array(center if center is not None else np.array(hu.shape) // 2, int)
+    if center is None:
+        dense = np.argwhere(hu[::2, ::2, ::2] > BONE_HU)  # through the bones if there are any
+        center = np.median(dense, axis=0) * 2 if len(dense) else np.array(hu.shape) // 2
+    c = np.clip(np.asarray(center, int), 0, np.array(hu.shape) - 1)
     sp = vol.spacing
     views = [
         (
