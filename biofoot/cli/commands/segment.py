@@ -1,0 +1,66 @@
+"""``biofoot segment CT_DIR``: CT to named bone STLs, skin, label map, bones.json and PNGs."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+NAME = "segment"
+HELP = "segment a foot CT into named bones and skin (STL, NIfTI labels, bones.json, PNGs)"
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("ct_dir", metavar="CT_DIR", help="folder of one DICOM CT series")
+    p.add_argument(
+        "--side",
+        choices=("right", "left", "both"),
+        default="right",
+        help="which foot (default right; LPS +x is the patient's left)",
+    )
+    p.add_argument("--out", default=None, help="output folder (default out/segment_<side>)")
+    p.add_argument("--seeds", default=None, help="seed-point TOML file (docs/segment.md)")
+    p.add_argument("--labels", default=None, help="external label map hint (NIfTI, CT grid)")
+    p.add_argument("--series", default=None, help="series number or UID if CT_DIR holds several")
+    p.add_argument("--bone-hu", type=float, default=None, help="bone threshold (HU, default 250)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG pictures")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import numpy as np
+
+    from biofoot.errors import InputError
+    from biofoot.imaging import read_ct
+    from biofoot.imaging.segment import read_seeds, segment_ct
+    from biofoot.imaging.segment.masks import BONE_HU
+    from biofoot.imaging.segment.output import write_segmentation
+    from biofoot.io.nifti import read_labels
+
+    series = args.series
+    if series is not None and series.isdigit():
+        series = int(series)
+    vol = read_ct(args.ct_dir, series=series)
+    seeds = None
+    if args.seeds:
+        seeds, seed_side = read_seeds(args.seeds)
+        if seed_side and args.side != "both" and seed_side != args.side:
+            raise InputError(
+                f"{args.seeds}: seeds are for the {seed_side} foot, --side {args.side}"
+            )
+    label_map = None
+    if args.labels:
+        label_map, aff = read_labels(args.labels)
+        if label_map.shape != vol.shape or not np.allclose(aff, vol.affine, atol=1e-3):
+            raise InputError(
+                f"{args.labels}: label map grid {label_map.shape} does not match the CT "
+                f"grid {vol.shape} (or its affine differs)"
+            )
+    bone_hu = BONE_HU if args.bone_hu is None else args.bone_hu
+    seg = segment_ct(vol, side=args.side, seeds=seeds, label_map=label_map, bone_hu=bone_hu)
+    out = Path(args.out) if args.out else Path("out") / f"segment_{args.side}"
+    bones = write_segmentation(seg, vol, out, figures=not args.no_figures)
+    log.info("%d bones written to %s", len(bones), out)
+    return 0

@@ -1,0 +1,166 @@
+"""Solve a :class:`~biofoot.fem.model.Model`: assemble, constrain, solve, post-process."""
+
+from __future__ import annotations
+
+import logging
+import resource
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from biofoot.fem.assembly import assemble_stiffness
+from biofoot.fem.constraints import bsr_rows, check_constrained, eliminate, set_zero_diagonal
+from biofoot.fem.model import Model
+from biofoot.fem.post import principal, recover, von_mises
+from biofoot.fem.solvers import SOLVERS, SolveInfo, choose, rigid_modes
+from biofoot.fem.springs import spring_elongations, spring_matrix
+
+log = logging.getLogger(__name__)
+
+#: maximum active-set iterations for tension-only springs
+MAX_ACTIVE_SET_ITER = 20
+
+
+@dataclass(frozen=True)
+class Result:
+    """Solution of a model (mm, N, MPa). Voigt order xx, yy, zz, yz, xz, xy."""
+
+    model: Model
+    displacement: np.ndarray  # (n, 3) mm
+    anchor_displacement: np.ndarray  # (k, 3) mm
+    strain: np.ndarray  # (n, 6) nodal average, engineering shear
+    stress: np.ndarray  # (n, 6) MPa nodal average
+    element_strain: np.ndarray  # (m, 6)
+    element_stress: np.ndarray  # (m, 6) MPa
+    reactions: dict[str, np.ndarray]  # set -> (3,) N (force on the model by the support)
+    spring_forces: dict[str, float]  # N, > 0 in tension
+    spring_active: dict[str, bool]
+    energy: float  # u^T K u / 2, N mm
+    energy_integrated: float  # integral of sigma:eps/2, N mm
+    info: SolveInfo
+    times: dict[str, float] = field(default_factory=dict)
+    peak_rss_mb: float = 0.0
+    active_set_iterations: int = 1
+
+    @property
+    def von_mises(self) -> np.ndarray:
+        return von_mises(self.stress)
+
+    @property
+    def principal(self) -> np.ndarray:
+        return principal(self.stress)
+
+    @property
+    def element_von_mises(self) -> np.ndarray:
+        return von_mises(self.element_stress)
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process, MB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def stiffness(model: Model) -> sp.bsr_matrix:
+    """Solid stiffness over all DOFs (anchors included as empty block rows), BSR 3x3."""
+    nodes = model.mesh.nodes
+    if model.anchors:
+        nodes = np.vstack([nodes, np.stack([a.at for a in model.anchors])])
+    return assemble_stiffness(nodes, model.mesh.elements, model.E, model.nu)
+
+
+def solve(model: Model, solver: str | None = None) -> Result:
+    """Solve the linear-elastic model; tension-only springs by an active-set iteration."""
+    times = {}
+    t = time.perf_counter()
+    K = stiffness(model)
+    times["assembly"] = time.perf_counter() - t
+    n_dofs = model.n_dofs
+    fixed, uc = model.fixed_dofs, model.fixed_values
+    diag = K.diagonal()
+    scale = float(np.mean(diag[diag > 0]))
+    unused = np.setdiff1d(np.arange(model.mesh.n_nodes), model.mesh.elements.ravel())
+    if len(unused):
+        log.warning("%d node(s) belong to no element; they are held fixed", len(unused))
+        extra = (3 * unused[:, None] + np.arange(3)).ravel()
+        keep = ~np.isin(extra, fixed)
+        fixed = np.concatenate([fixed, extra[keep]])
+        uc = np.concatenate([uc, np.zeros(keep.sum())])
+        order = np.argsort(fixed)
+        fixed, uc = fixed[order], uc[order]
+    check_constrained(
+        Model(**{**model.__dict__, "fixed_dofs": fixed, "fixed_values": uc}), scale
+    )
+    name = choose(solver or model.solver.name, n_dofs)
+    B = rigid_modes(np.vstack([model.mesh.nodes] + [a.at[None] for a in model.anchors]))
+    active = np.ones(len(model.springs), bool)
+    f = model.f
+    info = None
+    times["setup"] = times["solve"] = 0.0
+    for it in range(1, MAX_ACTIVE_SET_ITER + 1):
+        S = spring_matrix([s for s, a in zip(model.springs, active, strict=True) if a], n_dofs)
+        # without springs K itself is constrained in place (no copy of the largest array)
+        A = sp.bsr_matrix(K + S.tobsr(blocksize=(3, 3)), blocksize=(3, 3)) if model.springs else K
+        rows = np.unique(fixed // 3)
+        Arows = bsr_rows(A, rows)
+        ufull = np.zeros(n_dofs)
+        ufull[fixed] = uc
+        b = f - A @ ufull
+        eliminate(A, fixed)
+        A = set_zero_diagonal(A, fixed, scale)
+        b[fixed] = A.diagonal()[fixed] * uc
+        x, info = SOLVERS[name](A, b, B, model.solver)
+        x[fixed] = uc
+        times["setup"] += info.setup_s
+        times["solve"] += info.solve_s
+        elong = spring_elongations(model.springs, x)
+        new = active.copy()
+        for i, s in enumerate(model.springs):
+            if s.tension_only:
+                new[i] = elong[i] > 0
+        if np.array_equal(new, active) or not any(s.tension_only for s in model.springs):
+            break
+        active = new
+        log.info("tension-only springs: %d active, re-solving", int(active.sum()))
+        del A
+    t = time.perf_counter()
+    rf = (Arows @ x).reshape(-1, 3) - f.reshape(-1, 3)[rows]
+    reactions = {}
+    for set_name, dofs in model.bc_dofs.items():
+        r = np.zeros(3)
+        pos = np.searchsorted(rows, dofs // 3)
+        np.add.at(r, dofs % 3, rf[pos, dofs % 3])
+        reactions[set_name] = r
+    n = model.mesh.n_nodes
+    u = x[: 3 * n].reshape(n, 3)
+    post = recover(model.mesh.nodes, model.mesh.elements, u, model.E, model.nu)
+    # K x = f + r, so u^T K u / 2 = (u.f + u_c.r_c) / 2 without keeping K
+    r_fixed = rf[np.searchsorted(rows, fixed // 3), fixed % 3]
+    energy = 0.5 * float(x @ f + uc @ r_fixed)
+    e_springs = 0.5 * sum(
+        s.stiffness * e**2 for s, e, a in zip(model.springs, elong, active, strict=True) if a
+    )
+    times["post"] = time.perf_counter() - t
+    forces = {
+        s.name: float(s.stiffness * e) if a else 0.0
+        for s, e, a in zip(model.springs, elong, active, strict=True)
+    }
+    return Result(
+        model,
+        u,
+        x[3 * n :].reshape(-1, 3),
+        post["strain"],
+        post["stress"],
+        post["element_strain"],
+        post["element_stress"],
+        reactions,
+        forces,
+        {s.name: bool(a) for s, a in zip(model.springs, active, strict=True)},
+        energy,
+        post["energy"] + e_springs,
+        info,
+        times,
+        peak_rss_mb(),
+        it,
+    )

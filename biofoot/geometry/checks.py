@@ -1,0 +1,135 @@
+"""Input checks of a bone surface before it is rebuilt.
+
+Each problem is either repaired (with a note for the report and a log line) or refused with an
+:class:`~biofoot.errors.InputError` naming the bone and the problem:
+
+- units: extents below :data:`METRES_MAX_EXTENT` suggest metres → :class:`UnitsWarning`, and the
+  mesh is scaled to mm (``units="auto"``); ``units="m"`` scales silently, ``"mm"`` never;
+- not watertight / inconsistent winding → :func:`biofoot.imaging.surfaces.repair`;
+- self-intersecting triangles (MeshFix's detector) → MeshFix repair, checked again;
+- inward normals → inverted;
+- a bone too short along its axis for the section spacing → refused.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+
+import numpy as np
+
+from biofoot.errors import InputError
+
+log = logging.getLogger(__name__)
+
+#: A bone whose largest extent is below this (in file units) is taken to be in metres: the
+#: smallest foot bone (a cuneiform) is ~15 mm, the largest (calcaneus) ~0.09 m.
+METRES_MAX_EXTENT = 1.0
+#: Metres → mm.
+MM_PER_M = 1000.0
+#: Fewest section planes a rebuild accepts.
+MIN_SECTIONS = 5
+
+
+class UnitsWarning(UserWarning):
+    """A surface's extents suggest it is not in mm."""
+
+
+def self_intersections(vertices: np.ndarray, faces: np.ndarray) -> int:
+    """Number of self-intersecting triangles (MeshFix ``select_intersecting_triangles``)."""
+    import pymeshfix
+
+    t = pymeshfix.PyTMesh()
+    t.set_quiet(True)
+    t.load_array(np.ascontiguousarray(vertices, float), np.ascontiguousarray(faces, np.int32))
+    return int(len(np.asarray(t.select_intersecting_triangles(justproper=True))))
+
+
+def checked_mesh(mesh, *, name: str = "", units: str = "auto", repair: bool = True):
+    """A watertight, outward, non-self-intersecting copy of ``mesh`` in mm, and notes.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The bone surface (not changed).
+    name : str
+        The bone name used in messages.
+    units : {"auto", "mm", "m"}
+        Units of the mesh; ``"auto"`` warns and converts when extents suggest metres.
+    repair : bool
+        Repair a non-watertight or self-intersecting surface (else refuse it).
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+    notes : list of str
+    """
+    import trimesh
+
+    from biofoot.imaging.surfaces import repair as repair_surface
+
+    label = name or "bone"
+    if units not in ("auto", "mm", "m"):
+        raise InputError(f"{label}: units must be 'auto', 'mm' or 'm', got {units!r}")
+    v = np.asarray(mesh.vertices, float)
+    f = np.asarray(mesh.faces)
+    if len(f) < 4 or not np.all(np.isfinite(v)):
+        raise InputError(f"{label}: needs >= 4 triangles with finite vertices, got {len(f)}")
+    notes: list[str] = []
+    out = trimesh.Trimesh(v.copy(), f.copy(), process=True)
+    ext = float(np.ptp(out.vertices, axis=0).max())
+    if units == "m" or (units == "auto" and ext < METRES_MAX_EXTENT):
+        if units == "auto":
+            warnings.warn(
+                f"{label}: extents {ext:.4g} (largest) suggest metres; scaling by 1000 to mm "
+                "(pass units='mm' to keep them)",
+                UnitsWarning,
+                stacklevel=3,
+            )
+        out.apply_scale(MM_PER_M)
+        notes.append("scaled from metres to mm")
+    if not out.is_watertight or not out.is_winding_consistent:
+        if not repair:
+            raise InputError(f"{label}: surface is not watertight (repair=False)")
+        n_open = int(len(out.edges) - 2 * len(out.edges_unique)) if out.edges.size else 0
+        out = repair_surface(out, name=label)
+        notes.append(f"repaired a non-watertight surface (open edges: {abs(n_open)})")
+        log.warning("%s: surface was not watertight; repaired", label)
+    n_x = self_intersections(out.vertices, out.faces)
+    if n_x:
+        if not repair:
+            raise InputError(f"{label}: {n_x} self-intersecting triangles (repair=False)")
+        out = _fix_intersections(out, label)
+        notes.append(f"removed {n_x} self-intersecting triangles (MeshFix)")
+        log.warning("%s: %d self-intersecting triangles; repaired", label, n_x)
+    if out.volume < 0:
+        out.invert()
+        notes.append("inverted inward-facing normals")
+    return out, notes
+
+
+def _fix_intersections(mesh, label: str):
+    import pymeshfix
+    import trimesh
+
+    fixer = pymeshfix.MeshFix(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32))
+    fixer.repair(joincomp=False, remove_smallest_components=True)
+    out = trimesh.Trimesh(np.asarray(fixer.points), np.asarray(fixer.faces), process=True)
+    if not out.is_watertight or self_intersections(out.vertices, out.faces):
+        raise InputError(f"{label}: self-intersecting surface could not be repaired")
+    if out.volume < 0:
+        out.invert()
+    return out
+
+
+def check_spacing(length: float, spacing: float, name: str = "") -> None:
+    """Refuse a spacing that gives fewer than :data:`MIN_SECTIONS` planes along ``length``."""
+    label = name or "bone"
+    if not np.isfinite(spacing) or spacing <= 0:
+        raise InputError(f"{label}: spacing must be > 0 mm, got {spacing}")
+    if length / spacing < MIN_SECTIONS + 1:
+        raise InputError(
+            f"{label}: {length:.2f} mm along its axis is too small for a {spacing:g} mm spacing "
+            f"(needs >= {MIN_SECTIONS} sections): use a spacing <= {length / (MIN_SECTIONS + 1):.2g}"
+            " mm"
+        )

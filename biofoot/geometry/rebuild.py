@@ -1,0 +1,220 @@
+"""Rebuild one bone surface as a smooth B-spline solid, with a two-way deviation report.
+
+``rebuild_bone(mesh)`` runs: input checks → long axis → planes every ``spacing`` mm → one loop
+per plane → periodic B-spline per section on a common parametrisation → one B-spline surface
+through them, closed at the tips → OpenCASCADE solid (checked) → tessellation → two-way
+deviation. ``write_rebuild`` writes the STEP (and checks its re-imported volume), the rebuilt
+STL and the deviation picture.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.errors import StageError
+from biofoot.geometry import checks, deviation
+from biofoot.geometry import solid as occ
+from biofoot.geometry import surface as loftsurf
+from biofoot.geometry.axes import BoneAxis, long_axis
+from biofoot.geometry.sections import Sections, select_loops, slice_loops
+
+log = logging.getLogger(__name__)
+
+#: Default section spacing (mm).
+DEFAULT_SPACING_MM = 1.0
+#: Default chord tolerance (mm) of the tessellation handed to the mesher.
+DEFAULT_TOLERANCE_MM = 0.05
+#: Chord tolerance (mm) of the tessellation the deviation is measured on (finer, so its own
+#: error does not show in the figures).
+DEVIATION_TOLERANCE_MM = 0.02
+#: Largest relative volume change (%) accepted for the STEP round trip.
+STEP_ROUNDTRIP_PCT = 0.5
+
+
+@dataclass(frozen=True)
+class Rebuild:
+    """A rebuilt bone.
+
+    Attributes
+    ----------
+    name : str
+        Bone name.
+    original : trimesh.Trimesh
+        The checked input surface (mm).
+    axis : BoneAxis
+        Long axis and frame.
+    sections : Sections
+        The kept section loops.
+    surface : LoftSurface
+        The B-spline surface.
+    solid : OCP.TopoDS.TopoDS_Solid
+        The valid closed solid.
+    mesh : trimesh.Trimesh
+        Watertight tessellation at the requested tolerance (for the tet mesher).
+    report : dict
+        Deviation figures (both ways), volumes, section and timing information.
+    d_vertices : (n,) float
+        Deviation (mm) at each vertex of ``original`` (for the colour plot).
+    """
+
+    name: str
+    original: object
+    axis: BoneAxis
+    sections: Sections
+    surface: loftsurf.LoftSurface
+    solid: object
+    mesh: object
+    report: dict
+    d_vertices: np.ndarray = field(repr=False)
+
+
+def plane_heights(axis: BoneAxis, spacing: float) -> np.ndarray:
+    """Plane heights (k,) along the axis: ``spacing`` apart, centred on the bone's extent."""
+    n = max(1, int(np.ceil(axis.length / spacing - 1.0)))
+    offset = 0.5 * (axis.length - (n - 1) * spacing)
+    return axis.t_min + offset + spacing * np.arange(n)
+
+
+def rebuild_bone(
+    mesh,
+    spacing: float = DEFAULT_SPACING_MM,
+    *,
+    name: str = "",
+    direction=None,
+    tolerance: float = DEFAULT_TOLERANCE_MM,
+    units: str = "auto",
+    repair: bool = True,
+    report: bool = True,
+) -> Rebuild:
+    """Rebuild a bone surface as a smooth closed B-spline solid.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed bone surface (mm); not changed.
+    spacing : float
+        Distance between section planes (mm).
+    name : str
+        Bone name (messages, report, file names).
+    direction : (3,) float, optional
+        User long-axis direction; default: smallest-moment principal axis.
+    tolerance : float
+        Chord tolerance (mm) of the output tessellation ``Rebuild.mesh``.
+    units, repair
+        See :func:`biofoot.geometry.checks.checked_mesh`.
+    report : bool
+        Compute the two-way deviation (the costliest step).
+
+    Returns
+    -------
+    Rebuild
+    """
+    timing: dict[str, float] = {}
+    t0 = time.perf_counter()
+    original, notes = checks.checked_mesh(mesh, name=name, units=units, repair=repair)
+    ax = long_axis(original.vertices, original.faces, direction)
+    checks.check_spacing(ax.length, spacing, name)
+    heights = plane_heights(ax, spacing)
+    raw = slice_loops(original.vertices, original.faces, ax.origin, ax.axis, heights)
+    sec = select_loops(raw, heights, ax.e1, ax.e2)
+    if len(sec.loops) < checks.MIN_SECTIONS:
+        raise StageError(f"{name or 'bone'}: only {len(sec.loops)} usable sections")
+    timing["sections_s"] = time.perf_counter() - t0
+    t = time.perf_counter()
+    n = loftsurf.n_controls(sec)
+    ctrl = loftsurf.section_controls(sec, ax, n)
+    lo, hi = loftsurf.tips(original.vertices, ax, sec)
+    surf = loftsurf.loft(ctrl, lo, hi, ax.axis)
+    timing["fit_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    solid = occ.make_solid(surf, name)
+    timing["solid_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    fine = loftsurf.tessellate(surf, min(tolerance, DEVIATION_TOLERANCE_MM))
+    out_mesh = fine if tolerance <= DEVIATION_TOLERANCE_MM else loftsurf.tessellate(surf, tolerance)
+    timing["tessellation_s"] = time.perf_counter() - t
+    v_orig = float(original.volume)
+    v_solid = surf.volume()
+    rep: dict = {
+        "name": name,
+        "spacing_mm": float(spacing),
+        "axis": {"origin": ax.origin, "direction": ax.axis, "length_mm": ax.length},
+        "sections": len(sec.loops),
+        "planes": len(heights),
+        "multi_loop_planes": len(sec.multi_loop_planes),
+        "bridged_loops": sec.bridged,
+        "dropped_loop_area_mm2": sec.dropped_area_mm2,
+        "controls_per_section": n,
+        "volume_original_mm3": v_orig,
+        "volume_rebuilt_mm3": v_solid,
+        "volume_error_pct": 100.0 * (v_solid - v_orig) / v_orig,
+        "tessellation": {
+            "tolerance_mm": float(tolerance),
+            "triangles": len(out_mesh.faces),
+            "watertight": bool(out_mesh.is_watertight),
+            "volume_mm3": float(out_mesh.volume),
+        },
+        "solid_valid": occ.is_valid_closed(solid),
+        "notes": notes + sec.notes,
+    }
+    d_vert = np.zeros(len(original.vertices))
+    if report:
+        t = time.perf_counter()
+        dev, d_vert = deviation.two_way(original, fine)
+        rep.update(dev)
+        timing["deviation_s"] = time.perf_counter() - t
+    timing["total_s"] = time.perf_counter() - t0
+    rep["timing"] = timing
+    log.info(
+        "%s: %d sections, %d controls, volume error %.3f %%, within ±0.3 mm %.1f %% (%.1f s)",
+        name or "bone",
+        len(sec.loops),
+        n,
+        rep["volume_error_pct"],
+        100 * rep.get(f"within_{deviation.WITHIN_MM}mm", float("nan")),
+        timing["total_s"],
+    )
+    return Rebuild(name, original, ax, sec, surf, solid, out_mesh, rep, d_vert)
+
+
+def write_rebuild(rb: Rebuild, out_dir: str | Path, *, png: bool = True) -> dict:
+    """Write ``<name>.step``, ``<name>_rebuilt.stl`` and ``<name>_deviation.png`` into ``out_dir``.
+
+    The STEP file is read back and its volume compared with the solid's (``step_roundtrip``
+    in the returned report); a difference over :data:`STEP_ROUNDTRIP_PCT` raises.
+
+    Returns
+    -------
+    dict
+        The bone's report with the file names and the STEP round trip added.
+    """
+    from biofoot.io.atomic import atomic_path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    name = rb.name or "bone"
+    step = occ.write_step(rb.solid, out / f"{name}.step", name)
+    # the same OpenCASCADE volume integration on both sides of the round trip
+    v_back = occ.volume(occ.read_step(step))
+    v = occ.volume(rb.solid)
+    err = 100.0 * (v_back - v) / v
+    if abs(err) > STEP_ROUNDTRIP_PCT:
+        raise StageError(f"{step}: re-imported volume {v_back:.1f} mm^3 differs by {err:.3f} %")
+    with atomic_path(out / f"{name}_rebuilt.stl") as tmp:
+        rb.mesh.export(tmp)
+    rep = dict(rb.report)
+    rep["step_roundtrip"] = {"exported_mm3": v, "reimported_mm3": v_back, "error_pct": err}
+    rep["files"] = {"step": step.name, "stl": f"{name}_rebuilt.stl"}
+    if png and "original_to_rebuilt" in rep:
+        w = 100 * rep[f"within_{deviation.WITHIN_MM}mm"]
+        title = f"{name}: {w:.1f} % within ±{deviation.WITHIN_MM} mm, max {rep['max_abs_mm']:.2f} mm"
+        deviation.deviation_png(
+            rb.original.vertices, rb.original.faces, rb.d_vertices, out / f"{name}_deviation.png", title
+        )
+        rep["files"]["png"] = f"{name}_deviation.png"
+    return rep

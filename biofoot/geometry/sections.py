@@ -1,0 +1,267 @@
+"""Closed section loops of a triangle surface cut by parallel planes.
+
+All planes are cut in one vectorised pass: a mesh edge crosses plane ``h`` when its end heights
+``t_a <= h < t_b`` (a vertex exactly on a plane counts as below it, so every crossing face has
+exactly one upward and one downward crossing edge). Each crossing face links the node of its
+downward edge to the node of its upward edge; following these links gives the loops, oriented
+counter-clockwise about the plane normal for an outward-oriented surface (holes run clockwise).
+
+Multi-loop planes (e.g. a plane through two tubercles) are handled by :func:`select_loops`:
+the loop continuing the main body is kept, secondary loops close to it are bridged to it,
+farther ones dropped, holes filled, and all of it is reported.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: Points of a loop closer than this to their predecessor are merged (mm).
+MERGE_MM = 1e-7
+#: Secondary loops closer than this (mm) to a plane's main loop are bridged to it, not dropped.
+MERGE_GAP_MM = 2.0
+
+
+def slice_loops(
+    vertices: np.ndarray, faces: np.ndarray, origin, normal, heights: np.ndarray
+) -> list[list[np.ndarray]]:
+    """Closed loops of the surface in each plane ``(p - origin) . normal = h``.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Surface vertices (mm).
+    faces : (m, 3) int
+        Triangles of a closed (watertight) surface.
+    origin : (3,) float
+        A point of the axis (mm).
+    normal : (3,) float
+        Unit plane normal (the axis).
+    heights : (k,) float
+        Plane heights along ``normal`` from ``origin`` (mm), increasing.
+
+    Returns
+    -------
+    list of list of (p, 3) float
+        Per plane, its loops as ordered points (not repeating the first at the end).
+    """
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    h = np.asarray(heights, float)
+    t = (v - np.asarray(origin, float)) @ np.asarray(normal, float)
+    # directed edges of each face: (a -> b) for a in v0, v1, v2
+    a = f
+    b = np.roll(f, -1, axis=1)
+    ta, tb = t[a], t[b]
+    # plane range crossed by each directed edge: [lo, hi) in plane indices
+    s_a = np.searchsorted(h, ta, side="left")
+    s_b = np.searchsorted(h, tb, side="left")
+    up = tb > ta  # upward edge crosses planes j with ta <= h_j < tb
+    lo = np.minimum(s_a, s_b)
+    hi = np.maximum(s_a, s_b)
+    # an undirected edge appears twice (once per face); key it by sorted vertex pair
+    key = np.minimum(a, b) * len(v) + np.maximum(a, b)
+    ukey, inv = np.unique(key.ravel(), return_inverse=True)
+    inv = inv.reshape(f.shape)
+    n_edge = len(ukey)
+    e_lo = np.zeros(n_edge, np.int64)
+    e_hi = np.zeros(n_edge, np.int64)
+    e_lo[inv.ravel()] = lo.ravel()
+    e_hi[inv.ravel()] = hi.ravel()
+    count = e_hi - e_lo
+    offset = np.concatenate([[0], np.cumsum(count)])
+    # crossing points of every (edge, plane) node
+    e_idx = np.repeat(np.arange(n_edge), count)
+    j_idx = np.arange(offset[-1]) - offset[e_idx] + e_lo[e_idx]
+    ea = ukey // len(v)
+    eb = ukey % len(v)
+    pa, pb = v[ea[e_idx]], v[eb[e_idx]]
+    qa, qb = t[ea[e_idx]], t[eb[e_idx]]
+    w = (h[j_idx] - qa) / (qb - qa)
+    nodes = pa + w[:, None] * (pb - pa)
+    # each face crossing plane j links its downward edge node to its upward edge node
+    f_lo = np.min(np.stack([s_a, s_b], 0), axis=0).min(axis=1)
+    f_hi = np.max(np.stack([s_a, s_b], 0), axis=0).max(axis=1)
+    fc = f_hi - f_lo
+    f_idx = np.repeat(np.arange(len(f)), fc)
+    fj = np.arange(fc.sum()) - np.repeat(np.cumsum(fc) - fc, fc) + f_lo[f_idx]
+    crosses = (lo[f_idx] <= fj[:, None]) & (fj[:, None] < hi[f_idx])  # (c, 3)
+    is_up = crosses & up[f_idx]
+    is_dn = crosses & ~up[f_idx]
+    k_up = np.argmax(is_up, axis=1)
+    k_dn = np.argmax(is_dn, axis=1)
+    rows = np.arange(len(f_idx))
+    e_up = inv[f_idx, k_up]
+    e_dn = inv[f_idx, k_dn]
+    n_up = offset[e_up] + fj - e_lo[e_up]
+    n_dn = offset[e_dn] + fj - e_lo[e_dn]
+    del rows
+    nxt = np.full(len(nodes), -1, np.int64)
+    nxt[n_dn] = n_up
+    return _chain(nodes, nxt, j_idx, len(h))
+
+
+def _chain(nodes: np.ndarray, nxt: np.ndarray, plane: np.ndarray, n_planes: int):
+    """Follow successor links into loops, grouped by plane."""
+    out: list[list[np.ndarray]] = [[] for _ in range(n_planes)]
+    seen = np.zeros(len(nodes), bool)
+    nxt_l = nxt.tolist()
+    for start in range(len(nodes)):
+        if seen[start] or nxt_l[start] < 0:
+            continue
+        loop = [start]
+        seen[start] = True
+        k = nxt_l[start]
+        while k >= 0 and not seen[k]:
+            seen[k] = True
+            loop.append(k)
+            k = nxt_l[k]
+        if k != start or len(loop) < 3:
+            continue  # open chain (only on a non-closed surface) or degenerate
+        pts = nodes[loop]
+        step = np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)
+        pts = pts[step > MERGE_MM]
+        if len(pts) >= 3:
+            out[plane[start]].append(pts)
+    return out
+
+
+def loop_area(points: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> float:
+    """Signed area (mm^2) of a planar loop projected on ``(e1, e2)``; > 0 counter-clockwise."""
+    x, y = points @ e1, points @ e2
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+@dataclass(frozen=True)
+class Sections:
+    """One loop per plane, ready for the curve fits.
+
+    Attributes
+    ----------
+    heights : (k,) float
+        Plane heights along the axis from the axis origin (mm).
+    loops : list of (p, 3) float
+        The kept loop of each plane, counter-clockwise about the axis.
+    areas : (k,) float
+        Area of each kept loop (mm^2).
+    multi_loop_planes : list of int
+        Indices of planes that had more than one loop.
+    dropped_area_mm2 : float
+        Total area of the loops that were dropped.
+    bridged : int
+        Number of secondary loops bridged to the kept loop.
+    notes : list of str
+        What was done, for the report.
+    """
+
+    heights: np.ndarray
+    loops: list
+    areas: np.ndarray
+    multi_loop_planes: list = field(default_factory=list)
+    dropped_area_mm2: float = 0.0
+    bridged: int = 0
+    notes: list = field(default_factory=list)
+
+
+def bridge(main: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """One loop (p + q + 2, 3) joining two disjoint counter-clockwise loops by a keyhole bridge.
+
+    The bridge runs between their closest pair of points; the result traverses ``main`` up to
+    that point, all of ``other``, and back, so it stays counter-clockwise.
+    """
+    d = np.linalg.norm(main[:, None, :] - other[None, :, :], axis=2)
+    i, j = np.unravel_index(np.argmin(d), d.shape)
+    return np.vstack([main[: i + 1], np.roll(other, -j, axis=0), other[j : j + 1], main[i:]])
+
+
+def _gap(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2).min())
+
+
+def select_loops(
+    raw: list[list[np.ndarray]], heights: np.ndarray, e1, e2, merge_gap: float = MERGE_GAP_MM
+) -> Sections:
+    """One outer loop per plane, continuing the main body of the bone.
+
+    The plane with the largest loop is the seed; walking outwards from it, each plane keeps the
+    outer (counter-clockwise) loop whose centroid is nearest to the loop kept on the previous
+    plane. Other outer loops of that plane closer than ``merge_gap`` to it (a ridge or tubercle
+    cut off in this plane) are joined to it by a keyhole :func:`bridge`; farther ones are
+    dropped. Inner (clockwise) loops — holes, tunnels — are filled. Planes without a loop at the
+    ends are trimmed.
+
+    Parameters
+    ----------
+    raw : list of list of (p, 3) float
+        Output of :func:`slice_loops`.
+    heights : (k,) float
+        The plane heights (mm).
+    e1, e2 : (3,) float
+        In-plane frame (counter-clockwise about the axis).
+    merge_gap : float
+        Largest gap (mm) bridged between a secondary loop and the kept one.
+
+    Returns
+    -------
+    Sections
+    """
+    areas = [[loop_area(p, e1, e2) for p in loops] for loops in raw]
+    outer = [[i for i, a in enumerate(ar) if a > 0] for ar in areas]
+    if not any(outer):
+        return Sections(np.zeros(0), [], np.zeros(0))
+    best = [max(areas[k][i] for i in outer[k]) if outer[k] else 0.0 for k in range(len(raw))]
+    seed = int(np.argmax(best))
+    keep: dict[int, int] = {seed: max(outer[seed], key=lambda i: areas[seed][i])}
+    for step in (1, -1):
+        prev = seed
+        k = seed + step
+        while 0 <= k < len(raw) and outer[k]:
+            c_prev = raw[prev][keep[prev]].mean(axis=0)
+            keep[k] = min(
+                outer[k],
+                key=lambda i, k=k: (np.linalg.norm(raw[k][i].mean(axis=0) - c_prev), -areas[k][i]),
+            )
+            prev = k
+            k += step
+    ks = sorted(keep)
+    loops, kept_area = [], []
+    n_multi = n_bridged = n_dropped = n_holes = 0
+    dropped = 0.0
+    for k in ks:
+        loop = raw[k][keep[k]]
+        others = [i for i in outer[k] if i != keep[k]]
+        n_holes += len(raw[k]) - len(outer[k])
+        n_multi += bool(others)
+        for i in sorted(others, key=lambda i: _gap(loop, raw[k][i])):
+            if _gap(loop, raw[k][i]) <= merge_gap:
+                loop = bridge(loop, raw[k][i])
+                n_bridged += 1
+            else:
+                dropped += areas[k][i]
+                n_dropped += 1
+        loops.append(loop)
+        kept_area.append(loop_area(loop, e1, e2))
+    notes = []
+    if n_multi:
+        notes.append(
+            f"{n_multi} of {len(ks)} planes had several outer loops: {n_bridged} loops within "
+            f"{merge_gap:g} mm bridged to the main loop, {n_dropped} farther ones dropped "
+            f"({dropped:.1f} mm^2)"
+        )
+    if n_holes:
+        notes.append(f"{n_holes} inner loops (holes) filled")
+    if ks[0] > 0 or ks[-1] < len(raw) - 1:
+        notes.append(f"planes {ks[0]}..{ks[-1]} of 0..{len(raw) - 1} used (gap in the sections)")
+    return Sections(
+        heights=np.asarray(heights, float)[ks],
+        loops=loops,
+        areas=np.array(kept_area),
+        multi_loop_planes=[k for k in ks if len(outer[k]) > 1],
+        dropped_area_mm2=float(dropped),
+        bridged=n_bridged,
+        notes=notes,
+    )

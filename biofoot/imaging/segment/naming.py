@@ -1,0 +1,273 @@
+"""Anatomical names for bone regions, from position and size in a foot frame.
+
+1. **Leg bones**: of the regions reaching within :data:`LEG_TOP_MM` of the most superior bone
+   (patient +z), the largest is the tibia and the next one beside it the fibula.
+2. **Foot frame** from the other bones: ``forward`` = their principal axis, pointing away
+   from the tibia (toes are farther from the ankle than the heel); ``up`` = the direction to
+   the tibia, orthogonal to it. The fibula is lateral, so for a right foot it lies along
+   ``forward x up`` (LPS, right-handed) — that tells the side of a lone foot.
+3. **Assignment**: region centroids in the frame (origin and length scale from the tarsals and
+   metatarsals) are matched to a template (:data:`TEMPLATE`, the biofoot phantom's anatomy)
+   by minimum cost (Hungarian), cost = squared normalised distance + squared log volume
+   ratio; a region may stay unnamed at cost :data:`UNNAMED_COST`.
+4. **Leftovers**: unnamed regions distal to the metatarsal bases are phalanges, grouped by ray
+   (nearest metatarsal axis) into ``phalanges_1..5``; other unnamed pieces merge into the
+   named bone they share the longest border with.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from biofoot.errors import InputError
+from biofoot.imaging.segment.regions import border_stats
+
+log = logging.getLogger(__name__)
+
+LEG_BONES = ("tibia", "fibula")
+FOOT_BONES = (
+    "calcaneus",
+    "talus",
+    "navicular",
+    "cuboid",
+    "medial_cuneiform",
+    "intermediate_cuneiform",
+    "lateral_cuneiform",
+    "metatarsal_1",
+    "metatarsal_2",
+    "metatarsal_3",
+    "metatarsal_4",
+    "metatarsal_5",
+)
+#: Every name the segmentation can give, in label order (phalanges by ray after the bones).
+ALL_NAMES = (
+    "calcaneus",
+    "talus",
+    "tibia",
+    "fibula",
+    *FOOT_BONES[2:],
+    *(f"phalanges_{k}" for k in range(1, 6)),
+)
+#: Leg-bone candidates reach within this distance of the top of the skeleton (mm).
+LEG_TOP_MM = 25.0
+#: Smallest leg bone (mm^3).
+MIN_LEG_MM3 = 1500.0
+#: Tibia and fibula centroids are at least this far apart across the leg (mm).
+MIN_LEG_APART_MM = 10.0
+#: Template of the foot bones: centroid (forward, medial, up) in units of the frame length,
+#: and volume in units of length^3. Measured on the truth of ``make_phantom()`` by
+#: ``foot_frame`` + ``_normalised`` below (origin/length from these 12 bones).
+TEMPLATE = {
+    "calcaneus": ((-0.467, 0.027, -0.129), 0.01238),
+    "talus": ((-0.343, 0.029, 0.102), 0.00480),
+    "navicular": ((-0.137, 0.076, 0.096), 0.00133),
+    "cuboid": ((-0.186, -0.082, -0.056), 0.00126),
+    "medial_cuneiform": ((-0.025, 0.137, 0.060), 0.00082),
+    "intermediate_cuneiform": ((-0.031, 0.048, 0.086), 0.00038),
+    "lateral_cuneiform": ((-0.072, -0.025, 0.039), 0.00043),
+    "metatarsal_1": ((0.268, 0.153, 0.018), 0.00323),
+    "metatarsal_2": ((0.277, 0.050, 0.026), 0.00157),
+    "metatarsal_3": ((0.225, -0.042, 0.001), 0.00136),
+    "metatarsal_4": ((0.117, -0.111, -0.054), 0.00119),
+    "metatarsal_5": ((0.068, -0.177, -0.100), 0.00127),
+}
+#: Position tolerance of the template (frame lengths) and of log volume.
+SIGMA_POS = 0.06
+SIGMA_LOGV = 0.8
+#: Cost of leaving a region unnamed.
+UNNAMED_COST = 25.0
+
+
+def region_features(labels: np.ndarray, affine: np.ndarray, spacing) -> dict[int, dict]:
+    """Volume (mm^3), centroid (3,) mm, voxel sample (k, 3) mm and top z (mm) per region."""
+    idx = np.argwhere(labels > 0)
+    lab = labels[tuple(idx.T)]
+    xyz = idx @ np.asarray(affine)[:3, :3].T + np.asarray(affine)[:3, 3]
+    voxel = float(np.prod(spacing))
+    order = np.argsort(lab, kind="stable")
+    lab, xyz = lab[order], xyz[order]
+    cuts = np.flatnonzero(np.diff(lab)) + 1
+    out = {}
+    for pts, k in zip(np.split(xyz, cuts), lab[np.r_[0, cuts]], strict=True):
+        step = max(1, len(pts) // 4000)
+        out[int(k)] = {
+            "volume": len(pts) * voxel,
+            "centroid": pts.mean(axis=0),
+            "points": pts[::step],
+            "top": float(pts[:, 2].max()),
+        }
+    return out
+
+
+def leg_bones(feat: dict[int, dict]) -> tuple[int | None, int | None]:
+    """Region ids of the tibia and fibula (None when absent)."""
+    top = max(f["top"] for f in feat.values())
+    cand = [
+        k for k, f in feat.items() if f["top"] >= top - LEG_TOP_MM and f["volume"] >= MIN_LEG_MM3
+    ]
+    cand.sort(key=lambda k: -feat[k]["volume"])
+    if not cand:
+        return None, None
+    tib = cand[0]
+    for k in cand[1:]:
+        d = feat[k]["centroid"][:2] - feat[tib]["centroid"][:2]
+        if np.hypot(*d) >= MIN_LEG_APART_MM:
+            return tib, k
+    return tib, None
+
+
+def foot_frame(points: np.ndarray, tibia_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit ``forward`` and ``up`` (3,) of the foot from its bone points (n, 3) mm."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    fwd = vt[0]
+    to_tib = tibia_c - c
+    if np.dot(to_tib, fwd) > 0:
+        fwd = -fwd
+    up = to_tib - np.dot(to_tib, fwd) * fwd
+    return fwd, up / np.linalg.norm(up)
+
+
+def _normalised(points: np.ndarray, fwd, med, up):
+    """Frame origin (3,) and length (mm) from bone points (n, 3): centroid, 2–98 % extent."""
+    c = points.mean(axis=0)
+    s = (points - c) @ fwd
+    return c, float(np.percentile(s, 98) - np.percentile(s, 2))
+
+
+def _assign(feat, ids, basis, origin, length):
+    if not ids:
+        return {}
+    names = list(TEMPLATE)
+    tpos = np.array([TEMPLATE[n][0] for n in names])
+    tvol = np.array([TEMPLATE[n][1] for n in names])
+    q = np.array([(feat[k]["centroid"] - origin) @ basis.T / length for k in ids])
+    v = np.array([feat[k]["volume"] / length**3 for k in ids])
+    d2 = ((q[:, None, :] - tpos[None]) ** 2).sum(-1) / SIGMA_POS**2
+    lv = (np.log(v[:, None] / tvol[None]) / SIGMA_LOGV) ** 2
+    cost = np.hstack([d2 + lv, np.full((len(ids), len(ids)), UNNAMED_COST)])
+    rows, cols = linear_sum_assignment(cost)
+    return {ids[r]: names[c] for r, c in zip(rows, cols, strict=True) if c < len(names)}
+
+
+def name_regions(
+    labels: np.ndarray,
+    affine: np.ndarray,
+    spacing,
+    *,
+    side: str | None = None,
+    forced: dict[int, str] | None = None,
+) -> tuple[np.ndarray, dict[int, str], str]:
+    """Name bone regions and renumber them in :data:`ALL_NAMES` order.
+
+    Parameters
+    ----------
+    labels : (planes, rows, cols) int
+        Regions 1..n.
+    affine : (4, 4) float
+        Voxel → patient LPS mm.
+    spacing : (3,) float
+    side : {"right", "left"}, optional
+        Known side (from a two-foot split); otherwise decided from the fibula.
+    forced : dict, optional
+        region -> name given by the user (seed points); kept as they are.
+
+    Returns
+    -------
+    labels : (planes, rows, cols) uint8
+        Label ``ALL_NAMES.index(name) + 1`` per named bone, 0 elsewhere.
+    names : dict
+        label -> name, for the labels present.
+    side : str
+    """
+    feat = region_features(labels, affine, spacing)
+    if not feat:
+        raise InputError("no bone regions to name")
+    forced = dict(forced or {})
+    tib, fib = leg_bones(feat)
+    named: dict[int, str] = {}
+    for k, n in forced.items():
+        if n in LEG_BONES:
+            named[k] = n
+    inv = {n: k for k, n in named.items()}
+    tib = inv.get("tibia", tib)
+    fib = inv.get("fibula", fib) if fib not in forced else inv.get("fibula")
+    if tib is not None:
+        named.setdefault(tib, "tibia")
+    if fib is not None and fib != tib:
+        named.setdefault(fib, "fibula")
+    rest = [k for k in feat if k not in named]
+    if tib is None or not rest:
+        raise InputError("no tibia and foot bones found: is this a foot CT?")
+    pts = np.vstack([feat[k]["points"] for k in rest])
+    fwd, up = foot_frame(pts, feat[tib]["centroid"])
+    lat_if_right = np.cross(fwd, up)
+    if side is None:
+        if fib is None:
+            raise InputError("cannot tell the side of a lone foot without a fibula")
+        d = feat[fib]["centroid"] - feat[tib]["centroid"]
+        side = "right" if np.dot(d, lat_if_right) > 0 else "left"
+    med = -lat_if_right if side == "right" else lat_if_right
+    basis = np.vstack([fwd, med, up])
+    origin, length = _normalised(pts, fwd, med, up)
+    auto = [k for k in rest if k not in forced]
+    fixed = {k: n for k, n in forced.items() if n not in LEG_BONES}
+    for _ in range(2):  # re-estimate the frame from the bones named in the first pass
+        got = _assign(feat, auto, basis, origin, length)
+        got = {k: n for k, n in got.items() if n not in fixed.values()}
+        core = [k for k in (*got, *fixed)]
+        if core:
+            origin, length = _normalised(np.vstack([feat[k]["points"] for k in core]), fwd, med, up)
+    named.update(fixed)
+    named.update(got)
+    out = _leftovers(labels, feat, named, basis)
+    lut = np.zeros(int(labels.max()) + 1, np.uint8)
+    for k, n in out.items():
+        lut[k] = ALL_NAMES.index(n) + 1
+    final = lut[labels]
+    present = sorted(set(out.values()), key=ALL_NAMES.index)
+    names = {ALL_NAMES.index(n) + 1: n for n in present}
+    log.info("named %d bones (%s foot): %s", len(names), side, ", ".join(present))
+    return final, names, side
+
+
+def _leftovers(labels, feat, named, basis) -> dict[int, str]:
+    """Phalanges by ray, and other unnamed pieces merged into their best named neighbour."""
+    out = dict(named)
+    fwd = basis[0]
+    mts = {n: k for k, n in named.items() if n.startswith("metatarsal_")}
+    left = [k for k in feat if k not in named]
+    if mts and left:
+        base = np.mean([feat[k]["centroid"] @ fwd for k in mts.values()])
+        axes = {}
+        for n, k in mts.items():
+            p = feat[k]["points"]
+            c = p.mean(axis=0)
+            _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+            a = vt[0] if vt[0] @ fwd > 0 else -vt[0]
+            axes[n] = (c, a)
+        for k in left:
+            c = feat[k]["centroid"]
+            if c @ fwd <= base:
+                continue
+            dist = {}
+            for n, (c0, a) in axes.items():
+                r = c - c0
+                dist[n] = np.linalg.norm(r - (r @ a) * a)
+            ray = min(dist, key=dist.get).split("_")[1]
+            out[k] = f"phalanges_{ray}"
+    rest = [k for k in feat if k not in out]
+    if rest:
+        stats = border_stats(labels, np.ones(labels.shape, np.float32))
+        for k in sorted(rest, key=lambda k: -feat[k]["volume"]):
+            best, share = None, 0
+            for (a, b), (_, c) in stats.items():
+                other = b if a == k else a if b == k else None
+                if other is not None and other in out and c > share:
+                    best, share = other, c
+            if best is not None and not out[best].startswith("phalanges"):
+                out[k] = out[best]
+    return out

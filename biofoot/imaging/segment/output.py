@@ -1,0 +1,116 @@
+"""Writing a segmentation: per-bone and skin STLs, a NIfTI label map, bones.json and PNGs.
+
+Folder layout (``out_dir``)::
+
+    <name>.stl        one watertight surface per bone, patient LPS mm
+    skin.stl          the skin envelope
+    labels.nii.gz     label map (3D Slicer opens it; RAS on disk, see biofoot.io.nifti)
+    bones.json        [{name, label, volume_mm3, centroid_mm, stl, watertight,
+                        surface_volume_mm3}, ...]
+    summary.json      sides, stage timings (s), parameters
+    overlay_slices.png, overlay_sagittal.png, overlay_axial.png, bones_3d.png
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from biofoot.errors import InputError
+from biofoot.imaging.segment.pipeline import Segmentation
+from biofoot.imaging.surfaces import mask_surface
+from biofoot.imaging.volume import Volume
+from biofoot.io.atomic import atomic_path, write_json
+from biofoot.io.nifti import write_labels
+from biofoot.progress import track
+
+log = logging.getLogger(__name__)
+
+#: Face budget of each bone surface and of the skin (decimation target).
+BONE_FACES = 20_000
+SKIN_FACES = 60_000
+
+
+def _sub_affine(affine: np.ndarray, box) -> np.ndarray:
+    a = np.array(affine, float)
+    a[:3, 3] = a[:3, :3] @ np.array([s.start for s in box], float) + a[:3, 3]
+    return a
+
+
+def write_segmentation(
+    seg: Segmentation, volume: Volume, out_dir: str | os.PathLike[str], *, figures: bool = True
+) -> list[dict]:
+    """Write every output of ``seg`` into ``out_dir`` (created); returns the bones.json list."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_labels(out / "labels.nii.gz", seg.labels, seg.affine)
+    boxes = ndimage.find_objects(seg.labels)
+    voxel = float(np.prod(seg.spacing))
+    bones = []
+    for label, name in track(list(seg.names.items()), desc="surfaces"):
+        box = boxes[label - 1]
+        if box is None:
+            continue
+        box = tuple(
+            slice(max(s.start - 2, 0), min(s.stop + 2, n))
+            for s, n in zip(box, seg.labels.shape, strict=True)
+        )
+        mask = seg.labels[box] == label
+        idx = np.argwhere(mask) + [s.start for s in box]
+        centroid = volume.index_to_patient(idx.mean(axis=0))[0]
+        entry = {
+            "name": name,
+            "label": int(label),
+            "volume_mm3": round(float(mask.sum()) * voxel, 1),
+            "centroid_mm": [round(float(c), 2) for c in centroid],
+            "stl": f"{name}.stl",
+            "watertight": False,
+        }
+        try:
+            mesh = mask_surface(
+                mask, _sub_affine(seg.affine, box), target_faces=BONE_FACES, name=name
+            )
+        except InputError as exc:  # a bone too small to mesh is reported, not fatal
+            log.warning("surface of %s failed: %s", name, exc)
+            entry["stl"] = None
+            bones.append(entry)
+            continue
+        with atomic_path(out / f"{name}.stl") as tmp:
+            mesh.export(tmp, file_type="stl")
+        entry["watertight"] = bool(mesh.is_watertight and mesh.volume > 0)
+        entry["surface_volume_mm3"] = round(float(mesh.volume), 1)
+        bones.append(entry)
+    if seg.skin.any():
+        box = ndimage.find_objects(seg.skin.astype(np.uint8))[0]
+        skin = mask_surface(
+            seg.skin[box], _sub_affine(seg.affine, box), target_faces=SKIN_FACES, name="skin"
+        )
+        with atomic_path(out / "skin.stl") as tmp:
+            skin.export(tmp, file_type="stl")
+    write_json(out / "bones.json", bones)
+    write_json(
+        out / "summary.json",
+        {
+            "sides": list(seg.sides),
+            "timings_s": {k: round(v, 2) for k, v in seg.timings.items()},
+            "n_bones": len(bones),
+        },
+    )
+    if figures:
+        from biofoot.imaging.segment.figures import overlay_montage, render_bones
+        from biofoot.viz.slices import save_orthogonal_slices
+
+        idx = np.argwhere(seg.labels > 0)
+        centre = tuple(int(v) for v in np.median(idx, axis=0)) if idx.size else None
+        save_orthogonal_slices(
+            volume, out / "overlay_slices.png", center=centre, overlay=seg.labels
+        )
+        overlay_montage(volume, seg.labels, seg.names, out / "overlay_sagittal.png", axis=2)
+        overlay_montage(volume, seg.labels, seg.names, out / "overlay_axial.png", axis=0)
+        render_bones(out, bones, out / "bones_3d.png")
+    log.info("segmentation written to %s (%d bones)", out, len(bones))
+    return bones

@@ -1,0 +1,246 @@
+"""The FE case of a foot load case, written for :mod:`biofoot.fem` (schema docs/fe_case.md).
+
+A load case (``[stages.solve]`` of a pipeline case, :class:`LoadCase`) plus a meshed foot give
+one FE case file: materials per region from ``models/foot.toml``, the insole bottom fixed, a
+resultant force on the talar dome (the body-weight share plus the Achilles pull, so that the
+ground reaction equals ``ground_reaction_N``), the Achilles force on its calcaneal insertion
+along the leg axis, and the plantar fascia and ligament springs between bone patches.
+
+Standing balance (Cheung et al. 2005, J Biomech 38:1045; Cheung & Zhang 2005, Arch Phys Med
+Rehabil 86:353): half body weight per foot, 350 N ground reaction; Achilles tendon force about
+half of it (175 N). The Achilles pulls the calcaneus up along the leg, so the tibia must push
+the talus down with the ground reaction plus the Achilles force: talar load
+``(1 + achilles_fraction) * ground_reaction``, Achilles ``achilles_fraction * ground_reaction``
+up, net ground reaction ``ground_reaction``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.config import Table
+from biofoot.model.frame import FootFrame, require_bones
+from biofoot.model.mesh import CARTILAGE, INSOLE, SOFT_TISSUE, FootMesh
+from biofoot.model.springs import SpringSpec
+
+#: Region name -> material name in models/foot.toml, for non-bone regions.
+REGION_MATERIALS = {SOFT_TISSUE: "soft_tissue", CARTILAGE: "cartilage"}
+#: Bones the loads need.
+LOAD_BONES = ("talus", "calcaneus")
+
+
+@dataclass(frozen=True)
+class LoadCase:
+    """What one foot load case applies (N, mm, degrees at the interface).
+
+    Attributes
+    ----------
+    ground_reaction_N : float
+        Net vertical load through the foot into the insole.
+    achilles_fraction : float
+        Achilles force as a fraction of the ground reaction (>= 0).
+    direction : str
+        ``"plane"``: loads along the insole-plane normal (ground reaction normal to the
+        insole); ``"leg"``: the talar load along the leg axis.
+    insole : str
+        Material name of the insole (``insole_soft`` / ``insole_rigid``).
+    fascia, ligaments : bool
+        Include the plantar fascia / plantar ligament springs.
+    talar_patch_mm, achilles_patch_mm, spring_patch_mm : float
+        Radii of the patches loads and springs act on.
+    solver : str
+    """
+
+    ground_reaction_N: float = 350.0
+    achilles_fraction: float = 0.5
+    direction: str = "plane"
+    insole: str = "insole_soft"
+    fascia: bool = True
+    ligaments: bool = True
+    talar_patch_mm: float = 12.0
+    achilles_patch_mm: float = 9.0
+    spring_patch_mm: float = 7.0
+    solver: str = "auto"
+
+    @classmethod
+    def from_table(cls, t: Table) -> LoadCase:
+        pos = {"check": lambda v: v > 0, "expect": "> 0"}
+        d = cls()
+        return cls(
+            ground_reaction_N=t.number("ground_reaction_N", d.ground_reaction_N, **pos),
+            achilles_fraction=t.number(
+                "achilles_fraction", d.achilles_fraction, check=lambda v: 0 <= v <= 3,
+                expect="in 0..3",
+            ),
+            direction=t.string("direction", d.direction, choices=("plane", "leg")),
+            insole=t.string("insole", d.insole),
+            fascia=t.boolean("fascia", d.fascia),
+            ligaments=t.boolean("ligaments", d.ligaments),
+            talar_patch_mm=t.number("talar_patch_mm", d.talar_patch_mm, **pos),
+            achilles_patch_mm=t.number("achilles_patch_mm", d.achilles_patch_mm, **pos),
+            spring_patch_mm=t.number("spring_patch_mm", d.spring_patch_mm, **pos),
+            solver=t.string("solver", d.solver, choices=("auto", "amg", "direct", "cg")),
+        )
+
+    @property
+    def talar_force_N(self) -> float:
+        return self.ground_reaction_N * (1.0 + self.achilles_fraction)
+
+    @property
+    def achilles_force_N(self) -> float:
+        return self.ground_reaction_N * self.achilles_fraction
+
+
+def talar_dome(talus, frame: FootFrame) -> np.ndarray:
+    """Top of the talus (3,): its highest vertex along the leg axis."""
+    v = np.asarray(talus.vertices)
+    return v[np.argmax(v @ frame.leg_axis)]
+
+
+def achilles_insertion(calcaneus, frame: FootFrame) -> np.ndarray:
+    """Achilles insertion (3,): the most posterior vertex of the calcaneus in its upper half."""
+    v = np.asarray(calcaneus.vertices)
+    h = frame.height(v)
+    upper = v[h >= np.median(h)]
+    return upper[np.argmin((upper - frame.origin) @ frame.forward)]
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        return f"{float(v):.9g}"
+    if isinstance(v, list | tuple | np.ndarray):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def to_toml(doc: dict) -> str:
+    """Write a dict of tables / arrays of tables (one level of nesting inside) as TOML."""
+    lines = []
+    for key, val in doc.items():
+        if isinstance(val, list) and val and isinstance(val[0], dict):
+            for item in val:
+                lines.append(f"\n[[{key}]]")
+                lines += [f"{k} = {_fmt(v)}" for k, v in item.items()]
+            continue
+        plain = {k: v for k, v in val.items() if not isinstance(v, dict)}
+        lines.append(f"\n[{key}]")
+        lines += [f"{_quote(k)} = {_fmt(v)}" for k, v in plain.items()]
+        for k, v in val.items():
+            if isinstance(v, dict):
+                lines.append(f"\n[{key}.{_quote(k)}]")
+                lines += [f"{_quote(kk)} = {_fmt(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines).lstrip() + "\n"
+
+
+def _quote(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else _fmt(k)
+
+
+def fe_case(
+    name: str,
+    mesh_file: Path,
+    mesh: FootMesh,
+    frame: FootFrame,
+    bones: dict,
+    springs: list[SpringSpec],
+    load: LoadCase,
+    materials_file: Path,
+    case_dir: Path,
+) -> dict:
+    """The FE case as a dict ready for :func:`to_toml` (paths relative to ``case_dir``).
+
+    Sets: ``insole_bottom`` (fixed), ``talar_dome`` (talar load), ``achilles`` (Achilles
+    force), ``insole_top`` (interface insole / soft tissue, for the pressure map) and one patch
+    per spring end.
+    """
+    import os
+
+    require_bones(bones, LOAD_BONES, "the load case")
+    up = frame.up
+    down = -up if load.direction == "plane" else -frame.leg_axis
+    regions = {}
+    for rid, rname in mesh.region_names.items():
+        if rname == INSOLE:
+            regions[rname] = load.insole
+        elif rname in REGION_MATERIALS:
+            regions[rname] = REGION_MATERIALS[rname]
+        elif rname.startswith("capsule"):
+            regions[rname] = "capsule"
+        else:
+            regions[rname] = "bone"
+    # the insole bottom lies ``insole_thickness`` below the footprint; take it from the mesh
+    ref = mesh.nodes[np.unique(mesh.elements[mesh.region == mesh.region_id(INSOLE)])]
+    bottom_h = float(np.min(frame.height(ref)))
+    bottom = frame.origin + bottom_h * up
+    sets: dict = {
+        "insole_bottom": {
+            "kind": "plane",
+            "point": bottom.tolist(),
+            "normal": up.tolist(),
+            "tol": 1e-3,
+        },
+        "insole_top": {"kind": "interface", "regions": [INSOLE, SOFT_TISSUE]},
+        "talar_dome": _patch("talus", talar_dome(bones["talus"], frame), load.talar_patch_mm),
+        "achilles": _patch(
+            "calcaneus", achilles_insertion(bones["calcaneus"], frame), load.achilles_patch_mm
+        ),
+    }
+    spring_tables = []
+    for s in springs:
+        if (s.group == "fascia" and not load.fascia) or (
+            s.group == "ligament" and not load.ligaments
+        ):
+            continue
+        sets[f"{s.name}_a"] = _patch(s.bone_a, s.a, load.spring_patch_mm)
+        sets[f"{s.name}_b"] = _patch(s.bone_b, s.b, load.spring_patch_mm)
+        spring_tables.append(
+            {
+                "name": s.name,
+                "a": f"{s.name}_a",
+                "b": f"{s.name}_b",
+                "stiffness": s.stiffness,
+                "tension_only": s.tension_only,
+            }
+        )
+    loads = [{"kind": "force", "set": "talar_dome", "force": (load.talar_force_N * down).tolist()}]
+    if load.achilles_force_N > 0:
+        loads.append(
+            {
+                "kind": "force",
+                "set": "achilles",
+                "force": (load.achilles_force_N * frame.leg_axis).tolist(),
+            }
+        )
+    doc = {
+        "case": {"name": name, "description": "foot load case generated by biofoot.model"},
+        "mesh": {"file": os.path.relpath(mesh_file, case_dir), "region_data": "region"},
+        "materials": {"set": os.path.relpath(materials_file, case_dir)},
+        "regions": regions,
+        "sets": sets,
+        "bc": [{"set": "insole_bottom", "fix": "all"}],
+        "load": loads,
+        "solver": {"name": load.solver, "tol": 1e-8, "maxiter": 2000},
+        "output": {"vtu": True},
+    }
+    if spring_tables:
+        doc["spring"] = spring_tables
+    return doc
+
+
+def _patch(region: str, centre: np.ndarray, radius: float) -> dict:
+    return {
+        "kind": "sphere",
+        "center": np.asarray(centre, float).tolist(),
+        "radius": float(radius),
+        "region": region,
+        "test": "centroid",
+    }

@@ -1,0 +1,143 @@
+"""Tet mesh quality: dihedral angles, scaled Jacobian, element counts per region, a PNG.
+
+Definitions (linear tets, corner nodes of TET10 alike):
+
+- dihedral angle: the angle between the two faces at each of the six edges (degrees);
+  a regular tet has 70.53 deg everywhere, a sliver has angles near 0 and 180.
+- scaled Jacobian: at each corner the triple product of its three edge vectors divided by
+  the product of their lengths, times sqrt(2) so a regular tet scores 1; the element's value
+  is the minimum over its corners (negative = inverted).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from biofoot.errors import InputError
+
+#: Edges (node pairs) of a tet and, for each, the two faces' opposite nodes.
+_EDGES = ((0, 1, 2, 3), (0, 2, 1, 3), (0, 3, 1, 2), (1, 2, 0, 3), (1, 3, 0, 2), (2, 3, 0, 1))
+#: sqrt(2): scaled Jacobian of a regular tet's corner is 1/sqrt(2) before scaling.
+_SJ_SCALE = np.sqrt(2.0)
+
+
+def dihedral_angles(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Dihedral angles (m, 6) in degrees of linear tets (m, >=4) with nodes (n, 3) mm."""
+    p = nodes[tets[:, :4]]
+    out = np.zeros((len(tets), 6))
+    for k, (a, b, c, d) in enumerate(_EDGES):
+        e = p[:, b] - p[:, a]
+        n1 = np.cross(e, p[:, c] - p[:, a])
+        n2 = np.cross(e, p[:, d] - p[:, a])
+        cosang = np.einsum("ij,ij->i", n1, n2) / np.maximum(
+            np.linalg.norm(n1, axis=1) * np.linalg.norm(n2, axis=1), 1e-300
+        )
+        out[:, k] = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
+    return out
+
+
+def scaled_jacobian(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Scaled Jacobian (m,) of linear tets: 1 regular, 0 degenerate, < 0 inverted."""
+    p = nodes[tets[:, :4]]
+    # every corner's edge triple product equals 6 V (signed volume) in magnitude
+    six_v = np.einsum(
+        "ij,ij->i", np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), p[:, 3] - p[:, 0]
+    )
+    worst = np.zeros(len(tets))
+    for i in range(4):
+        e = p[:, [j for j in range(4) if j != i]] - p[:, [i]]
+        worst = np.maximum(worst, np.prod(np.linalg.norm(e, axis=2), axis=1))
+    return _SJ_SCALE * six_v / np.maximum(worst, 1e-300)
+
+
+@dataclass(frozen=True)
+class QualityThresholds:
+    """Limits a mesh must meet to be solved (degrees, dimensionless)."""
+
+    min_dihedral_deg: float = 1.0
+    min_scaled_jacobian: float = 0.01
+
+
+def quality_report(mesh, thresholds: QualityThresholds | None = None) -> dict:
+    """Quality figures of a :class:`~biofoot.model.mesh.FootMesh` as a JSON-ready dict.
+
+    Keys: ``elements``, ``nodes``, ``per_region``, ``min_dihedral_deg``, ``dihedral_p1_deg``
+    (1st percentile of each element's smallest angle), ``max_dihedral_deg``,
+    ``scaled_jacobian`` (min, p1, median) and its histogram (10 bins over [0, 1]),
+    ``passes`` and ``thresholds``.
+    """
+    th = thresholds or QualityThresholds()
+    dih = dihedral_angles(mesh.nodes, mesh.elements)
+    sj = scaled_jacobian(mesh.nodes, mesh.elements)
+    mins = dih.min(axis=1)
+    hist, edges = np.histogram(np.clip(sj, 0, 1), bins=10, range=(0, 1))
+    rep = {
+        "elements": len(mesh.elements),
+        "nodes": len(mesh.nodes),
+        "per_region": mesh.counts(),
+        "min_dihedral_deg": round(float(mins.min()), 3),
+        "dihedral_p1_deg": round(float(np.percentile(mins, 1)), 3),
+        "max_dihedral_deg": round(float(dih.max()), 3),
+        "scaled_jacobian": {
+            "min": round(float(sj.min()), 4),
+            "p1": round(float(np.percentile(sj, 1)), 4),
+            "median": round(float(np.median(sj)), 4),
+            "hist_counts": hist.tolist(),
+            "hist_edges": np.round(edges, 2).tolist(),
+        },
+        "thresholds": {
+            "min_dihedral_deg": th.min_dihedral_deg,
+            "min_scaled_jacobian": th.min_scaled_jacobian,
+        },
+    }
+    rep["passes"] = bool(
+        mins.min() >= th.min_dihedral_deg and sj.min() >= th.min_scaled_jacobian
+    )
+    return rep
+
+
+def check_quality(report: dict) -> None:
+    """Raise InputError when a quality report fails its thresholds (values named)."""
+    if not report["passes"]:
+        th = report["thresholds"]
+        raise InputError(
+            f"mesh fails quality thresholds: min dihedral {report['min_dihedral_deg']} deg "
+            f"(need >= {th['min_dihedral_deg']}), min scaled Jacobian "
+            f"{report['scaled_jacobian']['min']} (need >= {th['min_scaled_jacobian']})"
+        )
+
+
+def quality_png(path, mesh) -> None:
+    """Histograms of the smallest dihedral angle and the scaled Jacobian, and counts per region."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from biofoot.io.atomic import atomic_path
+
+    dih = dihedral_angles(mesh.nodes, mesh.elements).min(axis=1)
+    sj = scaled_jacobian(mesh.nodes, mesh.elements)
+    counts = mesh.counts()
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    ax[0].hist(dih, bins=60, range=(0, 75), color="tab:blue")
+    ax[0].set(xlabel="smallest dihedral angle per element (deg)", ylabel="elements", yscale="log")
+    ax[1].hist(np.clip(sj, -0.1, 1), bins=55, range=(-0.1, 1), color="tab:green")
+    ax[1].set(xlabel="scaled Jacobian", ylabel="elements", yscale="log")
+    names = list(counts)
+    ax[2].barh(names, [counts[n] for n in names], color="tab:gray")
+    ax[2].set(xlabel="elements", xscale="log")
+    ax[2].tick_params(axis="y", labelsize=7)
+    fig.suptitle(f"{len(mesh.elements)} tets, {len(mesh.nodes)} nodes")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+
+
+def require(ok: bool, message: str) -> None:
+    """Raise InputError(message) unless ``ok``."""
+    if not ok:
+        raise InputError(message)

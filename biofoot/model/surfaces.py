@@ -1,0 +1,205 @@
+"""Bone and skin surfaces for meshing: read, resample to the mesh size, keep bones apart.
+
+Inputs are closed triangle surfaces in patient mm (``trimesh.Trimesh``), e.g. the per-bone STLs
+of ``biofoot segment`` (``<name>.stl``, ``skin.stl``, ``bones.json``) or the phantom's truth.
+TetGen needs a piecewise linear complex whose surfaces do not intersect, so after decimation
+every pair of surfaces closer than ``min_gap`` is pushed apart along the vertex normals.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.errors import InputError
+
+log = logging.getLogger(__name__)
+
+#: Area of an equilateral triangle of unit edge (mm^2 per mm^2 of edge squared).
+_EQUI_AREA = np.sqrt(3.0) / 4.0
+#: Fewest faces a resampled surface keeps (small bones stay closed and smooth).
+MIN_FACES = 160
+
+
+def read_surfaces(folder: str | Path) -> tuple[dict, object]:
+    """Read per-bone STLs and ``skin.stl`` from a segmentation folder.
+
+    Parameters
+    ----------
+    folder : path
+        Holds ``skin.stl`` and one ``<bone>.stl`` per bone; when ``bones.json`` exists (a list
+        of ``{"name", "stl", ...}``) it names the bone files, otherwise every STL but the skin
+        and ``capsule*`` files is a bone.
+
+    Returns
+    -------
+    bones : dict
+        name -> ``trimesh.Trimesh`` (mm).
+    skin : trimesh.Trimesh
+    """
+    import trimesh
+
+    folder = Path(folder)
+    skin_path = folder / "skin.stl"
+    if not skin_path.is_file():
+        raise InputError(f"{folder}: no skin.stl (the soft-tissue envelope is needed to mesh)")
+    index = folder / "bones.json"
+    files: dict[str, Path] = {}
+    if index.is_file():
+        entries = json.loads(index.read_text())
+        if isinstance(entries, dict):
+            entries = entries.get("bones", [])
+        for e in entries:
+            stl = Path(e.get("stl") or f"{e['name']}.stl")
+            files[str(e["name"])] = stl if stl.is_absolute() else folder / stl.name
+    else:
+        for p in sorted(folder.glob("*.stl")):
+            if p.stem != "skin" and not p.stem.startswith("capsule"):
+                files[p.stem] = p
+    if not files:
+        raise InputError(f"{folder}: no bone STLs found")
+    bones = {}
+    for name, p in files.items():
+        if not p.is_file():
+            raise InputError(f"{index}: bone {name!r} names {p}, which does not exist")
+        bones[name] = trimesh.load_mesh(p, process=True)
+    return bones, trimesh.load_mesh(skin_path, process=True)
+
+
+def resample(mesh, edge_mm: float, name: str = ""):
+    """Decimate a closed surface to triangles of about ``edge_mm`` (never refines).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    edge_mm : float
+        Target edge length (mm).
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Watertight, outward normals.
+    """
+    from biofoot.imaging.surfaces import repair
+
+    target = max(MIN_FACES, int(mesh.area / (_EQUI_AREA * edge_mm**2)))
+    out = mesh
+    if len(mesh.faces) > target:
+        out = mesh.simplify_quadric_decimation(face_count=target)
+    return repair(out, name=name)
+
+
+def _signed_distance(mesh, points: np.ndarray) -> np.ndarray:
+    """Signed distance (n,) mm of points to a closed mesh, positive inside (trimesh)."""
+    import trimesh
+
+    return trimesh.proximity.signed_distance(mesh, points)
+
+
+def _close_pairs(meshes: dict, margin: float) -> list[tuple[str, str]]:
+    names = list(meshes)
+    lo = np.array([meshes[n].bounds[0] for n in names]) - margin
+    hi = np.array([meshes[n].bounds[1] for n in names]) + margin
+    pairs = []
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            if np.all(lo[i] <= hi[j]) and np.all(lo[j] <= hi[i]):
+                pairs.append((names[i], names[j]))
+    return pairs
+
+
+def _push(mesh, other, gap: float, outside: bool):
+    """Move vertices of ``mesh`` closer than ``gap`` to ``other`` away from it along the normals.
+
+    ``outside=True``: ``mesh`` must stay outside ``other`` (two bones); ``False``: ``mesh`` must
+    stay inside ``other`` (a bone in the skin). Returns (new mesh, number of vertices moved).
+    """
+    import trimesh
+
+    v = np.asarray(mesh.vertices)
+    lo, hi = other.bounds[0] - gap, other.bounds[1] + gap
+    near = np.flatnonzero(np.all((v >= lo) & (v <= hi), axis=1))
+    if near.size == 0:
+        return mesh, 0
+    d = _signed_distance(other, v[near])  # > 0 inside other
+    clearance = -d if outside else d
+    bad = clearance < gap
+    if not bad.any():
+        return mesh, 0
+    idx = near[bad]
+    shift = (gap - clearance[bad]) * 1.05 + 1e-3
+    v = v.copy()
+    v[idx] -= np.asarray(mesh.vertex_normals)[idx] * shift[:, None]
+    return trimesh.Trimesh(v, np.asarray(mesh.faces), process=False), int(idx.size)
+
+
+def separate(bones: dict, skin, gap_mm: float, iterations: int = 6) -> dict:
+    """Keep bones at least ``gap_mm`` apart from each other and inside the skin.
+
+    Vertices of one bone that are closer than ``gap_mm`` to (or inside) a neighbour are moved
+    inward along their normals; both bones of a pair share the correction. Repeated until no
+    pair is too close.
+
+    Parameters
+    ----------
+    bones : dict
+        name -> closed ``trimesh.Trimesh`` (mm).
+    skin : trimesh.Trimesh
+    gap_mm : float
+        Smallest surface-to-surface distance kept (mm), measured at the vertices.
+
+    Returns
+    -------
+    dict
+        name -> separated mesh (new objects; inputs unchanged).
+
+    Raises
+    ------
+    InputError
+        If the surfaces still overlap after ``iterations`` passes.
+    """
+    out = dict(bones)
+    half = gap_mm / 2.0
+    for it in range(iterations):
+        moved = 0
+        for a, b in _close_pairs(out, gap_mm):
+            out[a], na = _push(out[a], out[b], half, outside=True)
+            out[b], nb = _push(out[b], out[a], half, outside=True)
+            moved += na + nb
+        for n in out:
+            out[n], ns = _push(out[n], skin, gap_mm, outside=False)
+            moved += ns
+        log.debug("separate pass %d: %d vertices moved", it + 1, moved)
+        if moved == 0:
+            return out
+    raise InputError(
+        f"bone surfaces still closer than {gap_mm} mm after {iterations} passes: "
+        "check the segmentation for overlapping or merged bones"
+    )
+
+
+def interior_point(mesh, others=(), rng_seed: int = 0, n: int = 400) -> np.ndarray:
+    """A point (3,) inside ``mesh`` and outside every mesh in ``others``, deep inside.
+
+    Candidates are sampled in the volume; the one farthest from all surfaces is returned.
+    """
+    import trimesh
+
+    pts = trimesh.sample.volume_mesh(mesh, n)
+    if len(pts) == 0:
+        raise InputError(f"{mesh.metadata.get('name', 'surface')}: no interior point found")
+    depth = _signed_distance(mesh, pts)
+    for o in others:
+        lo, hi = o.bounds
+        inbox = np.all((pts >= lo) & (pts <= hi), axis=1)
+        if inbox.any():
+            d = np.full(len(pts), -np.inf)
+            d[inbox] = _signed_distance(o, pts[inbox])
+            depth = np.minimum(depth, np.where(inbox, -d, np.inf))
+    best = int(np.argmax(depth))
+    if depth[best] <= 0:
+        raise InputError("no point found inside the envelope and outside the bones")
+    return np.asarray(pts[best], float)

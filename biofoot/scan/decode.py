@@ -1,0 +1,146 @@
+"""From a capture stack to an absolute phase map with its validity mask.
+
+Image order is the manifest's: every frequency's phase images (frequency-major), then the
+Gray-code images (most significant bit first).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.errors import InputError
+from biofoot.scan import phase as ph
+from biofoot.scan import unwrap as uw
+from biofoot.scan.manifest import Pattern
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """Absolute phase of the finest pattern and why pixels were rejected.
+
+    Attributes
+    ----------
+    phase : (rows, cols) float32 rad, ``2*pi*k*x/w`` for the finest count ``k``
+    mask : (rows, cols) bool
+    modulation : (rows, cols) float32 grey levels (finest pattern)
+    rejected : dict reason -> pixel count
+    """
+
+    phase: np.ndarray
+    mask: np.ndarray
+    modulation: np.ndarray
+    rejected: dict[str, int]
+
+    def projector_coord(self, pattern: Pattern) -> np.ndarray:
+        """Projector column (vertical fringes) or row, px."""
+        return self.phase * (pattern.extent / (2 * np.pi * pattern.counts[-1]))
+
+
+def read_images(files: list[Path], what: str = "images") -> np.ndarray:
+    """Read grey images ``(n, rows, cols)``; missing files and differing sizes are errors."""
+    import cv2
+
+    out, shape = [], None
+    for f in files:
+        f = Path(f)
+        if not f.is_file():
+            raise InputError(f"{what}: image {f} is missing")
+        img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+        if img is None:
+            raise InputError(f"{what}: {f} is not a readable image")
+        if shape is None:
+            shape = img.shape
+        elif img.shape != shape:
+            raise InputError(
+                f"{what}: {f.name} is {img.shape[1]} x {img.shape[0]} px but {files[0].name} "
+                f"is {shape[1]} x {shape[0]} px; all captures must have one size"
+            )
+        out.append(img)
+    if not out:
+        raise InputError(f"{what}: no images")
+    return np.stack(out)
+
+
+def check_count(images: np.ndarray, pattern: Pattern, what: str) -> None:
+    n = images.shape[0]
+    if n != pattern.n_images:
+        few = "too few" if n < pattern.n_images else "too many"
+        raise InputError(
+            f"{what}: {few} images for the pattern: got {n}, expected {pattern.n_images} "
+            f"({len(pattern.counts)} frequencies x {pattern.steps if pattern.kind == 'phase-shift' else 1}"
+            f" {pattern.kind} + {pattern.gray_bits} Gray code)"
+        )
+
+
+def wrapped_phases(images: np.ndarray, pattern: Pattern, *, decimate: int = 1):
+    """One :class:`~biofoot.scan.phase.WrappedPhase` per frequency."""
+    out = []
+    if pattern.kind == "phase-shift":
+        n = pattern.steps
+        for i in range(len(pattern.counts)):
+            out.append(ph.nstep_phase(images[i * n : (i + 1) * n], origin=pattern.origin,
+                                      shift_sign=pattern.shift_sign))
+    else:
+        axis = 1 if pattern.direction == "vertical" else 0
+        for i, k in enumerate(pattern.counts):
+            seen = _camera_count(images[i], k, axis)
+            out.append(ph.ftp_phase(images[i], seen, direction=pattern.direction,
+                                    origin=pattern.origin, decimate=decimate))
+    return out
+
+
+def _camera_count(img: np.ndarray, k: float, axis: int) -> float:
+    """Fringes the camera sees along an axis: the spectral peak near the expected carrier."""
+    prof = img.astype(np.float32).mean(axis=1 - axis)
+    spec = np.abs(np.fft.rfft(prof - prof.mean()))
+    spec[0] = 0
+    return float(max(np.argmax(spec), 0.5)) if k > 2 else float(k)
+
+
+def decode(images: np.ndarray, pattern: Pattern, *, min_modulation: float = 5.0,
+           saturation: float = 255.0, gray_min_contrast: float = 0.0,
+           what: str = "images", decimate: int = 1) -> Decoded:
+    """Absolute phase of a capture stack (see module docstring for the image order)."""
+    check_count(images, pattern, what)
+    wps = wrapped_phases(images, pattern, decimate=decimate)
+    fine = wps[-1]
+    mask, rejected = ph.quality_mask(fine, images[: pattern.phase_images],
+                                     min_modulation=min_modulation, saturation=saturation)
+    for w in wps[:-1]:
+        low = w.modulation < min_modulation
+        rejected["low_modulation"] += int((low & mask).sum())
+        mask &= ~low
+    u = pattern.unwrap
+    if u == "hierarchical":
+        absolute = uw.hierarchical([w.phase for w in wps], list(pattern.counts))
+    elif u == "heterodyne":
+        if len(pattern.counts) != 3:
+            raise InputError(f"{what}: heterodyne unwrapping needs 3 frequencies, got "
+                             f"{len(pattern.counts)}")
+        periods = tuple(pattern.extent / k for k in pattern.counts[::-1])
+        absolute = uw.heterodyne3(tuple(w.phase for w in wps[::-1]), periods)
+    elif u in ("gray", "complementary-gray"):
+        gray = images[pattern.phase_images :]
+        thr = fine.mean
+        absolute, ok = uw.gray_phase_shift(fine.phase, gray, thr,
+                                           complementary=(u == "complementary-gray"))
+        if gray_min_contrast > 0:
+            _, ok = uw.decode_gray(gray, threshold=thr, min_contrast=gray_min_contrast)
+            rejected["gray_unreliable"] = int((mask & ~ok).sum())
+            mask &= ok
+    elif u == "spatial":
+        absolute = uw.spatial(fine.phase, mask)
+    else:
+        absolute = fine.phase
+    mask &= np.isfinite(absolute)
+    return Decoded(absolute.astype(np.float32), mask, fine.modulation, rejected)
+
+
+def sorted_files(folder: str | os.PathLike[str], pattern: str) -> list[Path]:
+    from biofoot.scan.manifest import _natural
+
+    return sorted(Path(folder).glob(pattern), key=lambda p: _natural(p.name))

@@ -1,0 +1,198 @@
+"""Run a scan manifest end to end: decode, reconstruct, write points.ply, depth.png,
+summary.json (valid pixels, rejected pixels by reason, timing per stage)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.errors import InputError
+from biofoot.io.atomic import write_json
+from biofoot.scan import calibio, cloud
+from biofoot.scan.decode import decode, read_images
+from biofoot.scan.manifest import Manifest, load_manifest
+
+log = logging.getLogger(__name__)
+
+BACKGROUND_TOLERANCE = 3  # grey levels: object and reference captures agree (noise)
+BACKGROUND_MARGIN_PX = 4  # erosion of that region, away from object edges and shadows
+
+
+class _Clock:
+    def __init__(self):
+        self.times: dict[str, float] = {}
+        self._t = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.times[name] = round(self.times.get(name, 0.0) + now - self._t, 4)
+        self._t = now
+
+
+def _decode_role(m: Manifest, role: str, clock: _Clock):
+    imgs = read_images(m.images[role], f"{m.path} [images] {role}")
+    clock.lap("read")
+    d = decode(imgs, m.pattern, min_modulation=m.min_modulation, saturation=m.saturation,
+               gray_min_contrast=m.gray_min_contrast, what=f"{m.path} [images] {role}")
+    clock.lap("phase+unwrap")
+    return imgs, d
+
+
+def run(manifest: Manifest | str | Path, out_dir: str | Path) -> dict:
+    """Process one manifest; returns (and writes) the summary dictionary."""
+    m = manifest if isinstance(manifest, Manifest) else load_manifest(manifest)
+    out = Path(out_dir)
+    clock = _Clock()
+    summary: dict = {"manifest": str(m.path), "method": m.method}
+    if m.method == "procam-calibration":
+        summary.update(_procam_calibration(m, out, clock))
+    else:
+        grid, mask, depth, rejected, extra = _METHODS[m.method](m, clock)
+        pc = cloud.from_grid(grid, mask)
+        cloud.write_ply(out / "points.ply", pc)
+        cloud.write_depth_png(out / "depth.png", depth, mask)
+        clock.lap("write")
+        summary.update(
+            pixels=int(mask.size), valid_pixels=int(mask.sum()), rejected=rejected,
+            points=len(pc.points), **extra,
+        )
+    summary["timing_s"] = clock.times
+    write_json(out / "summary.json", summary)
+    log.info("scan %s: %s", m.method, {k: v for k, v in summary.items() if k != "timing_s"})
+    return summary
+
+
+def _stereo(m: Manifest, clock: _Clock):
+    from biofoot.scan import stereo
+
+    li, dl = _decode_role(m, "left", clock)
+    _, dr = _decode_role(m, "right", clock)
+    if dl.phase.shape != dr.phase.shape:
+        raise InputError(f"{m.path}: left and right captures differ in size")
+    h, w = dl.phase.shape
+    cal = stereo.read_stereo(m.calibration, (w, h), m.keys)
+    clock.lap("calibration")
+    pl, pr, ml, mr = stereo.rectify(cal, dl.phase, dr.phase, (dl.mask, dr.mask))
+    disp = stereo.match_rows(pl, pr, ml, mr)
+    pts = stereo.triangulate(cal, disp)
+    clock.lap("match+triangulate")
+    mask = np.isfinite(pts).all(axis=-1)
+    rms = stereo.local_plane_rms(pts)
+    rejected = {"left": dl.rejected, "right": dr.rejected,
+                "unmatched_left": int((ml & ~mask).sum())}
+    extra = {"baseline_mm": cal.baseline, "local_plane_rms_median_mm": float(np.median(rms)),
+             "local_plane_windows": int(rms.size), "frame": "rectified left camera"}
+    del li
+    return pts, mask, pts[..., 2], rejected, extra
+
+
+def _procam(m: Manifest, clock: _Clock):
+    from biofoot.scan.camera import Camera, triangulate_column
+
+    _, d = _decode_role(m, "camera", clock)
+    h, w = d.phase.shape
+    keys = {**calibio.PROCAM_KEYS, **m.keys}
+    c = calibio.read_matrices(m.calibration, keys)
+    where = str(m.calibration)
+    cam = Camera(calibio.check_shape(c, "cam_K", ((3, 3),), where), (w, h),
+                 dist=c["cam_dist"].ravel())
+    proj = Camera(calibio.check_shape(c, "proj_K", ((3, 3),), where), m.pattern.projector_size,
+                  R=calibio.check_shape(c, "R", ((3, 3),), where),
+                  t=calibio.check_shape(c, "T", ((3,),), where))
+    clock.lap("calibration")
+    coord = d.projector_coord(m.pattern)
+    axis = "u" if m.pattern.direction == "vertical" else "v"
+    pts = triangulate_column(cam, proj, cam.pixel_grid(), coord.ravel(), axis=axis)
+    pts = pts.reshape(h, w, 3)
+    clock.lap("triangulate")
+    mask = d.mask & np.isfinite(pts).all(axis=-1)
+    return pts, mask, pts[..., 2], d.rejected, {"frame": "camera"}
+
+
+def _du_wang(m: Manifest, clock: _Clock):
+    from biofoot.scan.calib_height import read_du_wang, xy_from_height
+
+    _, d = _decode_role(m, "camera", clock)
+    dw, cam = read_du_wang(m.calibration, m.keys, size=d.phase.shape[::-1])
+    clock.lap("calibration")
+    z = dw.height(d.phase)
+    pts = xy_from_height(cam, z)
+    clock.lap("height")
+    mask = d.mask & np.isfinite(z)
+    return pts, mask, z, d.rejected, {"frame": "reference plane (z = height)"}
+
+
+def _reference_plane(m: Manifest, clock: _Clock):
+    """Phase difference to a reference plane, unwrapped coarse to fine on the differences
+    (pattern origins cancel), times ``mm_per_rad``; background should be ~0."""
+    from biofoot.scan.decode import check_count, wrapped_phases
+    from biofoot.scan.phase import quality_mask
+    from biofoot.scan.unwrap import hierarchical
+
+    stacks = {}
+    for role in ("object", "reference"):
+        stacks[role] = read_images(m.images[role], f"{m.path} [images] {role}")
+        check_count(stacks[role], m.pattern, f"{m.path} [images] {role}")
+    if stacks["object"].shape != stacks["reference"].shape:
+        raise InputError(f"{m.path}: object and reference captures differ in size")
+    clock.lap("read")
+    wo = wrapped_phases(stacks["object"], m.pattern)
+    wr = wrapped_phases(stacks["reference"], m.pattern)
+    diffs = [np.mod(a.phase - b.phase, 2 * np.pi) for a, b in zip(wo, wr, strict=True)]
+    diffs[0] = np.angle(np.exp(1j * diffs[0]))  # coarsest: centred on 0
+    if len(diffs) > 1:
+        dphi = hierarchical(diffs, list(m.pattern.counts))
+    else:
+        dphi = diffs[0]
+    mask, rejected = quality_mask(wo[-1], stacks["object"], min_modulation=m.min_modulation,
+                                  saturation=m.saturation)
+    clock.lap("phase+unwrap")
+    height = dphi * m.mm_per_rad
+    h, w = height.shape
+    v, u = np.mgrid[0:h, 0:w]
+    pts = np.dstack([u * m.pixel_mm, v * m.pixel_mm, height]).astype(float)
+    # background: pixels (eroded by BACKGROUND_MARGIN_PX) where every object capture equals
+    # the reference capture within BACKGROUND_TOLERANCE grey levels
+    import cv2
+
+    same = (np.abs(stacks["object"].astype(np.int16) - stacks["reference"]) <= BACKGROUND_TOLERANCE)
+    same = same.all(axis=0).astype(np.uint8)
+    k = 2 * BACKGROUND_MARGIN_PX + 1
+    bg = cv2.erode(same, np.ones((k, k), np.uint8)).astype(bool) & mask
+    resid = height[bg]
+    extra = {
+        "background_pixels": int(bg.sum()),
+        "background_mean": float(resid.mean()) if resid.size else float("nan"),
+        "background_rms": float(np.sqrt(np.mean(resid**2))) if resid.size else float("nan"),
+        "height_max": float(np.percentile(height[mask], 99.5)) if mask.any() else float("nan"),
+        "height_units": "mm" if m.mm_per_rad != 1.0 else "rad (set [scale] mm_per_rad)",
+    }
+    return pts, mask, height, rejected, extra
+
+
+def _procam_calibration(m: Manifest, out: Path, clock: _Clock) -> dict:
+    from biofoot.scan.calib_procam import calibrate_procam
+    from biofoot.scan.decode import sorted_files
+
+    caps = []
+    for pose in m.poses:
+        files = sorted_files(pose, "*.png")
+        caps.append(read_images(files, f"{m.path} pose {pose}"))
+    clock.lap("read")
+    cal = calibrate_procam(caps, m.pattern.projector_size, m.board, m.square_mm)
+    clock.lap("calibrate")
+    calibio.write_matrices(out / "calibration.xml", cal.as_filestorage())
+    return {"poses": len(caps), "corners_used": list(cal.corners_used),
+            "camera_rms_px": cal.cam_rms, "projector_rms_px": cal.proj_rms,
+            "stereo_rms_px": cal.stereo_rms, "calibration": "calibration.xml"}
+
+
+_METHODS = {
+    "stereo": _stereo,
+    "procam": _procam,
+    "du-wang": _du_wang,
+    "reference-plane": _reference_plane,
+}

@@ -1,0 +1,190 @@
+"""Scan manifests: which images, which pattern, which calibration (TOML, checked keys).
+
+See docs/scan.md for the schema and one example per shared dataset. Paths are relative to
+the manifest's folder, or to ``root`` (itself relative to the manifest) when given.
+"""
+
+from __future__ import annotations
+
+import glob as globmod
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from biofoot.config import Table
+from biofoot.errors import ConfigError
+
+METHODS = ("stereo", "procam", "du-wang", "reference-plane", "procam-calibration")
+KINDS = ("phase-shift", "ftp")
+UNWRAPS = ("hierarchical", "heterodyne", "gray", "complementary-gray", "spatial", "none")
+IMAGE_ROLES = {
+    "stereo": ("left", "right"),
+    "procam": ("camera",),
+    "du-wang": ("camera",),
+    "reference-plane": ("object", "reference"),
+    "procam-calibration": (),
+}
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """What the projector showed, in order: every frequency's shifts, then Gray code."""
+
+    projector_size: tuple[int, int]
+    kind: str = "phase-shift"
+    steps: int = 4
+    counts: tuple[float, ...] = (1.0,)
+    direction: str = "vertical"
+    origin: float = 0.0
+    shift_sign: int = 1
+    unwrap: str = "hierarchical"
+    gray_bits: int = 0
+
+    @property
+    def phase_images(self) -> int:
+        return len(self.counts) * (self.steps if self.kind == "phase-shift" else 1)
+
+    @property
+    def n_images(self) -> int:
+        return self.phase_images + self.gray_bits
+
+    @property
+    def extent(self) -> int:
+        """Projector pixels along the phase axis."""
+        return self.projector_size[0 if self.direction == "vertical" else 1]
+
+
+@dataclass(frozen=True)
+class Manifest:
+    path: Path
+    method: str
+    pattern: Pattern | None
+    images: dict[str, list[Path]]
+    calibration: Path | None
+    keys: dict[str, str]
+    min_modulation: float = 5.0
+    saturation: float = 255.0
+    gray_min_contrast: float = 0.0
+    pixel_mm: float = 1.0
+    mm_per_rad: float = 1.0
+    board: tuple[int, int] = (9, 7)
+    square_mm: float = 1.0
+    poses: tuple[str, ...] = ()
+    extras: dict = field(default_factory=dict)
+
+
+def _natural(p: str):
+    return [int(s) if s.isdigit() else s for s in re.split(r"(\d+)", p)]
+
+
+def image_list(value, base: Path, where: str) -> list[Path]:
+    """A list of file names, or a glob string (sorted naturally: 2.png before 10.png)."""
+    if isinstance(value, str):
+        files = sorted(globmod.glob(str(base / value)), key=_natural)
+        if not files:
+            raise ConfigError(f"{where}: glob {value!r} matches no file under {base}")
+        return [Path(f) for f in files]
+    if isinstance(value, list) and all(isinstance(v, str) for v in value) and value:
+        return [base / v for v in value]
+    raise ConfigError(f"{where}: expected a glob string or a list of file names, got {value!r}")
+
+
+def load_manifest(path: str | os.PathLike[str]) -> Manifest:
+    """Parse and check a scan manifest (unknown keys are errors)."""
+    path = Path(path)
+    t = Table.from_file(path)
+    method = t.string("method", choices=METHODS)
+    root = t.path("root", path.parent)
+    pattern = None
+    if t.has("pattern"):
+        pattern = _pattern(Table(t.raw("pattern"), f"{path} [pattern]", root))
+    elif method != "procam-calibration":
+        raise ConfigError(f"{path}: missing required table [pattern]")
+    it = Table(t.raw("images", {}), f"{path} [images]", root)
+    images = {}
+    for role in IMAGE_ROLES[method]:
+        images[role] = image_list(it.raw(role), root, f"{path} [images] {role}")
+    poses = ()
+    if method == "procam-calibration":
+        poses = tuple(str(p) for p in _list_of_str(it.raw("poses"), f"{path} [images] poses"))
+    it.done()
+    calib, keys = None, {}
+    board, square = (9, 7), 1.0
+    if t.has("calibration"):
+        ct = Table(t.raw("calibration"), f"{path} [calibration]", root)
+        if method == "procam-calibration":
+            board = tuple(int(v) for v in ct.vector("board", 2))
+            square = ct.number("square_mm", check=lambda v: v > 0, expect="> 0 mm")
+        else:
+            calib = ct.path("file", must_exist=False)
+        kt = ct.raw("keys", {})
+        if not isinstance(kt, dict) or not all(isinstance(v, str) for v in kt.values()):
+            raise ConfigError(f"{path} [calibration.keys]: expected role = \"key\" strings")
+        keys = dict(kt)
+        ct.done()
+    elif method in ("stereo", "procam", "du-wang"):
+        raise ConfigError(f"{path}: method {method!r} needs a [calibration] table with file")
+    mt = Table(t.raw("mask", {}), f"{path} [mask]", root)
+    pos = {"check": lambda v: v >= 0, "expect": ">= 0"}
+    min_mod = mt.number("min_modulation", 5.0, **pos)
+    sat = mt.number("saturation", 255.0, **pos)
+    gmc = mt.number("gray_min_contrast", 0.0, **pos)
+    mt.done()
+    ot = Table(t.raw("scale", {}), f"{path} [scale]", root)
+    pixel_mm = ot.number("pixel_mm", 1.0, check=lambda v: v > 0, expect="> 0 mm")
+    mm_per_rad = ot.number("mm_per_rad", 1.0, check=lambda v: v != 0, expect="non-zero")
+    ot.done()
+    t.raw("name", "")
+    t.raw("description", "")
+    t.done()
+    return Manifest(
+        path=path, method=method, pattern=pattern, images=images, calibration=calib,
+        keys=keys, min_modulation=min_mod, saturation=sat, gray_min_contrast=gmc,
+        pixel_mm=pixel_mm, mm_per_rad=mm_per_rad, board=board, square_mm=square,
+        poses=tuple(str(root / p) for p in poses),
+    )
+
+
+def _list_of_str(v, where):
+    if not isinstance(v, list) or not v or not all(isinstance(s, str) for s in v):
+        raise ConfigError(f"{where}: expected a non-empty list of folder names, got {v!r}")
+    return v
+
+
+def _pattern(pt: Table) -> Pattern:
+    size = pt.vector("projector_size", 2)
+    if min(size) < 2 or any(int(s) != s for s in size):
+        raise ConfigError(f"{pt.where}: projector_size must be two integers >= 2, got {size}")
+    size = (int(size[0]), int(size[1]))
+    kind = pt.string("kind", "phase-shift", choices=KINDS)
+    direction = pt.string("direction", "vertical", choices=("vertical", "horizontal"))
+    extent = size[0 if direction == "vertical" else 1]
+    steps = pt.number("steps", 4 if kind == "phase-shift" else 1, integer=True,
+                      check=lambda v: v >= 3 or kind == "ftp", expect=">= 3")
+    if pt.has("counts") == pt.has("periods_px"):
+        raise ConfigError(f"{pt.where}: give exactly one of 'counts' or 'periods_px'")
+    if pt.has("counts"):
+        raw = pt.raw("counts")
+        key = "counts"
+    else:
+        raw = pt.raw("periods_px")
+        key = "periods_px"
+    if not isinstance(raw, list) or not raw or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in raw
+    ):
+        raise ConfigError(f"{pt.where}: key '{key}' must be a list of positive numbers, got {raw!r}")
+    counts = tuple(float(v) for v in raw) if key == "counts" else tuple(extent / v for v in raw)
+    if pt.has("origin_deg"):
+        origin = math.radians(pt.number("origin_deg"))
+    else:
+        origin = pt.number("origin", 0.0)
+    sign = pt.number("shift_sign", 1, integer=True, check=lambda v: v in (1, -1), expect="1 or -1")
+    unwrap = pt.string("unwrap", "hierarchical" if len(counts) > 1 else "spatial", choices=UNWRAPS)
+    bits = pt.number("gray_bits", 0, integer=True, check=lambda v: 0 <= v <= 16, expect="0..16")
+    if unwrap in ("gray", "complementary-gray") and bits == 0:
+        raise ConfigError(f"{pt.where}: unwrap = {unwrap!r} needs gray_bits > 0")
+    pt.done()
+    return Pattern(size, kind, int(steps), counts, direction, float(origin), int(sign), unwrap,
+                   int(bits))

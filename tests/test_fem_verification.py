@@ -1,0 +1,380 @@
+"""Verification of the TET10 solver against analytic solutions (issue 5)."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biofoot.fem import TetMesh, build_model, read_case, solve, write_mesh
+from biofoot.fem.assembly import assemble_stiffness, basis_at, gradients, jacobians, lame
+from biofoot.fem.generate import box_with_inclusion, sphere_shell_octant
+from biofoot.fem.mesh import box_mesh
+
+
+def run(
+    tmp_path: Path, body: str, mesh: TetMesh | None = None, solver: str = "direct", tol=1e-12
+):
+    """Write a case (and its mesh) into tmp_path and solve it."""
+    head = ""
+    if mesh is not None:
+        write_mesh(mesh, tmp_path / "mesh.vtu")
+        head = '[mesh]\nfile = "mesh.vtu"\n'
+    text = head + textwrap.dedent(body) + f'\n[solver]\nname = "{solver}"\ntol = {tol}\n'
+    (tmp_path / "case.toml").write_text(text)
+    model = build_model(read_case(tmp_path / "case.toml"))
+    return model, solve(model)
+
+
+def perturbed_box(div=3, seed=0) -> TetMesh:
+    """Unit cube, interior corner nodes moved randomly: a general (non-structured) mesh."""
+    p, t = box_mesh((1.0, 1.0, 1.0), (div, div, div))
+    rng = np.random.default_rng(seed)
+    inner = np.all((p > 1e-9) & (p < 1 - 1e-9), axis=1)
+    p[inner] += rng.uniform(-0.15, 0.15, (inner.sum(), 3)) / div
+    return TetMesh.from_arrays(p, t, np.ones(len(t), int), {"cube": 1})
+
+
+def test_patch_test_linear_field_is_exact(tmp_path):
+    mesh = perturbed_box()
+    G = np.array([[1e-3, 2e-3, -1e-3], [0.5e-3, -2e-3, 1e-3], [3e-3, 1e-3, 2e-3]])
+    c = np.array([0.01, -0.02, 0.03])
+    exact = mesh.nodes @ G.T + c
+    E, nu = 200.0, 0.3
+    body = (
+        f'[materials.inline.m]\nE = {E}\nnu = {nu}\n[regions]\ncube = "m"\n'
+        '[sets.all]\nkind = "boundary"\n[[bc]]\nset = "all"\nfix = "all"\n'
+    )
+    model, _ = run(tmp_path, body, mesh)
+    bnd = model.sets["all"].nodes
+    dofs = (3 * bnd[:, None] + np.arange(3)).ravel()
+    from dataclasses import replace
+
+    model = replace(model, fixed_values=exact[bnd].ravel(), fixed_dofs=dofs)
+    res = solve(model)
+    assert np.abs(res.displacement - exact).max() < 1e-10
+    lam, mu = lame(E, nu)
+    eps = 0.5 * (G + G.T)
+    sig = lam * np.trace(eps) * np.eye(3) + 2 * mu * eps
+    want = [sig[0, 0], sig[1, 1], sig[2, 2], sig[1, 2], sig[0, 2], sig[0, 1]]
+    assert np.abs(res.stress - want).max() < 1e-9
+    assert np.abs(res.element_stress - want).max() < 1e-9
+
+
+def test_lame_sphere_inner_displacement(tmp_path):
+    a, b, p, E, nu = 1.0, 2.0, 0.1, 100.0, 0.3
+    mesh = sphere_shell_octant(a, b, 6, 4)
+    body = f"""
+    [materials.inline.m]
+    E = {E}
+    nu = {nu}
+    [regions]
+    shell = "m"
+    [sets.inner]
+    kind = "sphere"
+    center = [0.0, 0.0, 0.0]
+    radius = {a + 1e-6}
+    [sets.x0]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [1.0, 0.0, 0.0]
+    [sets.y0]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [0.0, 1.0, 0.0]
+    [sets.z0]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [0.0, 0.0, 1.0]
+    [[bc]]
+    set = "x0"
+    normal = 0.0
+    [[bc]]
+    set = "y0"
+    fix = ["y"]
+    [[bc]]
+    set = "z0"
+    fix = ["z"]
+    [[load]]
+    kind = "pressure"
+    set = "inner"
+    pressure = {p}
+    """
+    model, res = run(tmp_path, body, mesh)
+    nodes = model.sets["inner"].nodes
+    ur = np.einsum("ij,ij->i", res.displacement[nodes], mesh.nodes[nodes]) / a
+    exact = p * a**3 / (E * (b**3 - a**3)) * ((1 - 2 * nu) * a + (1 + nu) * b**3 / (2 * a**2))
+    assert abs(ur.mean() / exact - 1) < 0.005
+
+
+def test_cantilever_tip_deflection_timoshenko(tmp_path):
+    L, h, E, nu, P = 10.0, 1.0, 1000.0, 0.3, 0.1
+    p, t = box_mesh((L, h, h), (20, 2, 2))
+    mesh = TetMesh.from_arrays(p, t, np.ones(len(t), int), {"beam": 1})
+    body = f"""
+    [materials.inline.m]
+    E = {E}
+    nu = {nu}
+    [regions]
+    beam = "m"
+    [sets.root]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [1.0, 0.0, 0.0]
+    [sets.tip]
+    kind = "plane"
+    point = [{L}, 0.0, 0.0]
+    normal = [1.0, 0.0, 0.0]
+    [[bc]]
+    set = "root"
+    fix = "all"
+    [[load]]
+    kind = "force"
+    set = "tip"
+    force = [0.0, 0.0, {-P}]
+    """
+    model, res = run(tmp_path, body, mesh)
+    I, A, G = h**4 / 12, h * h, E / (2 * (1 + nu))
+    kappa = 10 * (1 + nu) / (12 + 11 * nu)
+    timo = P * L**3 / (3 * E * I) + P * L / (kappa * G * A)
+    tip = model.sets["tip"].nodes
+    delta = -res.displacement[tip, 2].mean()
+    # a fully clamped root is ~1.6 % stiffer than the beam theory's root: one-sided band
+    assert -0.02 < delta / timo - 1 < 0.005
+
+
+def _mms(div: int) -> float:
+    """L2 error of the manufactured solution u_i = sin(pi x) sin(pi y) sin(pi z)."""
+    import scipy.sparse.linalg as spla
+    from skfem.quadrature import get_quadrature
+    from skfem.refdom import RefTet
+
+    E, nu = 1.0, 0.3
+    lam, mu = lame(E, nu)
+    p, t = box_mesh((1.0, 1.0, 1.0), (div, div, div))
+    mesh = TetMesh.from_arrays(p, t)
+    K = assemble_stiffness(mesh.nodes, mesh.elements, np.full(mesh.n_elements, E),
+                           np.full(mesh.n_elements, nu)).tocsr()
+    pi = np.pi
+
+    def u_exact(x):
+        s = np.sin(pi * x)
+        return (s[..., 0] * s[..., 1] * s[..., 2])[..., None] * np.ones(3)
+
+    def force(x):
+        s, c = np.sin(pi * x), np.cos(pi * x)
+        phi = s[..., 0] * s[..., 1] * s[..., 2]
+        H = np.empty(x.shape[:-1] + (3, 3))
+        for i in range(3):
+            for j in range(3):
+                if i == j:
+                    H[..., i, j] = -pi**2 * phi
+                else:
+                    k = 3 - i - j
+                    H[..., i, j] = pi**2 * c[..., i] * c[..., j] * s[..., k]
+        grad_div = H.sum(axis=-1)
+        return -(mu * (-3 * pi**2 * phi)[..., None] + (lam + mu) * grad_div)
+
+    X, w = get_quadrature(RefTet, 6)
+    N, dN = basis_at(X.T)
+    x = mesh.nodes[mesh.elements]
+    det = np.linalg.det(jacobians(x, dN))
+    xq = np.einsum("qa,cai->cqi", N, x)
+    fe = np.einsum("cq,q,qa,cqi->cai", det, w, N, force(xq))
+    f = np.zeros(3 * mesh.n_nodes)
+    np.add.at(f, 3 * mesh.elements[:, :, None] + np.arange(3), fe)
+    bnd = np.flatnonzero(np.any((mesh.nodes < 1e-9) | (mesh.nodes > 1 - 1e-9), axis=1))
+    free = np.setdiff1d(np.arange(3 * mesh.n_nodes), (3 * bnd[:, None] + np.arange(3)).ravel())
+    u = np.zeros(3 * mesh.n_nodes)
+    u[free] = spla.spsolve(K[free][:, free].tocsc(), f[free])
+    uq = np.einsum("qa,cai->cqi", N, u.reshape(-1, 3)[mesh.elements])
+    err = np.einsum("cq,q,cq->", det, w, ((uq - u_exact(xq)) ** 2).sum(-1))
+    return float(np.sqrt(err))
+
+
+def test_manufactured_solution_l2_rate_is_three():
+    divs = [2, 4, 8]
+    errs = [_mms(d) for d in divs]
+    rate = -np.polyfit(np.log(divs), np.log(errs), 1)[0]
+    last = np.log(errs[1] / errs[2]) / np.log(2)
+    assert 2.7 < last < 3.3
+    assert rate > 2.5
+
+
+def _axial_body(k: float, tension_only: bool, F: float) -> str:
+    return f"""
+    [materials.inline.m]
+    E = 10.0
+    nu = 0.3
+    [regions]
+    "*" = "m"
+    [sets.bottom]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [0.0, 0.0, 1.0]
+    [sets.top]
+    kind = "plane"
+    point = [0.0, 0.0, 2.0]
+    normal = [0.0, 0.0, 1.0]
+    [sets.origin]
+    kind = "nearest"
+    at = [0.0, 0.0, 0.0]
+    [sets.xaxis]
+    kind = "nearest"
+    at = [1.0, 0.0, 0.0]
+    [anchors.ground]
+    at = [0.5, 0.5, 5.0]
+    fix = "all"
+    [[spring]]
+    name = "s"
+    a = "top"
+    b = "ground"
+    stiffness = {k}
+    tension_only = {str(tension_only).lower()}
+    [[bc]]
+    set = "bottom"
+    fix = ["z"]
+    [[bc]]
+    set = "origin"
+    fix = ["x", "y"]
+    [[bc]]
+    set = "xaxis"
+    fix = ["y"]
+    [[load]]
+    kind = "force"
+    set = "top"
+    force = [0.0, 0.0, {F}]
+    """
+
+
+@pytest.mark.parametrize(("tension_only", "F"), [(False, -3.0), (True, -3.0), (True, 3.0)])
+def test_spring_and_solid_against_hand_calculation(tmp_path, tension_only, F):
+    p, t = box_mesh((1.0, 1.0, 2.0), (2, 2, 4))
+    mesh = TetMesh.from_arrays(p, t)
+    k, EA_L = 4.0, 10.0 * 1.0 / 2.0
+    model, res = run(tmp_path, _axial_body(k, tension_only, F), mesh)
+    # top moves down (F < 0): the spring to the anchor above is stretched (tension)
+    active = not (tension_only and F > 0)
+    want = F / (EA_L + (k if active else 0.0))
+    top = model.sets["top"].nodes
+    assert np.allclose(res.displacement[top, 2], want, rtol=1e-9)
+    assert res.spring_active["s"] == active
+    assert res.spring_forces["s"] == pytest.approx(-k * want if active else 0.0, rel=1e-9)
+    # global equilibrium: reactions + applied loads = 0
+    total = sum(res.reactions.values()) + model.f.reshape(-1, 3).sum(axis=0)
+    assert np.abs(total).max() <= 1e-8 * abs(F)
+    assert res.energy == pytest.approx(res.energy_integrated, rel=1e-10)
+    assert res.energy == pytest.approx(0.5 * F * want, rel=1e-9)
+
+
+def test_springs_in_series_between_anchors(tmp_path):
+    p, t = box_mesh((1.0, 1.0, 1.0), (1, 1, 1))
+    mesh = TetMesh.from_arrays(p, t)
+    body = """
+    [materials.inline.m]
+    E = 1.0
+    nu = 0.3
+    [regions]
+    "*" = "m"
+    [sets.all]
+    kind = "boundary"
+    [anchors.a]
+    at = [0.0, 0.0, 10.0]
+    fix = "all"
+    [anchors.b]
+    at = [0.0, 0.0, 11.0]
+    fix = ["x", "y"]
+    [anchors.c]
+    at = [0.0, 0.0, 13.0]
+    fix = ["x", "y"]
+    force = [0.0, 0.0, 6.0]
+    [[spring]]
+    a = "a"
+    b = "b"
+    stiffness = 2.0
+    [[spring]]
+    a = "b"
+    b = "c"
+    stiffness = 3.0
+    [[bc]]
+    set = "all"
+    fix = "all"
+    """
+    model, res = run(tmp_path, body, mesh)
+    assert res.anchor_displacement[1, 2] == pytest.approx(6.0 / 2.0, rel=1e-12)
+    assert res.anchor_displacement[2, 2] == pytest.approx(6.0 / 2.0 + 6.0 / 3.0, rel=1e-12)
+    assert res.reactions["anchor:a"][2] == pytest.approx(-6.0, rel=1e-12)
+    assert all(f == pytest.approx(6.0) for f in res.spring_forces.values())
+
+
+def test_stiffness_symmetric_and_matches_scikit_fem():
+    from skfem import Basis, ElementTetP2, ElementVector, MeshTet, asm
+    from skfem.models.elasticity import lame_parameters, linear_elasticity
+
+    p, t = box_mesh((1.0, 2.0, 1.0), (2, 3, 2))
+    mesh = TetMesh.from_arrays(p, t)
+    K = assemble_stiffness(mesh.nodes, mesh.elements, np.full(mesh.n_elements, 7.0),
+                           np.full(mesh.n_elements, 0.35))
+    d = abs(K - K.T).max()
+    assert d <= 1e-13 * abs(K).max()
+    basis = Basis(MeshTet(p.T, t.T), ElementVector(ElementTetP2()))
+    Ks = asm(linear_elasticity(*lame_parameters(7.0, 0.35)), basis)
+
+    def field(x):
+        return np.stack([x[0] ** 2 + x[1], x[1] * x[2], x[2] ** 2 - x[0] * x[1]])
+
+    us = basis.project(field)
+    uo = field(mesh.nodes.T).T.ravel()
+    assert uo @ (K @ uo) == pytest.approx(us @ (Ks @ us), rel=1e-10)
+
+
+def test_curved_elements_are_integrated_consistently():
+    """Non-affine TET10 (curved): rigid modes cost no energy and K stays symmetric."""
+    from biofoot.fem.solvers import rigid_modes
+
+    mesh = sphere_shell_octant(1.0, 2.0, 2, 1)
+    K = assemble_stiffness(mesh.nodes, mesh.elements, np.ones(mesh.n_elements),
+                           np.full(mesh.n_elements, 0.3))
+    B = rigid_modes(mesh.nodes)
+    assert np.abs(K @ B).max() < 1e-10 * abs(K).max()
+    assert abs(K - K.T).max() < 1e-13 * abs(K).max()
+    _, dN = basis_at(np.array([[0.25, 0.25, 0.25]]))
+    _, det = gradients(mesh.nodes[mesh.elements], dN)
+    assert det.min() > 0
+
+
+def test_amg_matches_direct_on_contrast_block(tmp_path):
+    mesh = box_with_inclusion((10.0, 10.0, 10.0), (6, 6, 6), center=(5, 5, 5), radius=2.5)
+    body = """
+    [materials.inline.soft]
+    E = 0.5
+    nu = 0.45
+    [materials.inline.bone]
+    E = 7300.0
+    nu = 0.3
+    [regions]
+    matrix = "soft"
+    inclusion = "bone"
+    [sets.bottom]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [0.0, 0.0, 1.0]
+    [sets.top]
+    kind = "plane"
+    point = [0.0, 0.0, 10.0]
+    normal = [0.0, 0.0, 1.0]
+    [[bc]]
+    set = "bottom"
+    fix = "all"
+    [[load]]
+    kind = "traction"
+    set = "top"
+    traction = [0.001, 0.0, -0.01]
+    """
+    _, direct = run(tmp_path, body, mesh, solver="direct")
+    _, amg = run(tmp_path, body, mesh, solver="amg", tol=1e-9)
+    assert amg.info.iterations < 150
+    scale = np.abs(direct.displacement).max()
+    assert np.abs(amg.displacement - direct.displacement).max() < 1e-6 * scale

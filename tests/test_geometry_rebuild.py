@@ -1,0 +1,226 @@
+"""Bone-axis loft rebuild: sections, B-spline fits, surface, solid, STEP, deviation, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from biofoot.errors import InputError
+from biofoot.geometry import bspline, deviation
+from biofoot.geometry import solid as occ
+from biofoot.geometry import surface as loftsurf
+from biofoot.geometry.axes import long_axis
+from biofoot.geometry.checks import UnitsWarning
+from biofoot.geometry.rebuild import rebuild_bone, write_rebuild
+from biofoot.geometry.sections import select_loops, slice_loops
+
+
+def ellipsoid(a=20.0, b=8.0, c=6.0, subdivisions=5) -> trimesh.Trimesh:
+    m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    m.apply_scale((a, b, c))
+    return m
+
+
+@pytest.fixture(scope="module")
+def ell_rebuild():
+    return rebuild_bone(ellipsoid(), 1.0, name="ellipsoid")
+
+
+def test_long_axis_is_smallest_moment_axis():
+    m = ellipsoid()
+    m.apply_transform(trimesh.transformations.rotation_matrix(0.4, (0, 0, 1)))
+    ax = long_axis(m.vertices, m.faces)
+    expect = np.array([np.cos(0.4), np.sin(0.4), 0.0])
+    assert abs(abs(ax.axis @ expect) - 1) < 1e-6
+    assert ax.length == pytest.approx(40.0, abs=0.05)
+    assert np.allclose(np.cross(ax.e1, ax.e2), ax.axis)
+
+
+def test_sphere_sections_are_ccw_circles():
+    r = 10.0
+    m = trimesh.creation.icosphere(subdivisions=5, radius=r)
+    h = np.linspace(-8, 8, 9)
+    raw = slice_loops(m.vertices, m.faces, np.zeros(3), np.array([0, 0, 1.0]), h)
+    assert [len(loops) for loops in raw] == [1] * 9
+    sec = select_loops(raw, h, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
+    # inscribed polygon: area a little below pi (r^2 - h^2), positive (counter-clockwise)
+    exact = np.pi * (r**2 - h**2)
+    assert np.all(sec.areas > 0)
+    assert np.allclose(sec.areas, exact, rtol=2e-3)
+    for loop, z in zip(sec.loops, h, strict=True):
+        assert np.allclose(loop[:, 2], z)
+
+
+def test_multi_loop_planes_are_reported_and_one_loop_kept():
+    torus = trimesh.creation.torus(major_radius=10, minor_radius=3, major_sections=64)
+    # planes perpendicular to x cut the ring twice near its middle
+    h = np.linspace(-9, 9, 7)
+    raw = slice_loops(torus.vertices, torus.faces, np.zeros(3), np.array([1.0, 0, 0]), h)
+    assert max(len(r) for r in raw) == 2
+    sec = select_loops(raw, h, np.array([0, 1.0, 0]), np.array([0, 0, 1.0]))
+    assert len(sec.loops) == len(h)
+    assert len(sec.multi_loop_planes) >= 3
+    assert sec.dropped_area_mm2 > 0
+    assert "several loops" in sec.notes[0]
+
+
+def test_periodic_fit_of_a_circle_and_occ_convention():
+    n, m = 32, 128
+    th = 2 * np.pi * np.arange(m) / m
+    circle = np.stack([5 * np.cos(th), 5 * np.sin(th), np.zeros(m)], 1)
+    ctrl = bspline.fit_periodic(circle, n)
+    pts = bspline.evaluate(ctrl, np.linspace(0, n, 1000))
+    assert np.abs(np.linalg.norm(pts[:, :2], axis=1) - 5).max() < 1e-4
+    # sample i has parameter u = n i / m
+    assert np.allclose(bspline.evaluate(ctrl, [0.0])[0], circle[0], atol=1e-4)
+
+
+def test_occ_surface_equals_numpy_surface(ell_rebuild):
+    surf = ell_rebuild.surface
+    s = occ.occ_surface(surf)
+    u = np.array([0.0, 3.3, surf.nu - 0.1])
+    v = np.linspace(*surf.v_range, 5)
+    g = surf.grid(u, v)
+    for i, uu in enumerate(u):
+        for j, vv in enumerate(v):
+            assert np.allclose(s.Value(uu, vv).Coord(), g[j, i], atol=1e-9)
+
+
+def test_surface_contains_the_section_curves(ell_rebuild):
+    surf = ell_rebuild.surface
+    u = np.linspace(0, surf.nu, 50, endpoint=False)
+    rows = surf.grid(u, surf.v_sections)
+    ctrl = loftsurf.section_controls(ell_rebuild.sections, ell_rebuild.axis, surf.nu)
+    assert np.allclose(rows, bspline.evaluate(ctrl, u), atol=1e-8)
+
+
+def test_ellipsoid_rebuild_meets_acceptance(ell_rebuild):
+    r = ell_rebuild.report
+    exact = 4 / 3 * np.pi * 20 * 8 * 6
+    assert r["solid_valid"]
+    assert abs(r["volume_error_pct"]) < 0.05
+    # the solid's exact volume agrees with OpenCASCADE's adaptive integration
+    assert r["volume_rebuilt_mm3"] == pytest.approx(exact, rel=3e-3)
+    for key in ("original_to_rebuilt", "rebuilt_to_original"):
+        assert r[key]["within_0.3mm"] > 0.999
+        assert r[key]["max_abs_mm"] < 0.3
+        assert sum(r[key]["histogram_pct"].values()) == pytest.approx(100.0)
+    assert ell_rebuild.mesh.is_watertight
+    assert r["tessellation"]["watertight"]
+
+
+def test_tips_are_kept(ell_rebuild):
+    """The rebuilt solid reaches the tips (no flat caps cutting them off)."""
+    t = ell_rebuild.axis.to_local(ell_rebuild.mesh.vertices)[:, 2]
+    assert t.min() == pytest.approx(ell_rebuild.axis.t_min, abs=1e-6)
+    assert t.max() == pytest.approx(ell_rebuild.axis.t_max, abs=1e-6)
+
+
+def test_tessellation_tolerance(ell_rebuild):
+    surf = ell_rebuild.surface
+    coarse = loftsurf.tessellate(surf, 0.2)
+    fine = loftsurf.tessellate(surf, 0.01)
+    assert coarse.is_watertight and fine.is_watertight
+    assert len(coarse.faces) < len(fine.faces)
+    d = deviation.signed_distance(coarse.vertices, coarse.faces, fine.vertices)
+    assert np.abs(d).max() < 0.2 + 0.01
+
+
+def test_step_round_trip_and_files(ell_rebuild, tmp_path):
+    rep = write_rebuild(ell_rebuild, tmp_path)
+    assert abs(rep["step_roundtrip"]["error_pct"]) < 0.5
+    back = occ.read_step(tmp_path / "ellipsoid.step")
+    assert occ.is_valid_closed(back)
+    assert trimesh.load(tmp_path / "ellipsoid_rebuilt.stl").is_watertight
+    assert (tmp_path / "ellipsoid_deviation.png").stat().st_size > 10_000
+
+
+def test_deviation_sign_convention():
+    small = trimesh.creation.icosphere(subdivisions=5, radius=10.0)
+    big = trimesh.creation.icosphere(subdivisions=5, radius=10.5)
+    rep, d_vert = deviation.two_way(small, big)  # rebuilt 0.5 mm outside the original
+    for key in ("original_to_rebuilt", "rebuilt_to_original"):
+        assert rep[key]["mean_mm"] == pytest.approx(0.5, abs=0.01)
+        assert rep[key]["histogram_pct"]["0.5..1"] + rep[key]["histogram_pct"]["0..0.5"] == (
+            pytest.approx(100.0)
+        )
+    assert np.all(d_vert > 0.45)
+
+
+def test_two_way_check_catches_a_swing_between_sections(ell_rebuild):
+    """A surface bulging away between two sections only shows from the rebuilt side."""
+    surf = ell_rebuild.surface
+    poles = surf.poles.copy()
+    k = len(poles) // 2
+    bulge = poles[k] - poles[k].mean(axis=0)
+    poles[k] += 1.5 * bulge / np.linalg.norm(bulge, axis=1, keepdims=True)
+    swung = loftsurf.LoftSurface(poles, surf.v_knots, surf.v_sections)
+    rep, _ = deviation.two_way(ell_rebuild.original, loftsurf.tessellate(swung, 0.02))
+    assert rep["rebuilt_to_original"]["max_abs_mm"] > 0.5
+    assert rep["max_abs_mm"] >= rep["rebuilt_to_original"]["max_abs_mm"]
+
+
+# --- bad input ------------------------------------------------------------------------------
+
+
+def test_non_watertight_is_repaired_or_refused():
+    m = ellipsoid(subdivisions=4)
+    holed = trimesh.Trimesh(m.vertices, m.faces[5:], process=False)
+    with pytest.raises(InputError, match="not watertight"):
+        rebuild_bone(holed, 1.0, name="holed", repair=False, report=False)
+    rb = rebuild_bone(holed, 1.0, name="holed", report=False)
+    assert any("non-watertight" in n for n in rb.report["notes"])
+    assert rb.mesh.is_watertight
+
+
+def test_self_intersecting_is_repaired_or_refused():
+    a = ellipsoid(subdivisions=3)
+    b = ellipsoid(subdivisions=3).apply_translation((0, 4.0, 0))
+    both = trimesh.util.concatenate([a, b])
+    with pytest.raises(InputError, match="self-intersecting"):
+        rebuild_bone(both, 1.0, name="crossed", repair=False, report=False)
+    rb = rebuild_bone(both, 1.0, name="crossed", report=False)
+    assert any("self-intersecting" in n for n in rb.report["notes"])
+    assert rb.report["solid_valid"]
+
+
+def test_bone_too_small_for_the_spacing():
+    tiny = trimesh.creation.icosphere(subdivisions=3, radius=2.0)
+    with pytest.raises(InputError, match="too small for a 1 mm spacing"):
+        rebuild_bone(tiny, 1.0, name="tiny", report=False)
+
+
+def test_stl_in_metres_warns_and_is_scaled():
+    m = ellipsoid(subdivisions=4).apply_scale(1e-3)  # a 40 mm bone written in metres
+    with pytest.warns(UnitsWarning, match="suggest metres"):
+        rb = rebuild_bone(m, 1.0, name="metres", report=False)
+    assert rb.report["volume_rebuilt_mm3"] == pytest.approx(4 / 3 * np.pi * 960, rel=0.01)
+    with pytest.raises(InputError, match="too small"):
+        rebuild_bone(m, 1.0, name="metres", units="mm", report=False)
+
+
+def test_bad_spacing():
+    with pytest.raises(InputError, match="spacing must be > 0"):
+        rebuild_bone(ellipsoid(subdivisions=3), -1.0, report=False)
+
+
+# --- CLI --------------------------------------------------------------------------------------
+
+
+def test_cli_rebuild(tmp_path):
+    from biofoot.cli.main import main
+
+    stl = tmp_path / "bone_a.stl"
+    ellipsoid(subdivisions=4).export(stl)
+    out = tmp_path / "out"
+    assert main(["-q", "rebuild", str(stl), "--spacing", "1.5", "--out", str(out)]) == 0
+    rep = json.loads((out / "deviation.json").read_text())["bones"]["bone_a"]
+    for key in ("within_0.3mm", "max_abs_mm", "rms_mm", "volume_error_pct", "histogram_pct"):
+        assert key in rep
+    assert 0.97 <= rep["within_0.3mm"] <= 1.0
+    for suffix in (".step", "_rebuilt.stl", "_deviation.png"):
+        assert (out / f"bone_a{suffix}").is_file()
+    assert main(["-q", "rebuild", str(tmp_path / "missing.stl"), "--out", str(out)]) != 0

@@ -1,0 +1,80 @@
+"""Bad input to the segmentation: clear errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from biofoot.errors import ConfigError, InputError
+from biofoot.imaging import Volume, make_phantom
+from biofoot.imaging.segment import read_seeds, segment_ct
+from biofoot.imaging.segment.masks import fill_closed
+
+
+@pytest.fixture(scope="module")
+def phantom():
+    return make_phantom()
+
+
+def test_threshold_finds_no_bone(phantom):
+    with pytest.raises(InputError, match="no bone found"):
+        segment_ct(phantom.volume, bone_hu=3000.0)
+
+
+def test_ct_without_bones(phantom):
+    hu = np.where(phantom.volume.hu > 150, 40, phantom.volume.hu).astype(np.int16)
+    vol = Volume(hu, phantom.volume.spacing, phantom.volume.affine)
+    with pytest.raises(InputError, match="no bone found"):
+        segment_ct(vol)
+
+
+def test_air_only_ct():
+    vol = Volume(np.full((10, 10, 10), -1000, np.int16), (1, 1, 1), np.eye(4))
+    with pytest.raises(InputError, match="no tissue"):
+        segment_ct(vol)
+
+
+def test_label_map_grid_mismatch(phantom):
+    with pytest.raises(InputError, match="does not match the CT grid"):
+        segment_ct(phantom.volume, label_map=np.zeros((5, 5, 5), np.uint8))
+
+
+def test_side_absent(phantom):
+    with pytest.raises(InputError, match="right foot only"):
+        segment_ct(phantom.volume, side="left")
+
+
+def test_bad_side_name(phantom):
+    with pytest.raises(InputError, match="side must be one of"):
+        segment_ct(phantom.volume, side="middle")
+
+
+def test_seed_file_unknown_bone(tmp_path):
+    p = tmp_path / "seeds.toml"
+    p.write_text('side = "right"\n[points]\nfemur = [0.0, 0.0, 0.0]\n')
+    with pytest.raises(ConfigError, match="unknown bone 'femur'"):
+        read_seeds(p)
+
+
+def test_seed_file_bad_point(tmp_path):
+    p = tmp_path / "seeds.toml"
+    p.write_text("[points]\ntalus = [1.0, 2.0]\n")
+    with pytest.raises(ConfigError, match="list of 3"):
+        read_seeds(p)
+
+
+def test_seed_file_round_trip(tmp_path):
+    p = tmp_path / "seeds.toml"
+    p.write_text('side = "left"\nradius_mm = 3.0\n[points]\ntalus = [1.0, 2.0, 3.0]\n')
+    seeds, side = read_seeds(p)
+    assert side == "left"
+    assert seeds[0].name == "talus" and seeds[0].point == (1.0, 2.0, 3.0)
+    assert seeds[0].radius_mm == 3.0
+
+
+def test_fill_closed_caps_block_faces():
+    # a tube open at both ends of the block is filled (capped by its own cross-section)
+    m = np.zeros((6, 9, 9), bool)
+    m[:, 2:7, 2:7] = True
+    m[:, 3:6, 3:6] = False
+    assert fill_closed(m)[:, 4, 4].all()
