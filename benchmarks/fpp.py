@@ -40,7 +40,9 @@ def fringe_images(up, proj_width, counts, steps=1, noise=1.0, seed=0):
     for k in counts:
         for n in range(steps):
             arg = (2 * np.pi * k / proj_width) * up + 2 * np.pi * n / steps
-            img = 110.0 + 90.0 * np.cos(arg) + rng.normal(0, noise, up.shape).astype(np.float32)
+            img = (
+                110.0 + 90.0 * np.cos(arg) + noise * rng.standard_normal(up.shape, dtype=np.float32)
+            )
             out.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
     return np.stack(out)
 
@@ -66,8 +68,10 @@ def main() -> None:
     z_true = (o[2] + t_true * d[:, 2]).reshape(h, w)
     ftp_imgs = fringe_images(up, proj.size[0], COUNTS)
     step_imgs = fringe_images(up, proj.size[0], COUNTS, steps=4, seed=1)
-    print(f"setup (not timed): {time.perf_counter() - t0:.1f} s, Du-Wang fit RMS "
-          f"{model.rms * 1e3:.2f} um")
+    print(
+        f"setup (not timed): {time.perf_counter() - t0:.1f} s, Du-Wang fit RMS "
+        f"{model.rms * 1e3:.2f} um"
+    )
     seen = [k * (np.nanmax(up) - np.nanmin(up)) / proj.size[0] for k in COUNTS]
     plan = FtpPlan((h, w), decimate=8)
 
@@ -92,10 +96,12 @@ def main() -> None:
         mh, mw = h // 10, w // 10
         inner[mh:-mh, mw:-mw] = True
         err = (z - z_true)[inner & np.isfinite(z_true)]
-        print(f"{name}: best {min(times):.3f} s, median {np.median(times):.3f} s over "
-              f"{args.repeat}; cloud {pts.shape}; height error (inner 80%) mean "
-              f"{err.mean():+.4f} mm, std {err.std():.4f} mm, "
-              f"|err| > 1 mm: {np.mean(np.abs(err) > 1) * 100:.2f} %")
+        print(
+            f"{name}: best {min(times):.3f} s, median {np.median(times):.3f} s over "
+            f"{args.repeat}; cloud {pts.shape}; height error (inner 80%) mean "
+            f"{err.mean():+.4f} mm, std {err.std():.4f} mm, "
+            f"|err| > 1 mm: {np.mean(np.abs(err) > 1) * 100:.2f} %"
+        )
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ def _copy(dataset, tmp_path):
 
 
 def test_cli_writes_cloud_depth_and_summary(dataset, tmp_path, capsys):
-    manifest, imgs, truth, cam, proj = dataset
+    manifest, _, truth, _, _ = dataset
     out = tmp_path / "out"
     assert main(["-q", "scan", "fpp", str(manifest), "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
@@ -43,8 +43,7 @@ def test_cli_writes_cloud_depth_and_summary(dataset, tmp_path, capsys):
     assert set(s["timing_s"]) >= {"read", "phase+unwrap", "triangulate", "write"}
     pts = cloud.read_ply(out / "points.ply").points
     assert len(pts) == s["points"]
-    _, z = cam.project(pts)  # camera frame = world of the dataset? no: camera frame
-    # points are in the camera frame: their z is the camera depth of the true surface
+    # points are in the camera frame: their z spans the camera depths of the true surface
     depth = truth.depth[np.isfinite(truth.depth)]
     assert np.nanmin(pts[:, 2]) >= depth.min() - 1.0 and np.nanmax(pts[:, 2]) <= depth.max() + 1
     assert cv2.imread(str(out / "depth.png")).shape[:2] == (SIZE[1], SIZE[0])
@@ -64,7 +63,7 @@ def test_cloud_matches_truth(dataset):
 
 
 def test_saturated_and_low_modulation_are_masked_and_counted(dataset, tmp_path):
-    manifest, imgs, truth, cam, proj = dataset
+    _, imgs, _, _, proj = dataset
     bad = imgs.copy()
     bad[:, 10:20, 10:30] = 255  # saturated block: 200 px
     bad[:, 40:50, 60:70] = 90  # no fringes: 100 px
@@ -92,10 +91,11 @@ def test_bad_input_image_sizes_differ(dataset, tmp_path):
 
 def test_bad_input_missing_image(dataset, tmp_path):
     mpath = _copy(dataset, tmp_path)
-    text = mpath.read_text().replace('camera = "images/cap_*.png"',
-                                     'camera = ["images/cap_000.png", "images/nope.png"]')
+    text = mpath.read_text().replace(
+        'camera = "images/cap_*.png"', 'camera = ["images/cap_000.png", "images/nope.png"]'
+    )
     mpath.write_text(text)
-    with pytest.raises(InputError, match="image .*nope.png is missing"):
+    with pytest.raises(InputError, match=r"image .*nope\.png is missing"):
         fpp.run(mpath, tmp_path / "out")
 
 
@@ -129,8 +129,9 @@ def test_bad_manifest_keys(dataset, tmp_path):
 
 def test_du_wang_calibration_file_round_trip(tmp_path):
     rng = np.random.default_rng(0)
-    model = calib_height.DuWang(c=rng.normal(size=11), d=rng.normal(size=12),
-                                norm=np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]))
+    model = calib_height.DuWang(
+        c=rng.normal(size=11), d=rng.normal(size=12), norm=np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    )
     cam, _ = rig.thesis_rig(SIZE)
     calib_height.write_du_wang(tmp_path / "dw.yml", model, cam)
     back, cam2 = calib_height.read_du_wang(tmp_path / "dw.yml", size=SIZE)
@@ -140,8 +141,27 @@ def test_du_wang_calibration_file_round_trip(tmp_path):
 
 
 def test_patterns_command_writes_pngs(tmp_path):
-    assert main(["-q", "scan", "patterns", str(tmp_path), "--size", "64", "32", "--counts", "1",
-                 "4", "--steps", "3", "--gray-bits", "3"]) == 0
+    assert (
+        main(
+            [
+                "-q",
+                "scan",
+                "patterns",
+                str(tmp_path),
+                "--size",
+                "64",
+                "32",
+                "--counts",
+                "1",
+                "4",
+                "--steps",
+                "3",
+                "--gray-bits",
+                "3",
+            ]
+        )
+        == 0
+    )
     files = sorted(tmp_path.glob("*.png"))
     assert len(files) == 2 * 3 + 2 * 3
     assert cv2.imread(str(files[0]), cv2.IMREAD_GRAYSCALE).shape == (32, 64)

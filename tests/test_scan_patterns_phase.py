@@ -75,8 +75,10 @@ def test_heterodyne_three_frequency():
     counts = [59, 64, 70]  # periods 21.7, 20, 18.3 px; the beat spans the projector once
     x = np.arange(width, dtype=float)[None, :]
     rng = np.random.default_rng(0)
-    wr = [np.mod(2 * np.pi * k * x / width + rng.normal(0, 0.01, x.shape), 2 * np.pi)
-          for k in counts[::-1]]
+    wr = [
+        np.mod(2 * np.pi * k * x / width + rng.normal(0, 0.01, x.shape), 2 * np.pi)
+        for k in counts[::-1]
+    ]
     periods = tuple(width / k for k in counts[::-1])
     big = unwrap.heterodyne3(tuple(wr), periods)
     # the beat of beats (70 - 2*64 + 59 = 1 fringe) wraps at both field edges under noise
@@ -119,3 +121,59 @@ def test_bad_inputs():
         unwrap.hierarchical([np.zeros((2, 2))] * 2, [1, 1])
     with pytest.raises(InputError, match="carrier count"):
         phase.ftp_phase(np.zeros((8, 8)), 10)
+
+
+def test_fast_ftp_plan_unwraps_on_coarse_grid():
+    from biofoot.scan.ftpfast import FtpPlan
+
+    counts = [1.0, 4.0, 16.0, 32.0]
+    imgs = patterns.single_fringes(512, 256, counts, gamma=1.0)
+    big, mod = FtpPlan((256, 512), decimate=4).absolute_phase(imgs, counts)
+    x = np.arange(512)[None, :]
+    err = np.abs(big - 2 * np.pi * 32 * x / 512)[16:-16, 48:-48]
+    assert np.max(err) < 0.1
+    assert np.median(mod) == pytest.approx(127.5, rel=0.1)
+
+
+@pytest.mark.parametrize("unwrap_kind", ["heterodyne", "complementary-gray", "hierarchical"])
+def test_decode_stack_for_each_unwrapping(unwrap_kind):
+    from biofoot.scan.decode import decode
+    from biofoot.scan.manifest import Pattern
+
+    width = 1280
+    if unwrap_kind == "heterodyne":
+        counts, bits = (59.0, 64.0, 70.0), 0
+    elif unwrap_kind == "complementary-gray":
+        counts, bits = (64.0,), 7
+    else:
+        counts, bits = (1.0, 8.0, 64.0), 0
+    imgs = patterns.fringe_patterns(width, H, counts, 4, gamma=1.0)
+    if bits:
+        imgs = np.concatenate([imgs, patterns.gray_code_patterns(width, H, bits, period=20.0)])
+    pat = Pattern((width, H), steps=4, counts=counts, unwrap=unwrap_kind, gray_bits=bits)
+    d = decode(imgs, pat)
+    x = np.arange(width)[None, :]
+    err = np.abs(d.projector_coord(pat) - x)[:, 32:-32]
+    assert np.max(err) < 0.05  # projector px
+
+
+def test_decode_ftp_stack():
+    from biofoot.scan.decode import decode
+    from biofoot.scan.manifest import Pattern
+
+    counts = (1.0, 4.0, 16.0, 32.0)
+    imgs = patterns.single_fringes(512, 128, counts, gamma=1.0)
+    pat = Pattern((512, 128), kind="ftp", steps=1, counts=counts)
+    d = decode(imgs, pat, saturation=256)  # the synthetic fringes reach 255 by design
+    err = np.abs(d.projector_coord(pat) - np.arange(512)[None, :])[16:-16, 48:-48]
+    assert np.max(err) < 0.5 and d.mask[16:-16, 48:-48].all()
+
+
+def test_spatial_fallback_respects_mask():
+    yy, xx = np.mgrid[0:64, 0:64]
+    true = 0.3 * xx + 0.1 * yy
+    mask = np.ones((64, 64), bool)
+    mask[20:30, 20:30] = False
+    out = unwrap.spatial(np.mod(true, 2 * np.pi), mask)
+    assert np.isnan(out[25, 25])
+    assert np.nanmax(np.abs((out - out[0, 0]) - (true - true[0, 0]))) < 1e-4

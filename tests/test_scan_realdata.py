@@ -60,15 +60,13 @@ def test_calibration_keys_are_configurable_and_missing_ones_named(fringe, tmp_pa
     yml = fringe / "slmaster-binocular" / "caliInfo.yml"
     m = calibio.read_matrices(yml, {"K": "M1", "T": "Tlr"})
     assert m["K"].shape == (3, 3) and m["T"].size == 3
-    with pytest.raises(InputError, match="key 'cameraMatrix' .*missing"):
+    with pytest.raises(InputError, match=r"key 'cameraMatrix' .*missing"):
         calibio.read_matrices(yml, {"K": "cameraMatrix"})
-    # and through a manifest
+    # and through a manifest copied elsewhere, its data folder given by the root override
     text = (SCANS / "slmaster_binocular.toml").read_text()
-    root = (SCANS / "../../../shared/data/fringe/slmaster-binocular").resolve()
-    text = text.replace('root = "../../../shared/data/fringe/slmaster-binocular"', f'root = "{root}"')
     text = text.replace('file = "caliInfo.yml"', 'file = "caliInfo.yml"\nkeys = { Q = "Qmat" }')
     (tmp_path / "m.toml").write_text(text)
     with pytest.raises(InputError, match="'Qmat'"):
-        fpp.run(tmp_path / "m.toml", tmp_path / "out")
+        fpp.run(tmp_path / "m.toml", tmp_path / "out", root=fringe / "slmaster-binocular")
     assert not (tmp_path / "out" / "points.ply").exists()
     np.testing.assert_allclose(m["K"][2], [0, 0, 1])

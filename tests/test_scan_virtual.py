@@ -47,7 +47,6 @@ def test_du_wang_on_thesis_planes(rig320):
         assert np.allclose(hm.height(ph)[lit], z[lit], atol=1e-3)
         # x, y from the camera: the ray of each pixel meets the plane at the fitted height
         pts = calib_height.xy_from_height(cam, z)
-        _, d = cam.rays()
         assert np.allclose(pts[..., 2][lit], z[lit])
 
 
@@ -81,7 +80,7 @@ def test_phantom_skin_depth_rms(phantom):
     c = (lo + hi) / 2
     cam, proj = rig.thesis_rig(SIZE, target=(c[0], c[1], lo[2]))
     scene = [virtual.Plane((0.0, 0.0, lo[2])), virtual.Mesh(mesh)]
-    rms, n, truth = _depth_rms(scene, cam, proj)
+    rms, _, truth = _depth_rms(scene, cam, proj)
     on_foot = np.isfinite(truth.depth) & (truth.points[..., 2] > lo[2] + 1.0)
     assert on_foot.sum() > 10000
     assert rms <= 0.2, rms
@@ -93,8 +92,7 @@ def test_gamma_round_trip_flattens_phase_error(rig320):
     clean = virtual.Lighting(noise=0.0, gamma=2.4)
     errs = {}
     for g in (1.0, 2.4):  # patterns pre-corrected for gamma g, projector gamma 2.4
-        imgs, truth = synth.capture(scene, cam, proj, counts=(36.0,), steps=3, light=clean,
-                                    gamma=g)
+        imgs, truth = synth.capture(scene, cam, proj, counts=(36.0,), steps=3, light=clean, gamma=g)
         wp = phase.nstep_phase(imgs)
         true = 2 * np.pi * 36 * truth.proj_uv[..., 0] / proj.size[0]
         errs[g] = np.std(np.angle(np.exp(1j * (wp.phase - true))))

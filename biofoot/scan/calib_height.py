@@ -64,9 +64,11 @@ class DuWang:
 
 def _normalise(p, u, v, norm):
     p0, ps, i0, is_, j0, js = (np.float32(x) for x in norm)
-    return (p - p0) / ps, (np.asarray(u, np.float32) - i0) / is_, (
-        np.asarray(v, np.float32) - j0
-    ) / js
+    return (
+        (p - p0) / ps,
+        (np.asarray(u, np.float32) - i0) / is_,
+        (np.asarray(v, np.float32) - j0) / js,
+    )
 
 
 def _poly(k, p, i, j):
@@ -80,8 +82,20 @@ def _poly(k, p, i, j):
 
 def _terms(p, i, j) -> np.ndarray:
     return np.column_stack(
-        [np.ones_like(p), p, i, p * i, j, p * j, i * i, p * i * i, j * j, p * j * j, i * j,
-         p * i * j]
+        [
+            np.ones_like(p),
+            p,
+            i,
+            p * i,
+            j,
+            p * j,
+            i * i,
+            p * i * i,
+            j * j,
+            p * j * j,
+            i * j,
+            p * i * j,
+        ]
     ).astype(float)
 
 
@@ -130,8 +144,14 @@ def fit_du_wang(
         Z.append(np.full(pick.size, float(h)))
     p, u, v, z = (np.concatenate(a).astype(float) for a in (P, U, V, Z))
     norm = np.array(
-        [p.mean(), p.std() or 1.0, (shape[1] - 1) / 2, shape[1] / 2, (shape[0] - 1) / 2,
-         shape[0] / 2]
+        [
+            p.mean(),
+            p.std() or 1.0,
+            (shape[1] - 1) / 2,
+            shape[1] / 2,
+            (shape[0] - 1) / 2,
+            shape[0] / 2,
+        ]
     )
     pn = (p - norm[0]) / norm[1]
     i = (u - norm[2]) / norm[3]
@@ -190,10 +210,19 @@ def write_du_wang(path, model: DuWang, cam: Camera):
     from biofoot.scan.calibio import write_matrices
 
     k = DU_WANG_KEYS
-    return write_matrices(path, {
-        k["C"]: model.c, k["D"]: model.d, k["norm"]: model.norm, "du_wang_rms": model.rms,
-        k["K"]: cam.K, k["dist"]: cam.dist, k["R"]: cam.R, k["T"]: cam.t,
-    })
+    return write_matrices(
+        path,
+        {
+            k["C"]: model.c,
+            k["D"]: model.d,
+            k["norm"]: model.norm,
+            "du_wang_rms": model.rms,
+            k["K"]: cam.K,
+            k["dist"]: cam.dist,
+            k["R"]: cam.R,
+            k["T"]: cam.t,
+        },
+    )
 
 
 def read_du_wang(path, keys: dict[str, str] | None = None, *, size) -> tuple[DuWang, Camera]:
@@ -203,10 +232,18 @@ def read_du_wang(path, keys: dict[str, str] | None = None, *, size) -> tuple[DuW
     keys = {**DU_WANG_KEYS, **(keys or {})}
     m = read_matrices(path, keys)
     w = str(path)
-    model = DuWang(c=check_shape(m, "C", ((11,),), w), d=check_shape(m, "D", ((12,),), w),
-                   norm=check_shape(m, "norm", ((6,),), w))
-    cam = Camera(check_shape(m, "K", ((3, 3),), w), tuple(size), R=check_shape(m, "R", ((3, 3),), w),
-                 t=check_shape(m, "T", ((3,),), w), dist=m["dist"].ravel())
+    model = DuWang(
+        c=check_shape(m, "C", ((11,),), w),
+        d=check_shape(m, "D", ((12,),), w),
+        norm=check_shape(m, "norm", ((6,),), w),
+    )
+    cam = Camera(
+        check_shape(m, "K", ((3, 3),), w),
+        tuple(size),
+        R=check_shape(m, "R", ((3, 3),), w),
+        t=check_shape(m, "T", ((3,),), w),
+        dist=m["dist"].ravel(),
+    )
     return model, cam
 
 
@@ -236,12 +273,17 @@ class HeightMap:
 
     def height(self, phase: np.ndarray) -> np.ndarray:
         """Height map ``(rows, cols)`` mm from absolute phase."""
-        return (self.an + self.bn * phase) / (self.ad + self.bd * phase)
+        num = self.bn * phase
+        num += self.an
+        den = self.bd * phase
+        den += self.ad
+        num /= den
+        return num
 
     def points(self, z: np.ndarray) -> np.ndarray:
         """``(rows, cols, 3)`` float32 world points at heights ``z``."""
         s = z - self.origin[2]
-        out = np.zeros(z.shape + (3,), np.float32)
+        out = np.zeros((*z.shape, 3), np.float32)
         np.multiply(self.dx, s, out=out[..., 0])
         out[..., 0] += self.origin[0]
         np.multiply(self.dy, s, out=out[..., 1])

@@ -88,14 +88,17 @@ def decode_opencv_graycode(
     if imgs.ndim != 3 or imgs.shape[0] != need:
         raise InputError(
             f"Gray code for a {proj_size[0]} x {proj_size[1]} projector needs {need} images "
-            f"(pattern/inverse pairs + white + black), got {imgs.shape[0] if imgs.ndim == 3 else imgs.shape}"
+            f"(pattern/inverse pairs + white + black), got shape {imgs.shape}"
         )
     white, black = imgs[-2].astype(np.int16), imgs[-1].astype(np.int16)
-    col, okc = decode_gray(imgs[0 : 2 * bx : 2], inverse=imgs[1 : 2 * bx : 2],
-                           min_contrast=white_threshold)
-    row, okr = decode_gray(imgs[2 * bx : 2 * (bx + by) : 2],
-                           inverse=imgs[2 * bx + 1 : 2 * (bx + by) : 2],
-                           min_contrast=white_threshold)
+    col, okc = decode_gray(
+        imgs[0 : 2 * bx : 2], inverse=imgs[1 : 2 * bx : 2], min_contrast=white_threshold
+    )
+    row, okr = decode_gray(
+        imgs[2 * bx : 2 * (bx + by) : 2],
+        inverse=imgs[2 * bx + 1 : 2 * (bx + by) : 2],
+        min_contrast=white_threshold,
+    )
     valid = okc & okr & (white - black > black_threshold)
     valid &= (col < proj_size[0]) & (row < proj_size[1])
     return col, row, valid
@@ -117,7 +120,7 @@ def corner_projector_coords(
     out = np.full((len(corners), 2), np.nan, np.float32)
     ok = np.zeros(len(corners), bool)
     for k, (cx, cy) in enumerate(np.asarray(corners, float).reshape(-1, 2)):
-        x0, y0 = int(round(cx)), int(round(cy))
+        x0, y0 = round(cx), round(cy)
         ys = slice(max(y0 - half, 0), min(y0 + half + 1, rows))
         xs = slice(max(x0 - half, 0), min(x0 + half + 1, cols))
         vv, uu = np.nonzero(valid[ys, xs])
@@ -193,7 +196,14 @@ def calibrate_procam(
     st = cv2.stereoCalibrate(pr_obj, cam_pts2, pr_pts, cK, cD, pK, pD, None)
     rms, cK, cD, pK, pD, R, T = st[:7]
     return ProcamCalibration(
-        cam_K=cK, cam_dist=cD.ravel(), proj_K=pK, proj_dist=pD.ravel(), R=R, T=T.ravel(),
-        cam_rms=float(cam_rms), proj_rms=float(proj_rms), stereo_rms=float(rms),
+        cam_K=cK,
+        cam_dist=cD.ravel(),
+        proj_K=pK,
+        proj_dist=pD.ravel(),
+        R=R,
+        T=T.ravel(),
+        cam_rms=float(cam_rms),
+        proj_rms=float(proj_rms),
+        stereo_rms=float(rms),
         corners_used=tuple(used),
     )

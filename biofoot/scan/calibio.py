@@ -109,4 +109,6 @@ def check_shape(m: dict[str, np.ndarray], role: str, shapes: tuple, where: str) 
     for s in shapes:
         if a.size == int(np.prod(s)):
             return a.reshape(s)
-    raise InputError(f"{where}: {role} has {a.size} values, expected shape {' or '.join(map(str, shapes))}")
+    raise InputError(
+        f"{where}: {role} has {a.size} values, expected shape {' or '.join(map(str, shapes))}"
+    )

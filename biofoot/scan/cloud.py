@@ -73,7 +73,7 @@ def write_depth_png(path: str | os.PathLike[str], depth: np.ndarray, mask: np.nd
     path = Path(path)
     depth = np.asarray(depth, np.float32)
     m = np.asarray(mask, bool) & np.isfinite(depth)
-    img = np.zeros(depth.shape + (3,), np.uint8)
+    img = np.zeros((*depth.shape, 3), np.uint8)
     if m.any():
         lo, hi = np.percentile(depth[m], [1, 99])
         g = np.clip((depth - lo) / max(hi - lo, 1e-9), 0, 1)

@@ -67,11 +67,12 @@ def read_images(files: list[Path], what: str = "images") -> np.ndarray:
 
 def check_count(images: np.ndarray, pattern: Pattern, what: str) -> None:
     n = images.shape[0]
+    per = pattern.steps if pattern.kind == "phase-shift" else 1
     if n != pattern.n_images:
         few = "too few" if n < pattern.n_images else "too many"
         raise InputError(
             f"{what}: {few} images for the pattern: got {n}, expected {pattern.n_images} "
-            f"({len(pattern.counts)} frequencies x {pattern.steps if pattern.kind == 'phase-shift' else 1}"
+            f"({len(pattern.counts)} frequencies x {per}"
             f" {pattern.kind} + {pattern.gray_bits} Gray code)"
         )
 
@@ -82,34 +83,61 @@ def wrapped_phases(images: np.ndarray, pattern: Pattern, *, decimate: int = 1):
     if pattern.kind == "phase-shift":
         n = pattern.steps
         for i in range(len(pattern.counts)):
-            out.append(ph.nstep_phase(images[i * n : (i + 1) * n], origin=pattern.origin,
-                                      shift_sign=pattern.shift_sign))
+            out.append(
+                ph.nstep_phase(
+                    images[i * n : (i + 1) * n],
+                    origin=pattern.origin,
+                    shift_sign=pattern.shift_sign,
+                )
+            )
     else:
         axis = 1 if pattern.direction == "vertical" else 0
+        fine = _camera_count(images[len(pattern.counts) - 1], axis)
+        scale = fine / pattern.counts[-1]  # camera fringes per projector fringe
         for i, k in enumerate(pattern.counts):
-            seen = _camera_count(images[i], k, axis)
-            out.append(ph.ftp_phase(images[i], seen, direction=pattern.direction,
-                                    origin=pattern.origin, decimate=decimate))
+            out.append(
+                ph.ftp_phase(
+                    images[i],
+                    k * scale,
+                    direction=pattern.direction,
+                    origin=pattern.origin,
+                    decimate=decimate,
+                )
+            )
     return out
 
 
-def _camera_count(img: np.ndarray, k: float, axis: int) -> float:
-    """Fringes the camera sees along an axis: the spectral peak near the expected carrier."""
-    prof = img.astype(np.float32).mean(axis=1 - axis)
-    spec = np.abs(np.fft.rfft(prof - prof.mean()))
-    spec[0] = 0
-    return float(max(np.argmax(spec), 0.5)) if k > 2 else float(k)
+def _camera_count(img: np.ndarray, axis: int) -> float:
+    """Fringes the camera sees along an axis: spectral peak of the mean profile (Hann
+    window, parabolic interpolation between bins)."""
+    prof = img.astype(np.float64).mean(axis=1 - axis)
+    prof = (prof - prof.mean()) * np.hanning(prof.size)
+    spec = np.abs(np.fft.rfft(prof))
+    spec[:2] = 0
+    k = int(np.argmax(spec))
+    if 0 < k < spec.size - 1:
+        a, b, c = np.log(spec[k - 1 : k + 2] + 1e-12)
+        k = k + 0.5 * (a - c) / (a - 2 * b + c)
+    return float(k)
 
 
-def decode(images: np.ndarray, pattern: Pattern, *, min_modulation: float = 5.0,
-           saturation: float = 255.0, gray_min_contrast: float = 0.0,
-           what: str = "images", decimate: int = 1) -> Decoded:
+def decode(
+    images: np.ndarray,
+    pattern: Pattern,
+    *,
+    min_modulation: float = 5.0,
+    saturation: float = 255.0,
+    gray_min_contrast: float = 0.0,
+    what: str = "images",
+    decimate: int = 1,
+) -> Decoded:
     """Absolute phase of a capture stack (see module docstring for the image order)."""
     check_count(images, pattern, what)
     wps = wrapped_phases(images, pattern, decimate=decimate)
     fine = wps[-1]
-    mask, rejected = ph.quality_mask(fine, images[: pattern.phase_images],
-                                     min_modulation=min_modulation, saturation=saturation)
+    mask, rejected = ph.quality_mask(
+        fine, images[: pattern.phase_images], min_modulation=min_modulation, saturation=saturation
+    )
     for w in wps[:-1]:
         low = w.modulation < min_modulation
         rejected["low_modulation"] += int((low & mask).sum())
@@ -119,15 +147,17 @@ def decode(images: np.ndarray, pattern: Pattern, *, min_modulation: float = 5.0,
         absolute = uw.hierarchical([w.phase for w in wps], list(pattern.counts))
     elif u == "heterodyne":
         if len(pattern.counts) != 3:
-            raise InputError(f"{what}: heterodyne unwrapping needs 3 frequencies, got "
-                             f"{len(pattern.counts)}")
+            raise InputError(
+                f"{what}: heterodyne unwrapping needs 3 frequencies, got {len(pattern.counts)}"
+            )
         periods = tuple(pattern.extent / k for k in pattern.counts[::-1])
         absolute = uw.heterodyne3(tuple(w.phase for w in wps[::-1]), periods)
     elif u in ("gray", "complementary-gray"):
         gray = images[pattern.phase_images :]
         thr = fine.mean
-        absolute, ok = uw.gray_phase_shift(fine.phase, gray, thr,
-                                           complementary=(u == "complementary-gray"))
+        absolute, ok = uw.gray_phase_shift(
+            fine.phase, gray, thr, complementary=(u == "complementary-gray")
+        )
         if gray_min_contrast > 0:
             _, ok = uw.decode_gray(gray, threshold=thr, min_contrast=gray_min_contrast)
             rejected["gray_unreliable"] = int((mask & ~ok).sum())

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from biofoot.errors import InputError
-from biofoot.io.atomic import write_json
+from biofoot.io.atomic import write_json, write_text
 from biofoot.scan import calibio, cloud
 from biofoot.scan.decode import decode, read_images
 from biofoot.scan.manifest import Manifest, load_manifest
@@ -35,18 +35,29 @@ class _Clock:
 def _decode_role(m: Manifest, role: str, clock: _Clock):
     imgs = read_images(m.images[role], f"{m.path} [images] {role}")
     clock.lap("read")
-    d = decode(imgs, m.pattern, min_modulation=m.min_modulation, saturation=m.saturation,
-               gray_min_contrast=m.gray_min_contrast, what=f"{m.path} [images] {role}")
+    d = decode(
+        imgs,
+        m.pattern,
+        min_modulation=m.min_modulation,
+        saturation=m.saturation,
+        gray_min_contrast=m.gray_min_contrast,
+        what=f"{m.path} [images] {role}",
+    )
     clock.lap("phase+unwrap")
     return imgs, d
 
 
-def run(manifest: Manifest | str | Path, out_dir: str | Path) -> dict:
-    """Process one manifest; returns (and writes) the summary dictionary."""
-    m = manifest if isinstance(manifest, Manifest) else load_manifest(manifest)
+def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Path | None = None):
+    """Process one manifest; returns (and writes) the summary dictionary.
+
+    ``root`` overrides the manifest's data folder (see :func:`load_manifest`).
+    """
+    m = manifest if isinstance(manifest, Manifest) else load_manifest(manifest, root)
     out = Path(out_dir)
     clock = _Clock()
-    summary: dict = {"manifest": str(m.path), "method": m.method}
+    from biofoot import __version__
+
+    summary: dict = {"manifest": str(m.path), "method": m.method, "biofoot_version": __version__}
     if m.method == "procam-calibration":
         summary.update(_procam_calibration(m, out, clock))
     else:
@@ -56,10 +67,14 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path) -> dict:
         cloud.write_depth_png(out / "depth.png", depth, mask)
         clock.lap("write")
         summary.update(
-            pixels=int(mask.size), valid_pixels=int(mask.sum()), rejected=rejected,
-            points=len(pc.points), **extra,
+            pixels=int(mask.size),
+            valid_pixels=int(mask.sum()),
+            rejected=rejected,
+            points=len(pc.points),
+            **extra,
         )
     summary["timing_s"] = clock.times
+    write_text(out / "manifest.toml", Path(m.path).read_text())  # what made these outputs
     write_json(out / "summary.json", summary)
     log.info("scan %s: %s", m.method, {k: v for k, v in summary.items() if k != "timing_s"})
     return summary
@@ -81,10 +96,17 @@ def _stereo(m: Manifest, clock: _Clock):
     clock.lap("match+triangulate")
     mask = np.isfinite(pts).all(axis=-1)
     rms = stereo.local_plane_rms(pts)
-    rejected = {"left": dl.rejected, "right": dr.rejected,
-                "unmatched_left": int((ml & ~mask).sum())}
-    extra = {"baseline_mm": cal.baseline, "local_plane_rms_median_mm": float(np.median(rms)),
-             "local_plane_windows": int(rms.size), "frame": "rectified left camera"}
+    rejected = {
+        "left": dl.rejected,
+        "right": dr.rejected,
+        "unmatched_left": int((ml & ~mask).sum()),
+    }
+    extra = {
+        "baseline_mm": cal.baseline,
+        "local_plane_rms_median_mm": float(np.median(rms)),
+        "local_plane_windows": int(rms.size),
+        "frame": "rectified left camera",
+    }
     del li
     return pts, mask, pts[..., 2], rejected, extra
 
@@ -97,11 +119,15 @@ def _procam(m: Manifest, clock: _Clock):
     keys = {**calibio.PROCAM_KEYS, **m.keys}
     c = calibio.read_matrices(m.calibration, keys)
     where = str(m.calibration)
-    cam = Camera(calibio.check_shape(c, "cam_K", ((3, 3),), where), (w, h),
-                 dist=c["cam_dist"].ravel())
-    proj = Camera(calibio.check_shape(c, "proj_K", ((3, 3),), where), m.pattern.projector_size,
-                  R=calibio.check_shape(c, "R", ((3, 3),), where),
-                  t=calibio.check_shape(c, "T", ((3,),), where))
+    cam = Camera(
+        calibio.check_shape(c, "cam_K", ((3, 3),), where), (w, h), dist=c["cam_dist"].ravel()
+    )
+    proj = Camera(
+        calibio.check_shape(c, "proj_K", ((3, 3),), where),
+        m.pattern.projector_size,
+        R=calibio.check_shape(c, "R", ((3, 3),), where),
+        t=calibio.check_shape(c, "T", ((3,),), where),
+    )
     clock.lap("calibration")
     coord = d.projector_coord(m.pattern)
     axis = "u" if m.pattern.direction == "vertical" else "v"
@@ -147,8 +173,9 @@ def _reference_plane(m: Manifest, clock: _Clock):
         dphi = hierarchical(diffs, list(m.pattern.counts))
     else:
         dphi = diffs[0]
-    mask, rejected = quality_mask(wo[-1], stacks["object"], min_modulation=m.min_modulation,
-                                  saturation=m.saturation)
+    mask, rejected = quality_mask(
+        wo[-1], stacks["object"], min_modulation=m.min_modulation, saturation=m.saturation
+    )
     clock.lap("phase+unwrap")
     height = dphi * m.mm_per_rad
     h, w = height.shape
@@ -158,7 +185,7 @@ def _reference_plane(m: Manifest, clock: _Clock):
     # the reference capture within BACKGROUND_TOLERANCE grey levels
     import cv2
 
-    same = (np.abs(stacks["object"].astype(np.int16) - stacks["reference"]) <= BACKGROUND_TOLERANCE)
+    same = np.abs(stacks["object"].astype(np.int16) - stacks["reference"]) <= BACKGROUND_TOLERANCE
     same = same.all(axis=0).astype(np.uint8)
     k = 2 * BACKGROUND_MARGIN_PX + 1
     bg = cv2.erode(same, np.ones((k, k), np.uint8)).astype(bool) & mask
@@ -185,9 +212,14 @@ def _procam_calibration(m: Manifest, out: Path, clock: _Clock) -> dict:
     cal = calibrate_procam(caps, m.pattern.projector_size, m.board, m.square_mm)
     clock.lap("calibrate")
     calibio.write_matrices(out / "calibration.xml", cal.as_filestorage())
-    return {"poses": len(caps), "corners_used": list(cal.corners_used),
-            "camera_rms_px": cal.cam_rms, "projector_rms_px": cal.proj_rms,
-            "stereo_rms_px": cal.stereo_rms, "calibration": "calibration.xml"}
+    return {
+        "poses": len(caps),
+        "corners_used": list(cal.corners_used),
+        "camera_rms_px": cal.cam_rms,
+        "projector_rms_px": cal.proj_rms,
+        "stereo_rms_px": cal.stereo_rms,
+        "calibration": "calibration.xml",
+    }
 
 
 _METHODS = {

@@ -37,8 +37,12 @@ class FtpPlan:
         self.window = ph._tukey(rows)[:, None] * ph._tukey(cols)[None, :]
 
     def absolute_phase(
-        self, images: np.ndarray, counts: list[float], camera_counts: list[float] | None = None,
-        *, origin: float = 0.0,
+        self,
+        images: np.ndarray,
+        counts: list[float],
+        camera_counts: list[float] | None = None,
+        *,
+        origin: float = 0.0,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Absolute phase of the finest frequency and its fringe modulation, full size.
 
@@ -66,9 +70,14 @@ class FtpPlan:
             a = img.astype(np.float32)
             a -= np.float32(a.mean())
             a *= self.window
-            spec = sfft.rfft2(a, workers=ph.FFT_WORKERS)
-            hx, hy = ph.lobe_filters(spec.shape, rows, cols, float(k), self.band)
-            p, amp = ph.small_grid_phase(spec, hx, hy, rows, cols, self.decimate)
+            # only the pass band is needed: FFT the rows, keep the band's columns, FFT those
+            # columns (half the work of a full rfft2)
+            spec_rows = sfft.rfft(a, axis=1, workers=ph.FFT_WORKERS)
+            hx, hy = ph.lobe_filters(spec_rows.shape, rows, cols, float(k), self.band)
+            keep_x = np.nonzero(hx > 0)[0]
+            keep_y = np.nonzero(hy > 0)[0]
+            band = sfft.fft(spec_rows[:, keep_x], axis=0, workers=ph.FFT_WORKERS)[keep_y]
+            p, amp = ph.band_grid_phase(band, keep_x, keep_y, hx, hy, rows, cols, self.decimate)
             wrapped.append(np.mod(p - np.float32(origin), np.float32(TWO_PI)))
         big = hierarchical(wrapped, list(counts)) if len(counts) > 1 else wrapped[0]
         full = cv2.resize(big, (cols, rows), interpolation=cv2.INTER_LINEAR)

@@ -91,12 +91,22 @@ def image_list(value, base: Path, where: str) -> list[Path]:
     raise ConfigError(f"{where}: expected a glob string or a list of file names, got {value!r}")
 
 
-def load_manifest(path: str | os.PathLike[str]) -> Manifest:
-    """Parse and check a scan manifest (unknown keys are errors)."""
+def load_manifest(
+    path: str | os.PathLike[str], root_dir: str | os.PathLike[str] | None = None
+) -> Manifest:
+    """Parse and check a scan manifest (unknown keys are errors).
+
+    ``root_dir`` overrides the manifest's ``root`` key (the folder image and calibration paths
+    are relative to), e.g. to point a shipped manifest at another copy of the data.
+    """
     path = Path(path)
     t = Table.from_file(path)
     method = t.string("method", choices=METHODS)
     root = t.path("root", path.parent)
+    if root_dir is not None:
+        root = Path(root_dir)
+        if not root.is_dir():
+            raise ConfigError(f"{path}: root override {root} is not a folder")
     pattern = None
     if t.has("pattern"):
         pattern = _pattern(Table(t.raw("pattern"), f"{path} [pattern]", root))
@@ -121,7 +131,7 @@ def load_manifest(path: str | os.PathLike[str]) -> Manifest:
             calib = ct.path("file", must_exist=False)
         kt = ct.raw("keys", {})
         if not isinstance(kt, dict) or not all(isinstance(v, str) for v in kt.values()):
-            raise ConfigError(f"{path} [calibration.keys]: expected role = \"key\" strings")
+            raise ConfigError(f'{path} [calibration.keys]: expected role = "key" strings')
         keys = dict(kt)
         ct.done()
     elif method in ("stereo", "procam", "du-wang"):
@@ -140,9 +150,19 @@ def load_manifest(path: str | os.PathLike[str]) -> Manifest:
     t.raw("description", "")
     t.done()
     return Manifest(
-        path=path, method=method, pattern=pattern, images=images, calibration=calib,
-        keys=keys, min_modulation=min_mod, saturation=sat, gray_min_contrast=gmc,
-        pixel_mm=pixel_mm, mm_per_rad=mm_per_rad, board=board, square_mm=square,
+        path=path,
+        method=method,
+        pattern=pattern,
+        images=images,
+        calibration=calib,
+        keys=keys,
+        min_modulation=min_mod,
+        saturation=sat,
+        gray_min_contrast=gmc,
+        pixel_mm=pixel_mm,
+        mm_per_rad=mm_per_rad,
+        board=board,
+        square_mm=square,
         poses=tuple(str(root / p) for p in poses),
     )
 
@@ -161,8 +181,13 @@ def _pattern(pt: Table) -> Pattern:
     kind = pt.string("kind", "phase-shift", choices=KINDS)
     direction = pt.string("direction", "vertical", choices=("vertical", "horizontal"))
     extent = size[0 if direction == "vertical" else 1]
-    steps = pt.number("steps", 4 if kind == "phase-shift" else 1, integer=True,
-                      check=lambda v: v >= 3 or kind == "ftp", expect=">= 3")
+    steps = pt.number(
+        "steps",
+        4 if kind == "phase-shift" else 1,
+        integer=True,
+        check=lambda v: v >= 3 or kind == "ftp",
+        expect=">= 3",
+    )
     if pt.has("counts") == pt.has("periods_px"):
         raise ConfigError(f"{pt.where}: give exactly one of 'counts' or 'periods_px'")
     if pt.has("counts"):
@@ -171,10 +196,14 @@ def _pattern(pt: Table) -> Pattern:
     else:
         raw = pt.raw("periods_px")
         key = "periods_px"
-    if not isinstance(raw, list) or not raw or not all(
-        isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in raw
+    if (
+        not isinstance(raw, list)
+        or not raw
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in raw)
     ):
-        raise ConfigError(f"{pt.where}: key '{key}' must be a list of positive numbers, got {raw!r}")
+        raise ConfigError(
+            f"{pt.where}: key '{key}' must be a list of positive numbers, got {raw!r}"
+        )
     counts = tuple(float(v) for v in raw) if key == "counts" else tuple(extent / v for v in raw)
     if pt.has("origin_deg"):
         origin = math.radians(pt.number("origin_deg"))
@@ -186,5 +215,6 @@ def _pattern(pt: Table) -> Pattern:
     if unwrap in ("gray", "complementary-gray") and bits == 0:
         raise ConfigError(f"{pt.where}: unwrap = {unwrap!r} needs gray_bits > 0")
     pt.done()
-    return Pattern(size, kind, int(steps), counts, direction, float(origin), int(sign), unwrap,
-                   int(bits))
+    return Pattern(
+        size, kind, int(steps), counts, direction, float(origin), int(sign), unwrap, int(bits)
+    )

@@ -73,13 +73,27 @@ def nstep_phase(
     d = np.asarray(shifts, float) if shifts is not None else shift_sign * TWO_PI * np.arange(n) / n
     if d.shape != (n,):
         raise InputError(f"N-step phase: {n} images but {d.size} shifts")
-    imgs = imgs.astype(np.float32, copy=False)
-    s = np.tensordot(np.sin(d).astype(np.float32), imgs, axes=1)
-    c = np.tensordot(np.cos(d).astype(np.float32), imgs, axes=1)
+    # accumulate image by image in float32 (no float copy of the whole stack)
+    s = np.zeros(imgs.shape[1:], np.float32)
+    c = np.zeros_like(s)
+    total = np.zeros_like(s)
+    frame = np.zeros_like(s)
+    for k in range(n):
+        np.copyto(frame, imgs[k], casting="unsafe")
+        total += frame
+        sk, ck = np.float32(np.sin(d[k])), np.float32(np.cos(d[k]))
+        if abs(sk) > 1e-7:
+            s += sk * frame
+        if abs(ck) > 1e-7:
+            c += ck * frame
     # sum I_n cos(delta_n) = N/2 B cos(phi), sum I_n sin(delta_n) = -N/2 B sin(phi)
-    phi = wrap(np.arctan2(-s, c) - origin).astype(np.float32)
-    mod = (2.0 / n) * np.hypot(s, c)
-    return WrappedPhase(phi, mod.astype(np.float32), imgs.mean(axis=0))
+    phi = np.arctan2(-s, c)
+    phi -= np.float32(origin)
+    phi = wrap(phi).astype(np.float32, copy=False)
+    mod = np.hypot(s, c)
+    mod *= np.float32(2.0 / n)
+    total *= np.float32(1.0 / n)
+    return WrappedPhase(phi, mod, total)
 
 
 def _band(n: int, k0: float, half: float) -> np.ndarray:
@@ -198,28 +212,41 @@ def _decimated_inverse(spec, hx, hy, rows, cols, step) -> tuple[np.ndarray, np.n
 def small_grid_phase(spec, hx, hy, rows, cols, step) -> tuple[np.ndarray, np.ndarray]:
     """Continuous total phase and magnitude of the side lobe on a ``step``-coarser grid.
 
+    ``spec`` is the full ``rfft2`` spectrum; see :func:`band_grid_phase`.
+    """
+    keep_x = np.nonzero(hx > 0)[0]
+    keep_y = np.nonzero(hy > 0)[0]
+    return band_grid_phase(spec[np.ix_(keep_y, keep_x)], keep_x, keep_y, hx, hy, rows, cols, step)
+
+
+def band_grid_phase(sub, keep_x, keep_y, hx, hy, rows, cols, step):
+    """Side-lobe phase on a coarse grid from the spectrum's pass-band block only.
+
     The side lobe occupies bins ``[k0 - half, k0 + half]``; it is moved to baseband and
     inverted on the small grid, with a phase ramp that puts the samples at the pixel
     positions ``cv2.resize`` assumes (``x = (m + 1/2) * cols/mc - 1/2``); the carrier phase is
     put back and the phase made continuous (``np.unwrap``, valid for a smooth lobe).
 
+    Parameters
+    ----------
+    sub : (len(keep_y), len(keep_x)) complex
+        ``rfft2`` coefficients at rows ``keep_y`` and columns ``keep_x``.
+
     Returns
     -------
     phase, magnitude : (rows // step, cols // step) float32
     """
-    keep_x = np.nonzero(hx > 0)[0]
-    keep_y = np.nonzero(hy > 0)[0]
     mc, mr = max(cols // step, 8), max(rows // step, 8)
     if keep_x.size >= mc or keep_y.size >= mr:
         raise InputError(f"FTP: decimate={step} is too coarse for this carrier band")
-    kc = int(round(keep_x.mean()))
+    kc = round(float(keep_x.mean()))
     qx = keep_x - kc  # baseband column bins
     qy = np.fft.fftfreq(rows, 1.0 / rows)[keep_y].astype(int)
     dx, dy = (cols / mc - 1) / 2, (rows / mr - 1) / 2
     ramp_x = np.exp(2j * np.pi * qx * dx / cols).astype(np.complex64)
     ramp_y = np.exp(2j * np.pi * qy * dy / rows).astype(np.complex64)
     small = np.zeros((mr, mc), np.complex64)
-    sub = spec[np.ix_(keep_y, keep_x)] * (hy[keep_y] * ramp_y)[:, None]
+    sub = sub * (hy[keep_y] * ramp_y)[:, None]
     small[np.ix_(qy % mr, qx % mc)] = sub * (hx[keep_x] * ramp_x)[None, :]
     z = sfft.ifft2(small, workers=FFT_WORKERS) * (mr * mc / (rows * cols))
     xs = np.arange(mc) * cols / mc + dx
@@ -253,4 +280,5 @@ def quality_mask(
     if images is not None:
         sat = (np.asarray(images) >= saturation).any(axis=0)
     mask = ~(low | sat)
-    return mask, {"low_modulation": int(low.sum()), "saturated": int((sat & ~low).sum())}
+    # a saturated pixel counts as saturated (its modulation is clipped too)
+    return mask, {"low_modulation": int((low & ~sat).sum()), "saturated": int(sat.sum())}

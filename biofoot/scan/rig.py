@@ -24,8 +24,8 @@ def thesis_rig(cam_size=(640, 480), proj_size=PROJECTOR_SIZE, target=(0.0, 0.0, 
     cam, proj : Camera
     """
     tgt = np.asarray(target, float)
-    eye_c = tgt + [0.0, 0.0, STANDOFF_MM]
-    eye_p = tgt + [BASELINE_MM, 0.0, STANDOFF_MM * 0.95]
+    eye_c = tgt + np.array([0.0, 0.0, STANDOFF_MM])
+    eye_p = tgt + np.array([BASELINE_MM, 0.0, STANDOFF_MM * 0.95])
     fov_c = 2 * np.degrees(np.arctan(0.55 * FIELD_MM / STANDOFF_MM))
     dist_p = np.linalg.norm(eye_p - tgt)
     fov_p = 2 * np.degrees(np.arctan(0.75 * FIELD_MM / dist_p))

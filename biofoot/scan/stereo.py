@@ -43,10 +43,20 @@ def read_stereo(path, size: tuple[int, int], keys: dict[str, str] | None = None)
     """Read a stereo calibration (default keys: :data:`calibio.STEREO_KEYS`)."""
     keys = {**calibio.STEREO_KEYS, **(keys or {})}
     m = calibio.read_matrices(path, keys)
-    g = {r: calibio.check_shape(m, r, s, str(path)) for r, s in (
-        ("K1", ((3, 3),)), ("K2", ((3, 3),)), ("R1", ((3, 3),)), ("R2", ((3, 3),)),
-        ("P1", ((3, 4),)), ("P2", ((3, 4),)), ("Q", ((4, 4),)),
-        ("D1", ((m["D1"].size,),)), ("D2", ((m["D2"].size,),)))}
+    g = {
+        r: calibio.check_shape(m, r, s, str(path))
+        for r, s in (
+            ("K1", ((3, 3),)),
+            ("K2", ((3, 3),)),
+            ("R1", ((3, 3),)),
+            ("R2", ((3, 3),)),
+            ("P1", ((3, 4),)),
+            ("P2", ((3, 4),)),
+            ("Q", ((4, 4),)),
+            ("D1", ((m["D1"].size,),)),
+            ("D2", ((m["D2"].size,),)),
+        )
+    }
     return StereoCalibration(size=(int(size[0]), int(size[1])), **g)
 
 

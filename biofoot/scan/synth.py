@@ -15,8 +15,17 @@ from biofoot.scan.camera import Camera
 THESIS_COUNTS = (1.0, 3.0, 9.0, 36.0, 72.0)  # fringes across the projector (thesis)
 
 
-def capture(scene, cam: Camera, proj: Camera, *, counts=THESIS_COUNTS, steps: int = 4,
-            light: virtual.Lighting | None = None, seed: int = 0, gamma: float | None = None):
+def capture(
+    scene,
+    cam: Camera,
+    proj: Camera,
+    *,
+    counts=THESIS_COUNTS,
+    steps: int = 4,
+    light: virtual.Lighting | None = None,
+    seed: int = 0,
+    gamma: float | None = None,
+):
     """Render gamma-pre-corrected N-step captures of ``scene``.
 
     Returns
@@ -34,13 +43,26 @@ def procam_calibration_values(cam: Camera, proj: Camera) -> dict[str, object]:
     """Camera + projector as procam-calibration FileStorage values (camera frame = world)."""
     R = proj.R @ cam.R.T
     T = proj.t - R @ cam.t
-    return {"cam_int": cam.K, "cam_dist": np.zeros(5), "proj_int": proj.K,
-            "proj_dist": np.zeros(5), "roration": R, "translation": T}
+    return {
+        "cam_int": cam.K,
+        "cam_dist": np.zeros(5),
+        "proj_int": proj.K,
+        "proj_dist": np.zeros(5),
+        "roration": R,
+        "translation": T,
+    }
 
 
-def write_dataset(folder: str | os.PathLike[str], images: np.ndarray, cam: Camera,
-                  proj: Camera, *, counts=THESIS_COUNTS, steps: int = 4,
-                  min_modulation: float = 5.0) -> Path:
+def write_dataset(
+    folder: str | os.PathLike[str],
+    images: np.ndarray,
+    cam: Camera,
+    proj: Camera,
+    *,
+    counts=THESIS_COUNTS,
+    steps: int = 4,
+    min_modulation: float = 5.0,
+) -> Path:
     """Write captures as PNGs, a procam calibration (YAML) and a ``manifest.toml``.
 
     Returns the manifest path; the camera frame is the reconstruction frame.

@@ -7,6 +7,8 @@ All wrapped inputs are in ``[0, 2*pi)`` with the pattern origin removed (see
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from biofoot.errors import InputError
@@ -37,7 +39,7 @@ def hierarchical(wrapped: list[np.ndarray], counts: list[float]) -> np.ndarray:
             f"hierarchical unwrapping needs >= 2 frequencies with one phase each, got "
             f"{len(wrapped)} phases for counts {list(counts)}"
         )
-    if any(b <= a for a, b in zip(counts, counts[1:], strict=False)):
+    if any(b <= a for a, b in itertools.pairwise(counts)):
         raise InputError(f"fringe counts must increase (coarse to fine), got {list(counts)}")
     if counts[0] > 1.0 + 1e-9:
         raise InputError(f"the coarsest pattern must have <= 1 fringe, got {counts[0]}")
@@ -137,9 +139,7 @@ def decode_gray(
     return gray_to_binary(code, imgs.shape[0]).astype(np.int32), reliable
 
 
-def complementary_gray(
-    phase: np.ndarray, k1: np.ndarray, k2: np.ndarray
-) -> np.ndarray:
+def complementary_gray(phase: np.ndarray, k1: np.ndarray, k2: np.ndarray) -> np.ndarray:
     """Absolute phase from phase shifting plus complementary Gray code (Zhang et al. 2011).
 
     Parameters

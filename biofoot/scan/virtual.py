@@ -94,7 +94,7 @@ def cast_grid(scene, dev: Camera):
 
             zc, fi = rasterize(surf.mesh.vertices, surf.mesh.faces, dev)
             dcam = d @ dev.R.T  # directions in the device frame
-            ts = (zc.ravel() / dcam[:, 2])
+            ts = zc.ravel() / dcam[:, 2]
             ns = np.where((fi.ravel() >= 0)[:, None], surf.mesh.face_normals[fi.ravel()], 0.0)
         else:
             ts, ns = surf.intersect(o, d)
@@ -208,7 +208,7 @@ def _shadow_map_lit(scene, proj: Camera, pts, uvp, zp) -> np.ndarray:
     K[0, :] *= sw / pw
     K[1, :] *= sh / ph
     small = Camera(K, (sw, sh), proj.R, proj.t)
-    o, d, t, _ = cast_grid(scene, small)
+    _, d, t, _ = cast_grid(scene, small)
     dcam = d @ small.R.T
     zbuf = (t * dcam[:, 2]).reshape(sh, sw)
     su = np.clip(np.rint(uvp[:, 0] * sw / pw), 0, sw - 1).astype(int)
