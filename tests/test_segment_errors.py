@@ -6,14 +6,9 @@ import numpy as np
 import pytest
 
 from biofoot.errors import ConfigError, InputError
-from biofoot.imaging import Volume, make_phantom
+from biofoot.imaging import Volume
 from biofoot.imaging.segment import read_seeds, segment_ct
 from biofoot.imaging.segment.masks import fill_closed
-
-
-@pytest.fixture(scope="module")
-def phantom():
-    return make_phantom()
 
 
 def test_threshold_finds_no_bone(phantom):

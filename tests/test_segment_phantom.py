@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from biofoot.imaging import make_phantom
+from biofoot.imaging.phantom import BONE_NAMES
 from biofoot.imaging.segment import segment_ct
 from biofoot.imaging.segment.output import write_segmentation
 from biofoot.io.nifti import read_labels
@@ -20,11 +21,6 @@ MAX_SURFACE_ERROR = 0.02
 
 
 @pytest.fixture(scope="module")
-def phantom():
-    return make_phantom()
-
-
-@pytest.fixture(scope="module")
 def seg(phantom):
     return segment_ct(phantom.volume, side="right")
 
@@ -34,7 +30,7 @@ def test_every_bone_one_label_with_its_name(phantom, seg):
     assert sorted(seg.names.values()) == sorted(phantom.names.values())
 
 
-@pytest.mark.parametrize("name", make_phantom.__globals__["BONE_NAMES"])
+@pytest.mark.parametrize("name", BONE_NAMES)
 def test_dice_and_volume(phantom, seg, name):
     truth = phantom.labels == {n: k for k, n in phantom.names.items()}[name]
     got = seg.labels == {n: k for k, n in seg.names.items()}[name]
@@ -79,3 +75,12 @@ def test_seeds_recover_bones_when_merging_is_unbounded(phantom):
         seeds.append(Seed(name, tuple(phantom.volume.index_to_patient(centre)[0])))
     seg = segment_ct(phantom.volume, seeds=seeds, merge=1e9)
     assert sorted(seg.names.values()) == sorted(phantom.names.values())
+
+
+def test_example_segment_phantom():
+    import runpy
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "segment_phantom.py"
+    ns = runpy.run_path(str(path))
+    assert ns["min_dice"] >= MIN_DICE

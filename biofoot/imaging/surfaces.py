@@ -10,10 +10,16 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+from scipy import ndimage
 
 from biofoot.errors import InputError
 
 log = logging.getLogger(__name__)
+
+#: Gaussian blur (voxels) of the mask indicator before marching cubes: removes the
+#: non-manifold edge/corner contacts of a binary mask; at the 0.5 level it moves a surface of
+#: curvature radius R by about sigma^2 / (2 R) (< 0.03 mm for R >= 4 voxels).
+PRESMOOTH_VOX = 0.35
 
 
 def mask_surface(
@@ -56,6 +62,9 @@ def mask_surface(
     lo = np.maximum(idx.min(axis=0) - 2, 0)
     hi = idx.max(axis=0) + 3
     sub = np.pad(mask[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]], 1).astype(np.float32)
+    # a slightly blurred indicator gives a manifold iso-surface (a raw binary mask makes
+    # non-manifold edges where voxels touch only along an edge or a corner)
+    sub = ndimage.gaussian_filter(sub, PRESMOOTH_VOX, mode="constant")
     verts, faces, _, _ = marching_cubes(sub, level=0.5, allow_degenerate=False)
     verts = verts - 1.0 + lo  # back to full-volume voxel indices
     a = np.asarray(affine, float)
@@ -66,7 +75,11 @@ def mask_surface(
     if smooth_iterations:
         trimesh.smoothing.filter_taubin(mesh, lamb=0.5, nu=0.53, iterations=smooth_iterations)
     if target_faces is not None and len(mesh.faces) > target_faces:
-        mesh = mesh.simplify_quadric_decimation(face_count=int(target_faces))
+        dec = mesh.simplify_quadric_decimation(face_count=int(target_faces))
+        if dec.is_watertight or not mesh.is_watertight:
+            mesh = dec
+        else:  # decimation broke the surface: keep the finer, closed one (no slow repair)
+            log.debug("%s: decimation not watertight, keeping %d faces", name, len(mesh.faces))
     mesh = repair(mesh, name=name)
     mesh.metadata["name"] = name
     return mesh

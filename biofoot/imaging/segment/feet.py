@@ -27,6 +27,8 @@ MIN_FOOT_BONE_MM3 = 20_000.0
 MIN_FOOT_FRACTION = 0.25
 #: Margin kept around each foot's bounding box (voxels).
 MARGIN_VOX = 3
+#: Coarsening step of the feet-split watershed (voxels).
+SPLIT_STEP = 2
 
 
 @dataclass(frozen=True)
@@ -52,10 +54,13 @@ class Foot:
 
 
 def _box(mask: np.ndarray, shape, margin: int) -> tuple[slice, slice, slice]:
-    idx = np.argwhere(mask)
-    lo = np.maximum(idx.min(axis=0) - margin, 0)
-    hi = np.minimum(idx.max(axis=0) + margin + 1, shape)
-    return tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    out = []
+    for ax in range(3):
+        hit = np.flatnonzero(np.any(mask, axis=tuple(a for a in range(3) if a != ax)))
+        lo = max(int(hit[0]) - margin, 0)
+        hi = min(int(hit[-1]) + margin + 1, shape[ax])
+        out.append(slice(lo, hi))
+    return tuple(out)
 
 
 def split_feet(volume: Volume, *, bone_hu: float = BONE_HU) -> list[Foot]:
@@ -103,19 +108,25 @@ def split_feet(volume: Volume, *, bone_hu: float = BONE_HU) -> list[Foot]:
     if big.size == 1:
         parts = [body]
     else:
+        # the split runs on a grid coarsened by SPLIT_STEP (the contact neck is wide)
+        st = SPLIT_STEP
         markers = np.zeros(lab.shape, np.int32)
         for i, b in enumerate(big, start=1):
             markers[lab == b] = i
-        filled = fill_closed(body)
-        dist = ndimage.distance_transform_edt(filled, sampling=volume.spacing)
-        ws = watershed(-dist, markers, mask=filled)
-        parts = [(ws == i) & body for i in (1, 2)]
+        coarse = ndimage.binary_dilation(fill_closed(body[::st, ::st, ::st]))
+        mk = markers[::st, ::st, ::st] * coarse
+        sp = [s * st for s in volume.spacing]
+        dist = ndimage.distance_transform_edt(coarse, sampling=sp)
+        ws = watershed(-dist, mk, mask=coarse)
+        idx = np.ogrid[tuple(slice(0, n) for n in body.shape)]
+        ws_full = ws[tuple(np.minimum(i // st, n - 1) for i, n in zip(idx, ws.shape, strict=True))]
+        parts = [(ws_full == i) & body for i in (1, 2)]
     feet = []
     offset = np.array([s.start for s in box])
     for part in parts:
         sub = _box(part, part.shape, MARGIN_VOX)
-        idx = np.argwhere(part[sub]) + offset + [s.start for s in sub]
-        x = float(volume.index_to_patient(idx[:: max(1, len(idx) // 20000)])[:, 0].mean())
+        idx = np.argwhere(part[sub][::2, ::2, ::2]) * 2 + offset + [s.start for s in sub]
+        x = float(volume.index_to_patient(idx)[:, 0].mean())
         full = tuple(slice(o + s.start, o + s.stop) for o, s in zip(offset, sub, strict=True))
         feet.append(Foot(box=full, mask=part[sub], x_mm=x, side=None))
     feet.sort(key=lambda f: f.x_mm)

@@ -36,7 +36,8 @@ def sheetness(
     *,
     sigma_mm: float = SIGMA_MM,
     mask: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+    normals: bool = False,
+) -> tuple[np.ndarray, ...]:
     """Dark-sheet response of a CT block.
 
     Parameters
@@ -49,6 +50,8 @@ def sheetness(
         Gaussian scale (mm).
     mask : (planes, rows, cols) bool, optional
         Only these voxels are evaluated (0 elsewhere) — the eigen-decomposition is the cost.
+    normals : bool
+        Also return the sheet normal per voxel.
 
     Returns
     -------
@@ -59,23 +62,13 @@ def sheetness(
         ``raw`` scaled down by the two-sided contrast
         ``min(I(x + d n), I(x - d n)) - I(x)`` along the sheet normal ``n`` (``d`` =
         :data:`SIDE_MM`), so a step edge (inner face of a cortex) scores zero.
+    normal : (planes, rows, cols, 3) float32
+        Unit sheet normal (eigenvector of ``l3``) in index axes; only with ``normals=True``.
     """
     img = np.clip(np.asarray(hu, np.float32), *CLIP_HU)
     sel = np.ones(img.shape, bool) if mask is None else np.asarray(mask, bool)
     where = np.nonzero(sel)
-    sig = [sigma_mm / s for s in spacing]
-    h = np.zeros((where[0].size, 3, 3), np.float32)
-    for i in range(3):
-        for j in range(i, 3):
-            order = [0, 0, 0]
-            order[i] += 1
-            order[j] += 1
-            d = ndimage.gaussian_filter(img, sig, order=order, mode="nearest")[where]
-            d *= sigma_mm**2 / (spacing[i] * spacing[j])
-            h[:, i, j] = d
-            h[:, j, i] = d
-    ev, vec = np.linalg.eigh(h)
-    del h
+    ev, vec = _hessian_eig(img, spacing, sigma_mm, where)
     l2, l3 = np.abs(ev[:, 1]), ev[:, 2]
     val = np.where(
         l3 > 0, l3 * np.exp(-((l2 / np.maximum(l3, 1e-6)) ** 2) / (2 * SHEET_RATIO**2)), 0
@@ -95,4 +88,25 @@ def sheetness(
         minus = ndimage.map_coordinates(smooth, (cand - n).T, order=1, mode="nearest")
         gate = np.clip((np.minimum(plus, minus) - here) / CONTRAST_HU, 0.0, 1.0)
         gated[ic] = val[c] * gate
+    if normals:
+        normal = np.zeros((*img.shape, 3), np.float32)
+        normal[where] = vec[:, :, 2]
+        return raw, gated, normal
     return raw, gated
+
+
+def _hessian_eig(img, spacing, sigma_mm, where):
+    """Eigenvalues (n, 3) ascending and eigenvectors (n, 3, 3) of the scale-normalised
+    Hessian at the voxels ``where`` (tuple of index arrays)."""
+    sig = [sigma_mm / s for s in spacing]
+    h = np.zeros((where[0].size, 3, 3), np.float32)
+    for i in range(3):
+        for j in range(i, 3):
+            order = [0, 0, 0]
+            order[i] += 1
+            order[j] += 1
+            d = ndimage.gaussian_filter(img, sig, order=order, mode="nearest")[where]
+            d *= sigma_mm**2 / (spacing[i] * spacing[j])
+            h[:, i, j] = d
+            h[:, j, i] = d
+    return np.linalg.eigh(h)

@@ -91,8 +91,8 @@ def bone_mask(
     *,
     bone_hu: float = BONE_HU,
     close_mm: float = CLOSE_MM,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Thresholded cortex and the filled bone mask.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Thresholded cortex and the filled bone masks.
 
     The threshold finds the cortical shells and the denser trabeculae; a small closing and
     3-D plus slice-wise hole filling make the low-HU cancellous interior solid. Joints the
@@ -102,8 +102,11 @@ def bone_mask(
     -------
     shell : (planes, rows, cols) bool
         Voxels above ``bone_hu`` (inside the skin margin, specks removed).
+    solid : (planes, rows, cols) bool
+        Closed and 3-D hole-filled only: never fills soft tissue that reaches the outside
+        (sinus tarsi, joint recesses) — the conservative mask the markers come from.
     filled : (planes, rows, cols) bool
-        Filled bone.
+        ``solid`` also filled slice by slice along the three axes (leaky osteopenic cortex).
     """
     sp = np.asarray(spacing, float)
     inner = ndimage.binary_erosion(skin, _ball(SKIN_MARGIN_MM / sp), border_value=1)
@@ -117,5 +120,6 @@ def bone_mask(
     pad = int(np.ceil(close_mm / sp.min())) + 1
     closed = ndimage.binary_closing(np.pad(shell, pad), _ball(close_mm / sp))
     closed = closed[pad:-pad, pad:-pad, pad:-pad] | shell
-    filled = fill_slices(fill_closed(closed)) & skin
-    return shell, filled
+    solid = fill_closed(closed) & skin
+    filled = fill_slices(solid) & skin
+    return shell, solid, filled

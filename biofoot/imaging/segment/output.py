@@ -41,6 +41,31 @@ def _sub_affine(affine: np.ndarray, box) -> np.ndarray:
     return a
 
 
+#: Pieces of a label smaller than this are not meshed (voxels); e.g. specks of a phalanx.
+MIN_PIECE_VOX = 27
+
+
+def _pieces_surface(mask: np.ndarray, affine: np.ndarray, faces: int, name: str):
+    """Surface of a label that may hold several disjoint pieces (phalanges of one toe): each
+    piece is meshed on its own (watertight) and the bodies are concatenated."""
+    import trimesh
+
+    lab, n = ndimage.label(mask)  # face connectivity: corner contacts mesh apart
+    sizes = np.bincount(lab.ravel())
+    meshes = []
+    total = int(mask.sum())
+    for k in range(1, n + 1):
+        if sizes[k] < MIN_PIECE_VOX:
+            continue
+        share = max(int(faces * sizes[k] / total), 500)
+        meshes.append(mask_surface(lab == k, affine, target_faces=share, name=f"{name}#{k}"))
+    if not meshes:
+        raise InputError(f"{name}: no piece of >= {MIN_PIECE_VOX} voxels to mesh")
+    mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
+    mesh.metadata["name"] = name
+    return mesh
+
+
 def write_segmentation(
     seg: Segmentation, volume: Volume, out_dir: str | os.PathLike[str], *, figures: bool = True
 ) -> list[dict]:
@@ -71,9 +96,7 @@ def write_segmentation(
             "watertight": False,
         }
         try:
-            mesh = mask_surface(
-                mask, _sub_affine(seg.affine, box), target_faces=BONE_FACES, name=name
-            )
+            mesh = _pieces_surface(mask, _sub_affine(seg.affine, box), BONE_FACES, name)
         except InputError as exc:  # a bone too small to mesh is reported, not fatal
             log.warning("surface of %s failed: %s", name, exc)
             entry["stl"] = None

@@ -73,14 +73,16 @@ def _one_foot(volume: Volume, foot: Foot, seeds, label_map, bone_hu, joint, merg
     sub_affine[:3, 3] = volume.index_to_patient([[s.start for s in box]])[0]
     skin = skin_mask(hu, foot.mask)
     lap("skin")
-    _, filled = bone_mask(hu, skin, volume.spacing, bone_hu=bone_hu)
+    _, solid, filled = bone_mask(hu, skin, volume.spacing, bone_hu=bone_hu)
     if not filled.any():
         raise InputError(f"no bone above {bone_hu:g} HU inside the skin of the foot")
     lap("bone mask")
     _, sheet = sheetness(hu, volume.spacing, mask=filled)  # the two-sided (gated) response
     lap("joint sheetness")
     hints, forced_at = seed_markers(filled.shape, sub_affine, volume.spacing, seeds, label_map, box)
-    regions = separate(filled, sheet, volume.spacing, seeds=hints, joint=joint, merge=merge)
+    regions = separate(
+        filled, sheet, volume.spacing, seeds=hints, joint=joint, merge=merge, core=solid
+    )
     regions = refine_surface(regions, hu, volume.spacing, bone_hu=bone_hu)
     lap("separate")
     forced = {}

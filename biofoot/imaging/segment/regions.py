@@ -21,7 +21,7 @@ from scipy import ndimage
 #: Sheetness above which a voxel is joint space, not bone interior (HU, see joints.py).
 JOINT_SHEET = 35.0
 #: Mean border sheetness below which two neighbouring regions are one bone (HU).
-MERGE_SHEET = 50.0
+MERGE_SHEET = 30.0
 #: Erosion depths for the markers, deepest first (mm).
 MARKER_DEPTHS_MM = (4.0, 3.0, 2.5, 2.0, 1.5)
 #: Smallest marker kept (voxels).
@@ -65,12 +65,13 @@ def markers(
 def border_stats(labels: np.ndarray, value: np.ndarray) -> dict[tuple[int, int], tuple]:
     """Shared borders of a label map: ``{(a, b): (sum of value, face count)}``, a < b.
 
-    The value of a face between two voxels is the larger of the two voxel values.
+    The value of a face between two voxels is the larger of the two voxel values; ``value``
+    may be a list of three arrays, one per face direction (axis 0, 1, 2).
     """
     keys, vals = [], []
     for ax in range(3):
         a = np.moveaxis(labels, ax, 0)
-        v = np.moveaxis(value, ax, 0)
+        v = np.moveaxis(value[ax] if isinstance(value, list | tuple) else value, ax, 0)
         x, y = a[:-1], a[1:]
         m = (x != y) & (x > 0) & (y > 0)
         p = np.minimum(x[m], y[m]).astype(np.int64)
@@ -190,6 +191,8 @@ def separate(
     seeds: np.ndarray | None = None,
     joint: float = JOINT_SHEET,
     merge: float = MERGE_SHEET,
+    core: np.ndarray | None = None,
+    min_region_mm3: float = MIN_REGION_MM3,
 ) -> np.ndarray:
     """Individual bone regions of a filled bone mask.
 
@@ -205,6 +208,10 @@ def separate(
         Hint markers (user seed balls or an external label map), label k > 0 per bone; each
         is one marker, automatic markers overlapping it are dropped, and regions of different
         hints never merge.
+    core : (planes, rows, cols) bool, optional
+        Conservative bone mask the markers are taken from (default ``filled``).
+    min_region_mm3 : float
+        Size prior: smaller regions merge into their best neighbour.
 
     Returns
     -------
@@ -214,7 +221,7 @@ def separate(
     from skimage.segmentation import watershed
 
     raw, gated = sheet if isinstance(sheet, tuple) else (sheet, sheet)
-    mk = markers(filled, raw, spacing, joint=joint)
+    mk = markers(filled if core is None else core & filled, raw, spacing, joint=joint)
     keep_apart = None
     if seeds is not None and seeds.any():
         hit = np.unique(mk[seeds > 0])
@@ -224,7 +231,9 @@ def separate(
         keep_apart = {base + int(k): int(k) for k in np.unique(seeds) if k > 0}
     ws = watershed(raw, mk, mask=filled)
     voxel = float(np.prod(spacing))
-    return merge_regions(ws, gated, voxel, merge=merge, keep_apart=keep_apart)
+    return merge_regions(
+        ws, gated, voxel, merge=merge, keep_apart=keep_apart, min_region_mm3=min_region_mm3
+    )
 
 
 #: Soft-tissue CT number the cortical edge is taken halfway to (HU).
