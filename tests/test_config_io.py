@@ -71,3 +71,23 @@ def test_atomic_path_keeps_suffix_and_old_file(tmp_path):
         tmp.write_text("garbage")
         raise ValueError
     assert target.read_text().strip().startswith("{")
+
+
+@pytest.mark.parametrize("name", ["labels.nii.gz", "labels.nii"])
+def test_label_map_round_trip_is_identical_and_nibabel_reads_it(tmp_path, name):
+    import nibabel as nib
+    import numpy as np
+
+    from biofoot.io.nifti import LPS_TO_RAS, read_labels, write_labels
+
+    rng = np.random.default_rng(0)
+    labels = rng.integers(0, 20, size=(7, 9, 11)).astype(np.uint8)
+    affine = np.array([[0, 0, 0.5, -10], [0, 0.7, 0, 3], [1.5, 0, 0, 7], [0, 0, 0, 1]])
+    write_labels(tmp_path / name, labels, affine)
+    back, aff = read_labels(tmp_path / name)
+    np.testing.assert_array_equal(back, labels)
+    np.testing.assert_allclose(aff, affine)
+    img = nib.load(tmp_path / name)  # what 3D Slicer sees: RAS affine, label intent
+    np.testing.assert_array_equal(np.asarray(img.dataobj), labels)
+    np.testing.assert_allclose(img.affine, LPS_TO_RAS @ affine)
+    assert img.header.get_intent()[0] == "label"

@@ -6,6 +6,7 @@ NIfTI stores RAS coordinates; biofoot volumes use DICOM LPS. The conversion happ
 
 from __future__ import annotations
 
+import gzip
 import os
 from pathlib import Path
 
@@ -15,6 +16,8 @@ from biofoot.errors import InputError
 from biofoot.io.atomic import atomic_path
 
 LPS_TO_RAS = np.diag([-1.0, -1.0, 1.0, 1.0])
+#: Byte offset of the voxel data in a single-file NIfTI-1 (348-byte header + 4-byte extension flag).
+NIFTI1_VOX_OFFSET = 352
 
 
 def write_labels(path: str | os.PathLike[str], labels: np.ndarray, lps_affine: np.ndarray) -> Path:
@@ -28,9 +31,20 @@ def write_labels(path: str | os.PathLike[str], labels: np.ndarray, lps_affine: n
     img = nib.Nifti1Image(labels.astype(dtype), LPS_TO_RAS @ np.asarray(lps_affine, float))
     img.header.set_intent("label")
     img.header.set_xyzt_units("mm")
+    img.update_header()
+    hdr = img.header
+    hdr["vox_offset"] = NIFTI1_VOX_OFFSET
+    # nibabel's own writer streams Fortran-order chunks (~10 s for a 512^2 x 200 map); writing
+    # the header block plus one Fortran-order buffer is the same file format in ~0.3 s.
+    blob = hdr.binaryblock + b"\0" * (NIFTI1_VOX_OFFSET - len(hdr.binaryblock))
+    blob += np.asarray(labels, dtype).tobytes(order="F")
+    path = Path(path)
     with atomic_path(path) as tmp:
-        nib.save(img, tmp)
-    return Path(path)
+        if path.name.endswith(".gz"):
+            tmp.write_bytes(gzip.compress(blob, compresslevel=1))
+        else:
+            tmp.write_bytes(blob)
+    return path
 
 
 def read_labels(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -39,12 +53,15 @@ def read_labels(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
 
     path = Path(path)
     try:
-        img = nib.load(path)
+        if path.name.endswith(".gz"):
+            img = nib.Nifti1Image.from_bytes(gzip.decompress(path.read_bytes()))
+        else:
+            img = nib.load(path)
     except Exception as exc:
         raise InputError(f"{path}: cannot read as NIfTI ({exc})") from exc
     data = np.asarray(img.dataobj)
     if data.ndim != 3:
         raise InputError(f"{path}: label map must be 3-D, got shape {data.shape}")
-    if not np.allclose(data, np.rint(data)):
+    if not np.issubdtype(data.dtype, np.integer) and not np.array_equal(data, np.rint(data)):
         raise InputError(f"{path}: label map holds non-integer values")
     return data.astype(np.int32), LPS_TO_RAS @ img.affine
