@@ -57,9 +57,59 @@ def _top_load(mesh, n_dofs):
     return f
 
 
+#: AMG variants compared with --variants (overrides of biofoot.fem.solvers.AMG_OPTIONS)
+VARIANTS = {
+    "sa": {},
+    "sa-no-nullspace": {},
+    "sa-theta0-jacobi": {"strength": ("symmetric", {"theta": 0.0}), "smooth": "jacobi"},
+    "sa-theta0.1-jacobi": {"smooth": "jacobi"},
+    "sa-evolution": {"strength": "evolution"},
+}
+
+
+def run_rigid(n_elements: int) -> dict:
+    """The inclusion as a rigid body (master-slave reduction), through biofoot.fem.solve."""
+    from biofoot.fem.model import Model, SolverOptions
+    from biofoot.fem.solve import solve
+
+    t0 = time.perf_counter()
+    mesh = _mesh(n_elements)
+    E = np.where(mesh.region == 2, E_BONE, E_SOFT)
+    nu = np.full(mesh.n_elements, NU)
+    fixed = _bc(mesh)
+    f = _top_load(mesh, 3 * mesh.n_nodes)
+    body = np.where(mesh.region == 2, 0, -1)
+    model = Model(
+        mesh, E, nu, fixed_dofs=fixed, fixed_values=np.zeros(len(fixed)), load=f,
+        solver=SolverOptions("amg", TOL, 2000, True), rigid_body=body, rigid_names=("inclusion",),
+    )  # fmt: skip
+    t1 = time.perf_counter()
+    c1 = time.process_time()
+    res = solve(model)
+    t2 = time.perf_counter()
+    c2 = time.process_time()
+    tm = res.times
+    return {
+        "route": "biofoot/rigid-inclusion",
+        "elements": mesh.n_elements,
+        "dofs": model.n_dofs,
+        "mesh_s": t1 - t0,
+        "assembly_s": tm["assembly"],
+        "setup_s": tm["setup"],
+        "iterations": res.info.iterations,
+        "solve_s": tm["solve"],
+        "asm_solve_s": t2 - t1 - tm["post"],
+        "asm_solve_cpu_s": c2 - c1,
+        "total_s": t2 - t0,
+        "peak_rss_mb": res.peak_rss_mb,
+        "max_uz": float(res.displacement[:, 2].min()),
+    }
+
+
 def run_ours(n_elements: int, variant: str = "sa") -> dict:
     import scipy.sparse as sp
 
+    from biofoot.fem import solvers
     from biofoot.fem.assembly import assemble_stiffness
     from biofoot.fem.constraints import eliminate
     from biofoot.fem.model import SolverOptions
@@ -71,16 +121,25 @@ def run_ours(n_elements: int, variant: str = "sa") -> dict:
     E = np.where(mesh.region == 2, E_BONE, E_SOFT)
     nu = np.full(mesh.n_elements, NU)
     t1 = time.perf_counter()
+    c1 = time.process_time()
     K = assemble_stiffness(mesh.nodes, mesh.elements, E, nu)
     t2 = time.perf_counter()
+    c2 = time.process_time()
     fixed = _bc(mesh)
     f = _top_load(mesh, K.shape[0])
     eliminate(K, fixed)
     f[fixed] = 0.0
     B = rigid_modes(mesh.nodes)
     opts = SolverOptions("amg", TOL, 2000, variant != "sa-no-nullspace")
-    x, info = solve_amg(K, f, B, opts)
+    saved = dict(solvers.AMG_OPTIONS)
+    solvers.AMG_OPTIONS.update(VARIANTS.get(variant, {}))
+    try:
+        x, info = solve_amg(K, f, B, opts)
+    finally:
+        solvers.AMG_OPTIONS.clear()
+        solvers.AMG_OPTIONS.update(saved)
     t3 = time.perf_counter()
+    c3 = time.process_time()
     assert sp.issparse(K)
     return {
         "route": f"biofoot/{variant}",
@@ -92,6 +151,8 @@ def run_ours(n_elements: int, variant: str = "sa") -> dict:
         "iterations": info.iterations,
         "solve_s": info.solve_s,
         "asm_solve_s": (t2 - t1) + info.setup_s + info.solve_s,
+        "asm_cpu_s": c2 - c1,
+        "asm_solve_cpu_s": (c2 - c1) + (c3 - c2),
         "total_s": t3 - t0,
         "peak_rss_mb": peak_rss_mb(),
         "max_uz": float(x[2::3].min()),
@@ -116,6 +177,7 @@ def run_stock(n_elements: int) -> dict:
     lam_e, mu_e = lame(np.where(tm.region == 2, E_BONE, E_SOFT), np.full(tm.n_elements, NU))
     nq = basis.X.shape[1]
     t1 = time.perf_counter()
+    c1 = time.process_time()
 
     @BilinearForm
     def elasticity(u, v, w):
@@ -125,6 +187,7 @@ def run_stock(n_elements: int) -> dict:
         elasticity, basis, lam=np.repeat(lam_e[:, None], nq, 1), mu=np.repeat(mu_e[:, None], nq, 1)
     )
     t2 = time.perf_counter()
+    c2 = time.process_time()
     bottom = basis.get_dofs(lambda x: x[2] <= 1e-9).all()
     top = m.facets_satisfying(lambda x: x[2] >= LENGTH - 1e-9, boundaries_only=True)
     from skfem import FacetBasis, LinearForm
@@ -138,11 +201,13 @@ def run_stock(n_elements: int) -> dict:
     f = asm(press, fb)
     A, b = condense(K, f, D=bottom, expand=False)
     ts = time.perf_counter()
+    cs = time.process_time()
     ml = pyamg.smoothed_aggregation_solver(A.tocsr())
     t3 = time.perf_counter()
     res: list[float] = []
     ml.solve(b, tol=TOL, maxiter=2000, accel="cg", residuals=res)
     t4 = time.perf_counter()
+    c4 = time.process_time()
     return {
         "route": "stock skfem+pyamg",
         "elements": tm.n_elements,
@@ -153,6 +218,8 @@ def run_stock(n_elements: int) -> dict:
         "iterations": len(res) - 1,
         "solve_s": t4 - t3,
         "asm_solve_s": (t2 - t1) + (t3 - ts) + (t4 - t3),
+        "asm_cpu_s": c2 - c1,
+        "asm_solve_cpu_s": (c2 - c1) + (c4 - cs),
         "total_s": t4 - t0,
         "peak_rss_mb": peak_rss_mb(),
     }
@@ -167,8 +234,20 @@ def _sub(args: list[str]) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-COLS = ("route", "elements", "dofs", "mesh_s", "assembly_s", "setup_s", "iterations", "solve_s",
-        "asm_solve_s", "total_s", "peak_rss_mb")
+COLS = (
+    "route",
+    "elements",
+    "dofs",
+    "mesh_s",
+    "assembly_s",
+    "setup_s",
+    "iterations",
+    "solve_s",
+    "asm_solve_s",
+    "asm_solve_cpu_s",
+    "total_s",
+    "peak_rss_mb",
+)
 
 
 def _table(rows: list[dict]) -> str:
@@ -194,12 +273,17 @@ def main() -> int:
     a = p.parse_args()
     if a.one:
         route, n = a.one[0], int(a.one[1])
-        r = run_stock(n) if route == "stock" else run_ours(n, route)
+        if route == "stock":
+            r = run_stock(n)
+        elif route == "rigid":
+            r = run_rigid(n)
+        else:
+            r = run_ours(n, route)
         print(json.dumps(r))
         return 0
     rows = []
     for n in a.sizes:
-        routes = ["sa"] + (["sa-no-nullspace"] if a.variants else [])
+        routes = [*VARIANTS, "rigid"] if a.variants else ["sa"]
         routes += ["stock"] if n <= a.stock_max else []
         for route in routes:
             r = _sub(["--one", route, str(n)])
@@ -211,8 +295,11 @@ def main() -> int:
         if r.get("route", "").startswith("stock") and r.get("elements") in ours:
             o = ours[r["elements"]]
             print(
-                f"{r['elements']} elements: assembly {r['assembly_s'] / o['assembly_s']:.1f}x, "
-                f"assembly+solve {r['asm_solve_s'] / o['asm_solve_s']:.1f}x faster than stock"
+                f"{r['elements']} elements: biofoot is {r['assembly_s'] / o['assembly_s']:.1f}x "
+                f"faster in assembly, {r['asm_solve_s'] / o['asm_solve_s']:.1f}x in assembly+solve "
+                f"(wall), {r['asm_solve_cpu_s'] / o['asm_solve_cpu_s']:.1f}x (CPU time); "
+                f"assembly {o['elements'] / o['assembly_s']:.0f} vs "
+                f"{r['elements'] / r['assembly_s']:.0f} elements/s"
             )
     return 0
 

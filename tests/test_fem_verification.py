@@ -14,9 +14,7 @@ from biofoot.fem.generate import box_with_inclusion, sphere_shell_octant
 from biofoot.fem.mesh import box_mesh
 
 
-def run(
-    tmp_path: Path, body: str, mesh: TetMesh | None = None, solver: str = "direct", tol=1e-12
-):
+def run(tmp_path: Path, body: str, mesh: TetMesh | None = None, solver: str = "direct", tol=1e-12):
     """Write a case (and its mesh) into tmp_path and solve it."""
     head = ""
     if mesh is not None:
@@ -155,8 +153,9 @@ def _mms(div: int) -> float:
     lam, mu = lame(E, nu)
     p, t = box_mesh((1.0, 1.0, 1.0), (div, div, div))
     mesh = TetMesh.from_arrays(p, t)
-    K = assemble_stiffness(mesh.nodes, mesh.elements, np.full(mesh.n_elements, E),
-                           np.full(mesh.n_elements, nu)).tocsr()
+    K = assemble_stiffness(
+        mesh.nodes, mesh.elements, np.full(mesh.n_elements, E), np.full(mesh.n_elements, nu)
+    ).tocsr()
     pi = np.pi
 
     def u_exact(x):
@@ -166,11 +165,11 @@ def _mms(div: int) -> float:
     def force(x):
         s, c = np.sin(pi * x), np.cos(pi * x)
         phi = s[..., 0] * s[..., 1] * s[..., 2]
-        H = np.empty(x.shape[:-1] + (3, 3))
+        H = np.empty((*x.shape[:-1], 3, 3))
         for i in range(3):
             for j in range(3):
                 if i == j:
-                    H[..., i, j] = -pi**2 * phi
+                    H[..., i, j] = -(pi**2) * phi
                 else:
                     k = 3 - i - j
                     H[..., i, j] = pi**2 * c[..., i] * c[..., j] * s[..., k]
@@ -302,7 +301,7 @@ def test_springs_in_series_between_anchors(tmp_path):
     set = "all"
     fix = "all"
     """
-    model, res = run(tmp_path, body, mesh)
+    _model, res = run(tmp_path, body, mesh)
     assert res.anchor_displacement[1, 2] == pytest.approx(6.0 / 2.0, rel=1e-12)
     assert res.anchor_displacement[2, 2] == pytest.approx(6.0 / 2.0 + 6.0 / 3.0, rel=1e-12)
     assert res.reactions["anchor:a"][2] == pytest.approx(-6.0, rel=1e-12)
@@ -315,8 +314,9 @@ def test_stiffness_symmetric_and_matches_scikit_fem():
 
     p, t = box_mesh((1.0, 2.0, 1.0), (2, 3, 2))
     mesh = TetMesh.from_arrays(p, t)
-    K = assemble_stiffness(mesh.nodes, mesh.elements, np.full(mesh.n_elements, 7.0),
-                           np.full(mesh.n_elements, 0.35))
+    K = assemble_stiffness(
+        mesh.nodes, mesh.elements, np.full(mesh.n_elements, 7.0), np.full(mesh.n_elements, 0.35)
+    )
     d = abs(K - K.T).max()
     assert d <= 1e-13 * abs(K).max()
     basis = Basis(MeshTet(p.T, t.T), ElementVector(ElementTetP2()))
@@ -335,8 +335,9 @@ def test_curved_elements_are_integrated_consistently():
     from biofoot.fem.solvers import rigid_modes
 
     mesh = sphere_shell_octant(1.0, 2.0, 2, 1)
-    K = assemble_stiffness(mesh.nodes, mesh.elements, np.ones(mesh.n_elements),
-                           np.full(mesh.n_elements, 0.3))
+    K = assemble_stiffness(
+        mesh.nodes, mesh.elements, np.ones(mesh.n_elements), np.full(mesh.n_elements, 0.3)
+    )
     B = rigid_modes(mesh.nodes)
     assert np.abs(K @ B).max() < 1e-10 * abs(K).max()
     assert abs(K - K.T).max() < 1e-13 * abs(K).max()
@@ -378,3 +379,122 @@ def test_amg_matches_direct_on_contrast_block(tmp_path):
     assert amg.info.iterations < 150
     scale = np.abs(direct.displacement).max()
     assert np.abs(amg.displacement - direct.displacement).max() < 1e-6 * scale
+
+
+def test_gravity_body_force_and_nodal_loads_balance(tmp_path):
+    p, t = box_mesh((2.0, 1.0, 3.0), (2, 1, 3))
+    mesh = TetMesh.from_arrays(p, t, np.ones(len(t), int), {"col": 1})
+    body = """
+    [materials.inline.m]
+    E = 10.0
+    nu = 0.3
+    density = 2000.0
+    [regions]
+    col = "m"
+    [sets.bottom]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [0.0, 0.0, 1.0]
+    [sets.corner]
+    kind = "nearest"
+    at = [2.0, 1.0, 3.0]
+    [[bc]]
+    set = "bottom"
+    fix = "all"
+    [[load]]
+    kind = "gravity"
+    [[load]]
+    kind = "body_force"
+    force_density = [1e-4, 0.0, 0.0]
+    regions = ["col"]
+    [[load]]
+    kind = "nodal"
+    set = "corner"
+    force = [0.0, 0.5, 0.0]
+    """
+    _model, res = run(tmp_path, body, mesh)
+    V = 6.0
+    weight = 2000.0 * 1e-12 * 9810.0 * V  # kg/m^3 -> t/mm^3, mm/s^2 -> N
+    assert res.reactions["bottom"] == pytest.approx([-1e-4 * V, -0.5, weight], rel=1e-9)
+    assert res.energy == pytest.approx(res.energy_integrated, rel=1e-10)
+
+
+def test_rigid_inclusion_matches_very_stiff_elastic_one(tmp_path):
+    mesh = box_with_inclusion((10.0, 10.0, 10.0), (6, 6, 6), center=(5, 5, 5), radius=2.5)
+    body = """
+    [materials.inline.soft]
+    E = 0.5
+    nu = 0.45
+    [materials.inline.bone]
+    E = {E}
+    nu = 0.3
+    rigid = {rigid}
+    [regions]
+    matrix = "soft"
+    inclusion = "bone"
+    [sets.bottom]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [0.0, 0.0, 1.0]
+    [sets.top]
+    kind = "plane"
+    point = [0.0, 0.0, 10.0]
+    normal = [0.0, 0.0, 1.0]
+    [sets.incl]
+    kind = "boundary"
+    region = "inclusion"
+    [[bc]]
+    set = "bottom"
+    fix = "all"
+    [[load]]
+    kind = "traction"
+    set = "top"
+    traction = [0.001, 0.0, -0.01]
+    [[load]]
+    kind = "force"
+    set = "incl"
+    force = [0.0, 0.05, 0.0]
+    """
+    _, stiff = run(tmp_path, body.format(E=1e7, rigid="false"), mesh)
+    model, rig = run(tmp_path, body.format(E=7300.0, rigid="true"), mesh)
+    scale = np.abs(stiff.displacement).max()
+    assert np.abs(rig.displacement - stiff.displacement).max() < 1e-3 * scale
+    inc = model.sets["incl"].nodes
+    assert np.abs(rig.element_stress[mesh.region == 2]).max() < 1e-9
+    total = rig.reactions["bottom"] + model.f.reshape(-1, 3).sum(axis=0)
+    assert np.abs(total).max() < 1e-8 * np.abs(model.f).sum()
+    assert len(inc) > 0
+
+
+def test_bc_on_rigid_region_holds_the_body(tmp_path):
+    mesh = box_with_inclusion((10.0, 10.0, 10.0), (4, 4, 4), center=(5, 5, 5), radius=2.6)
+    body = """
+    [materials.inline.soft]
+    E = 0.5
+    nu = 0.45
+    [materials.inline.bone]
+    E = 7300.0
+    nu = 0.3
+    rigid = true
+    [regions]
+    matrix = "soft"
+    inclusion = "bone"
+    [sets.top]
+    kind = "plane"
+    point = [0.0, 0.0, 10.0]
+    normal = [0.0, 0.0, 1.0]
+    [sets.incl]
+    kind = "boundary"
+    region = "inclusion"
+    [[bc]]
+    set = "incl"
+    fix = "all"
+    [[load]]
+    kind = "force"
+    set = "top"
+    force = [0.0, 0.0, -0.5]
+    """
+    model, res = run(tmp_path, body, mesh)
+    inc = model.sets["incl"].nodes
+    assert np.abs(res.displacement[inc]).max() < 1e-6 * np.abs(res.displacement).max()
+    assert res.reactions["incl"] == pytest.approx([0.0, 0.0, 0.5], abs=1e-6)

@@ -15,7 +15,7 @@ from biofoot.geometry import surface as loftsurf
 from biofoot.geometry.axes import long_axis
 from biofoot.geometry.checks import UnitsWarning
 from biofoot.geometry.rebuild import rebuild_bone, write_rebuild
-from biofoot.geometry.sections import select_loops, slice_loops
+from biofoot.geometry.sections import loop_area, select_loops, slice_loops
 
 
 def ellipsoid(a=20.0, b=8.0, c=6.0, subdivisions=5) -> trimesh.Trimesh:
@@ -64,7 +64,20 @@ def test_multi_loop_planes_are_reported_and_one_loop_kept():
     assert len(sec.loops) == len(h)
     assert len(sec.multi_loop_planes) >= 3
     assert sec.dropped_area_mm2 > 0
-    assert "several loops" in sec.notes[0]
+    assert "several outer loops" in sec.notes[0]
+
+
+def test_close_loops_are_bridged_into_one_ccw_loop():
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    a = np.stack([5 * np.cos(t), 5 * np.sin(t), np.zeros_like(t)], 1)
+    b = np.stack([7 + np.cos(t), np.sin(t), np.zeros_like(t)], 1)  # 1 mm from a
+    e1, e2 = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+    sec = select_loops([[a, b]], np.zeros(1), e1, e2, merge_gap=2.0)
+    assert sec.bridged == 1 and sec.dropped_area_mm2 == 0
+    # the two areas plus the bridge (about 1 mm wide, 1 mm long)
+    assert sec.areas[0] == pytest.approx(loop_area(a, e1, e2) + loop_area(b, e1, e2) + 1.0, abs=1.0)
+    far = select_loops([[a, b + np.array([5.0, 0, 0])]], np.zeros(1), e1, e2, merge_gap=2.0)
+    assert far.bridged == 0 and far.dropped_area_mm2 > 0
 
 
 def test_periodic_fit_of_a_circle_and_occ_convention():

@@ -2,12 +2,52 @@
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 
 from biofoot.errors import InputError
 
 #: Plausible adult volumes (issue 3): calcaneus 40–90 cm^3; tibia/fibula are cut by the scan.
 CALCANEUS_CM3 = (40.0, 90.0)
+#: Plausible volume ranges (cm^3) used to count correctly separated bones (issue 3 typical adult
+#: values, widened a little for this small elderly specimen).
+PLAUSIBLE_CM3 = {
+    "tibia": (25.0, 70.0),
+    "fibula": (6.0, 25.0),
+    "calcaneus": (40.0, 90.0),
+    "talus": (20.0, 50.0),
+    "navicular": (5.0, 15.0),
+    "cuboid": (6.0, 18.0),
+    "medial_cuneiform": (2.5, 12.0),
+    "intermediate_cuneiform": (2.5, 12.0),
+    "lateral_cuneiform": (2.5, 12.0),
+    "metatarsal_1": (8.0, 25.0),
+    **{f"metatarsal_{k}": (2.5, 12.0) for k in range(2, 6)},
+}
+
+
+def plausible_bones(seg) -> set[str]:
+    """Names of the 14 bones present once with a plausible volume; the metatarsals must also
+    be ordered medial → lateral (right foot: LPS x decreasing) to count."""
+    import numpy as np
+
+    by = {n: k for k, n in seg.names.items()}
+    ok, cx = set(), {}
+    for name, (lo, hi) in PLAUSIBLE_CM3.items():
+        if name not in by:
+            continue
+        m = seg.labels == by[name]
+        if lo <= m.sum() * 1e-3 <= hi:
+            ok.add(name)
+        cx[name] = np.argwhere(m).mean(axis=0) @ seg.affine[:3, :3].T + seg.affine[:3, 3]
+    sign = -1.0 if seg.sides == ("right",) else 1.0
+    xs = [(k, cx[f"metatarsal_{k}"][0] * sign) for k in range(1, 6) if f"metatarsal_{k}" in cx]
+    for (a, xa), (b, xb) in itertools.pairwise(xs):
+        if not xa < xb:
+            ok.discard(f"metatarsal_{a}")
+            ok.discard(f"metatarsal_{b}")
+    return ok
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +83,9 @@ def test_right_foot_automatic(vhf):
     by = {n: k for k, n in seg.names.items()}
     calc = (seg.labels == by["calcaneus"]).sum() * voxel_cm3
     assert CALCANEUS_CM3[0] <= calc <= CALCANEUS_CM3[1]
+    # regression floor of the automatic separation (measured: tibia, fibula, talus-sized,
+    # calcaneus, medial cuneiform, metatarsal 1 in range)
+    assert len(plausible_bones(seg)) >= 5
     # the right foot lies at the patient's right (smaller LPS x) of the volume centre
     import numpy as np
 
@@ -61,3 +104,17 @@ def test_label_map_hint_grid_mismatch(vhf):
 
     with pytest.raises(InputError, match="does not match the CT grid"):
         segment_ct(vhf, label_map=np.zeros((200, 512, 511), np.uint8))
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_right_foot_seeded_all_14(vhf):
+    from pathlib import Path
+
+    from biofoot.imaging.segment import read_seeds, segment_ct
+
+    case = Path(__file__).resolve().parents[1] / "cases" / "vhf_right_seeds.toml"
+    seeds, side = read_seeds(case)
+    seg = segment_ct(vhf, side=side, seeds=seeds)
+    got = plausible_bones(seg)
+    assert got == set(PLAUSIBLE_CM3), sorted(set(PLAUSIBLE_CM3) - got)

@@ -54,7 +54,8 @@ __all__ = [
 
 
 def run_case(
-    case_path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None,
+    case_path: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str] | None = None,
     solver: str | None = None,
 ) -> dict[str, Any]:
     """Read, build, solve and write one case; returns the summary dict.
@@ -75,6 +76,12 @@ def run_case(
         shutil.copyfile(case.path, tmp / "case.toml")
         result.times["total"] = time.perf_counter() - t0
         s = write_result(result, tmp)
-    log.info("solve %s: %d DOFs, %s in %.1f s -> %s", case.name, model.n_dofs, result.info.solver,
-             result.times["total"], out)
+    log.info(
+        "solve %s: %d DOFs, %s in %.1f s -> %s",
+        case.name,
+        model.n_dofs,
+        result.info.solver,
+        result.times["total"],
+        out,
+    )
     return s

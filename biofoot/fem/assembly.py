@@ -45,7 +45,6 @@ def reference_basis(degree: int = QUAD_DEGREE) -> tuple[np.ndarray, np.ndarray, 
     w : (nq,) float
         Quadrature weights (summing to 1/6).
     """
-    from skfem import ElementTetP2
     from skfem.quadrature import get_quadrature
     from skfem.refdom import RefTet
 

@@ -87,7 +87,9 @@ def read_case(path: str | os.PathLike[str]) -> Case:
     for reg, mat in regions.items():
         if mat not in materials:
             known = ", ".join(sorted(materials)) or "none defined"
-            raise ConfigError(f"{rt.where}: region {reg!r} uses unknown material {mat!r}; known: {known}")
+            raise ConfigError(
+                f"{rt.where}: region {reg!r} uses unknown material {mat!r}; known: {known}"
+            )
     st = top.table("solver", {})
     solver = SolverOptions(
         st.string("name", "auto", choices=SOLVER_NAMES),
@@ -103,7 +105,9 @@ def read_case(path: str | os.PathLike[str]) -> Case:
     rest["box"] = box
     rest["region_ids"] = region_ids
     top.done()
-    return Case(path, name, mesh_file, region_data, scale, materials, regions, solver, write_vtu, rest)
+    return Case(
+        path, name, mesh_file, region_data, scale, materials, regions, solver, write_vtu, rest
+    )
 
 
 def _where(case: Case, section: str) -> str:
@@ -116,7 +120,10 @@ def _list_of_tables(case: Case, key: str) -> list[Table]:
         return []
     if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
         raise ConfigError(f"{case.path}: '{key}' must be an array of tables ([[{key}]])")
-    return [Table(x, where=f"{case.path} [[{key}]] #{i + 1}", base=case.path.parent) for i, x in enumerate(v)]
+    return [
+        Table(x, where=f"{case.path} [[{key}]] #{i + 1}", base=case.path.parent)
+        for i, x in enumerate(v)
+    ]
 
 
 def _components(t: Table, key: str) -> list[int]:
@@ -124,7 +131,9 @@ def _components(t: Table, key: str) -> list[int]:
     if v == "all":
         return [0, 1, 2]
     if not isinstance(v, list) or not all(c in AXES for c in v):
-        raise ConfigError(f"{t.where}: '{key}' must be \"all\" or a list of \"x\", \"y\", \"z\"; got {v!r}")
+        raise ConfigError(
+            f'{t.where}: \'{key}\' must be "all" or a list of "x", "y", "z"; got {v!r}'
+        )
     return sorted({AXES.index(c) for c in v})
 
 
@@ -142,6 +151,14 @@ def build_model(case: Case | str | os.PathLike[str], mesh: TetMesh | None = None
         mesh = _rename_regions(mesh, case.rest["region_ids"], f"{case.path} [mesh.regions]")
     check_elements(mesh.nodes, mesh.elements)
     E, nu, dens, region_material = _element_materials(case, mesh)
+    rigid_names = tuple(
+        n for n in sorted(mesh.region_names) if case.materials[region_material[n]].rigid
+    )
+    rigid_body = None
+    if rigid_names:
+        rigid_body = -np.ones(mesh.n_elements, np.int64)
+        for b, n in enumerate(rigid_names):
+            rigid_body[mesh.region == mesh.region_names[n]] = b
     ft = face_table(mesh)
     sets: dict[str, Selection] = {}
     st = Table(case.rest.get("sets") or {}, where=f"{case.path} [sets]", base=case.path.parent)
@@ -194,7 +211,9 @@ def build_model(case: Case | str | os.PathLike[str], mesh: TetMesh | None = None
         sel = lookup(t.string("set"), t.where)
         given = [k for k in ("fix", "displacement", "normal") if t.has(k)]
         if len(given) != 1:
-            raise ConfigError(f"{t.where}: give exactly one of fix, displacement, normal; got {given}")
+            raise ConfigError(
+                f"{t.where}: give exactly one of fix, displacement, normal; got {given}"
+            )
         if given[0] == "fix":
             comps = _components(t, "fix")
             vals = np.zeros(len(comps))
@@ -222,8 +241,22 @@ def build_model(case: Case | str | os.PathLike[str], mesh: TetMesh | None = None
     if not np.all(np.isfinite(f)):
         raise InputError(f"{case.path}: the assembled loads are not finite")
     return Model(
-        mesh, E, nu, sets, tuple(anchors), tuple(springs), fixed_dofs, fixed_values, bc_dofs,
-        f, case.solver, case.name, region_material, case.write_vtu,
+        mesh,
+        E,
+        nu,
+        sets,
+        tuple(anchors),
+        tuple(springs),
+        fixed_dofs,
+        fixed_values,
+        bc_dofs,
+        f,
+        case.solver,
+        case.name,
+        region_material,
+        case.write_vtu,
+        rigid_body,
+        tuple(rigid_names),
     )
 
 
@@ -252,10 +285,6 @@ def _element_materials(case: Case, mesh: TetMesh):
         if mat_name is None:
             raise ConfigError(f"{case.path} [regions]: region {name!r} (id {rid}) has no material")
         mat = case.materials[mat_name]
-        if mat.rigid:
-            raise ConfigError(
-                f"{case.path} [regions]: region {name!r}: rigid materials are not supported yet"
-            )
         sel = mesh.region == rid
         E[sel], nu[sel], dens[sel] = mat.E, mat.nu, mat.density * KG_M3_TO_T_MM3
         region_material[name] = mat_name
@@ -270,13 +299,22 @@ def _anchors(case: Case) -> list[Anchor]:
         fixed = np.zeros(3, bool)
         if t.has("fix"):
             fixed[_components(t, "fix")] = True
-        out.append(Anchor(name, np.array(t.vector("at", 3)), fixed, np.array(t.vector("force", 3, (0.0, 0.0, 0.0)))))
+        out.append(
+            Anchor(
+                name,
+                np.array(t.vector("at", 3)),
+                fixed,
+                np.array(t.vector("force", 3, (0.0, 0.0, 0.0))),
+            )
+        )
         t.done()
     at.done()
     return out
 
 
-def _add_load(t: Table, f: np.ndarray, mesh: TetMesh, lookup, E: np.ndarray, dens: np.ndarray) -> None:
+def _add_load(
+    t: Table, f: np.ndarray, mesh: TetMesh, lookup, E: np.ndarray, dens: np.ndarray
+) -> None:
     kind = t.string("kind", choices=LOAD_KINDS)
     if kind in ("gravity", "body_force"):
         if kind == "gravity":

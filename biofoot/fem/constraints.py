@@ -102,7 +102,9 @@ def check_constrained(model: Model, stiffness_scale: float) -> None:
         B = rigid_modes(mesh.nodes[nodes])
         blocks.append(((3 * nodes[:, None] + np.arange(3)).ravel(), B))
         regs = sorted(
-            name for name, rid in mesh.region_names.items() if np.any(mesh.region[_elements_of(model, lab, p)] == rid)
+            name
+            for name, rid in mesh.region_names.items()
+            if np.any(mesh.region[_elements_of(model, lab, p)] == rid)
         )
         labels += [(f"part {p + 1} (regions {', '.join(regs)})", MODE_NAMES[i]) for i in range(6)]
     for k, a in enumerate(model.anchors):
@@ -141,7 +143,7 @@ def check_constrained(model: Model, stiffness_scale: float) -> None:
             names.setdefault(labels[j][0], [])
             if labels[j][1] not in names[labels[j][0]]:
                 names[labels[j][0]].append(labels[j][1])
-    desc = "; ".join(f"{k}: {', '.join(v)}" for k, v in names.items())
+    desc = "; ".join(f"{k}: {', '.join(sorted(v, key=MODE_NAMES.index))}" for k, v in names.items())
     raise InputError(
         f"under-constrained model: {len(free)} free rigid-body mode(s): {desc}. "
         "Add boundary conditions, springs to fixed anchors, or fix anchor components."

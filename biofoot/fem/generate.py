@@ -41,7 +41,9 @@ def mesh_from_table(t: Table) -> TetMesh:
     """``[mesh.box]`` of a case file: lengths, divisions, origin, optional inclusion sphere."""
     lengths = t.vector("lengths", 3)
     div = t.raw("divisions")
-    if not (isinstance(div, list) and len(div) == 3 and all(isinstance(d, int) and d > 0 for d in div)):
+    if not (
+        isinstance(div, list) and len(div) == 3 and all(isinstance(d, int) and d > 0 for d in div)
+    ):
         raise ConfigError(f"{t.where}: 'divisions' must be 3 positive integers, got {div!r}")
     origin = t.vector("origin", 3, (0.0, 0.0, 0.0))
     center = t.vector("inclusion_center", 3, None)

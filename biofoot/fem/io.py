@@ -28,8 +28,10 @@ def summary(result: Result) -> dict[str, Any]:
         "nodes": m.mesh.n_nodes,
         "elements": m.mesh.n_elements,
         "element_type": "tetra10",
-        "regions": {name: {"id": rid, "material": m.region_material.get(name)}
-                    for name, rid in sorted(m.mesh.region_names.items())},
+        "regions": {
+            name: {"id": rid, "material": m.region_material.get(name)}
+            for name, rid in sorted(m.mesh.region_names.items())
+        },
         "solver": {
             "name": result.info.solver,
             "iterations": result.info.iterations,
@@ -72,8 +74,9 @@ def write_vtu(result: Result, path: str | os.PathLike[str]) -> Path:
         "von_mises": [result.element_von_mises],
         "E": [result.model.E],
     }
-    out = meshio.Mesh(mesh.nodes, [("tetra10", mesh.elements)], point_data=point_data,
-                      cell_data=cell_data)
+    out = meshio.Mesh(
+        mesh.nodes, [("tetra10", mesh.elements)], point_data=point_data, cell_data=cell_data
+    )
     with atomic_path(path) as tmp:
         meshio.write(tmp, out, file_format="vtu")
     return Path(path)

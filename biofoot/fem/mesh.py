@@ -104,9 +104,7 @@ class TetMesh:
                 names[f"region_{int(rid)}"] = int(rid)
         names = {k: v for k, v in names.items() if v in set(np.unique(region).tolist())}
         _check_midnodes(nodes, elements)
-        return cls(
-            nodes, elements.astype(np.int64), region, names, dict(file_sets or {})
-        )
+        return cls(nodes, elements.astype(np.int64), region, names, dict(file_sets or {}))
 
 
 def promote_tet4(nodes: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -245,7 +243,9 @@ def box_mesh(
     """
     from skfem import MeshTet
 
-    axes = [o + np.linspace(0.0, L, d + 1) for o, L, d in zip(origin, lengths, divisions, strict=True)]
+    axes = [
+        o + np.linspace(0.0, L, d + 1) for o, L, d in zip(origin, lengths, divisions, strict=True)
+    ]
     m = MeshTet.init_tensor(*axes)
     nodes = m.p.T.copy()
     return nodes, orient_tet4(nodes, m.t.T)

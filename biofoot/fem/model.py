@@ -83,6 +83,8 @@ class Model:
     name: str = "model"
     region_material: dict[str, str] = field(default_factory=dict)
     write_vtu: bool = True
+    rigid_body: np.ndarray | None = None  # (m,) body index per element, -1 deformable
+    rigid_names: tuple[str, ...] = ()
 
     @property
     def n_dofs(self) -> int:
@@ -149,7 +151,10 @@ def add_set_force(f: np.ndarray, nodes: np.ndarray, sel: Selection, force: np.nd
 
 
 def add_facet_traction(
-    f: np.ndarray, nodes: np.ndarray, facets: np.ndarray, traction: np.ndarray | None,
+    f: np.ndarray,
+    nodes: np.ndarray,
+    facets: np.ndarray,
+    traction: np.ndarray | None,
     pressure: float | None = None,
 ) -> None:
     """Add consistent loads of a traction (3,) MPa or a pressure (MPa, along -normal)."""

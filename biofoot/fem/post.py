@@ -12,15 +12,25 @@ from biofoot.fem.assembly import BATCH, basis_at, gradients, lame, reference_bas
 #: reference coordinates of the ten TET10 nodes (meshio / skfem ElementTetP2 order)
 TET10_REF_NODES = np.array(
     [
-        [0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0.5, 0, 0],
-        [0.5, 0.5, 0], [0, 0.5, 0], [0, 0, 0.5], [0.5, 0, 0.5], [0, 0.5, 0.5],
+        [0, 0, 0],
+        [1, 0, 0],
+        [0, 1, 0],
+        [0, 0, 1],
+        [0.5, 0, 0],
+        [0.5, 0.5, 0],
+        [0, 0.5, 0],
+        [0, 0, 0.5],
+        [0.5, 0, 0.5],
+        [0, 0.5, 0.5],
     ],
     dtype=float,
 )
 VOIGT = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
 
 
-def strain_stress(grad_u: np.ndarray, lam: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def strain_stress(
+    grad_u: np.ndarray, lam: np.ndarray, mu: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Voigt strain and stress (..., 6) from displacement gradients (..., 3, 3).
 
     ``lam`` and ``mu`` broadcast against the leading axes of ``grad_u``.

@@ -113,11 +113,15 @@ def select(
         sel = selection_from_facets(name, ft.faces[cand[keep]])
     elif kind == "interface":
         regs = spec.raw("regions")
-        if not (isinstance(regs, list) and len(regs) == 2 and all(isinstance(r, str) for r in regs)):
+        if not (
+            isinstance(regs, list) and len(regs) == 2 and all(isinstance(r, str) for r in regs)
+        ):
             raise ConfigError(f"{where}'regions' must be a list of two region names, got {regs!r}")
         a, b = (mesh.region_id(r, where) for r in regs)
         idx = np.flatnonzero(
-            (mesh.region[ft.owner] == a) & (ft.twin >= 0) & (mesh.region[np.maximum(ft.twin, 0)] == b)
+            (mesh.region[ft.owner] == a)
+            & (ft.twin >= 0)
+            & (mesh.region[np.maximum(ft.twin, 0)] == b)
         )
         sel = selection_from_facets(name, ft.faces[idx])
     elif kind == "file":
@@ -129,12 +133,16 @@ def select(
         sel = _file_selection(name, arr, ft) if arr.ndim == 2 else Selection(name, np.unique(arr))
     elif kind == "nodes":
         ids = spec.raw("ids")
-        ok = isinstance(ids, list) and all(isinstance(i, int) and not isinstance(i, bool) for i in ids)
+        ok = isinstance(ids, list) and all(
+            isinstance(i, int) and not isinstance(i, bool) for i in ids
+        )
         if not ok:
             raise ConfigError(f"{where}'ids' must be a list of node indices, got {ids!r}")
         ids = np.asarray(ids, dtype=np.int64)
         if len(ids) and (ids.min() < 0 or ids.max() >= mesh.n_nodes):
-            raise InputError(f"{where}node ids must be in [0, {mesh.n_nodes - 1}], got {ids.tolist()[:10]}")
+            raise InputError(
+                f"{where}node ids must be in [0, {mesh.n_nodes - 1}], got {ids.tolist()[:10]}"
+            )
         sel = Selection(name, np.unique(ids))
     elif kind == "nearest":
         at = np.asarray(spec.vector("at", 3))

@@ -14,6 +14,7 @@ from biofoot.fem.assembly import assemble_stiffness
 from biofoot.fem.constraints import bsr_rows, check_constrained, eliminate, set_zero_diagonal
 from biofoot.fem.model import Model
 from biofoot.fem.post import principal, recover, von_mises
+from biofoot.fem.rigid import reduced_modes, reduction
 from biofoot.fem.solvers import SOLVERS, SolveInfo, choose, rigid_modes
 from biofoot.fem.springs import spring_elongations, spring_matrix
 
@@ -21,6 +22,8 @@ log = logging.getLogger(__name__)
 
 #: maximum active-set iterations for tension-only springs
 MAX_ACTIVE_SET_ITER = 20
+#: penalty (relative to the mean stiffness diagonal) holding prescribed DOFs on rigid nodes
+RIGID_PENALTY = 1e8
 
 
 @dataclass(frozen=True)
@@ -62,12 +65,35 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def _points(model: Model) -> np.ndarray:
+    if not model.anchors:
+        return model.mesh.nodes
+    return np.vstack([model.mesh.nodes, np.stack([a.at for a in model.anchors])])
+
+
 def stiffness(model: Model) -> sp.bsr_matrix:
-    """Solid stiffness over all DOFs (anchors included as empty block rows), BSR 3x3."""
-    nodes = model.mesh.nodes
-    if model.anchors:
-        nodes = np.vstack([nodes, np.stack([a.at for a in model.anchors])])
-    return assemble_stiffness(nodes, model.mesh.elements, model.E, model.nu)
+    """Solid stiffness over all DOFs (anchors included as empty block rows), BSR 3x3.
+
+    Elements of rigid regions are not assembled (their nodes follow the rigid bodies).
+    """
+    active = None if model.rigid_body is None else model.rigid_body < 0
+    return assemble_stiffness(_points(model), model.mesh.elements, model.E, model.nu, active)
+
+
+def _constrain_and_solve(A, f, fixed, uc, B, name, model, scale):
+    """Solve ``A x = f`` with ``x[fixed] = uc``; returns x, info and the reactions (fixed,)."""
+    rows = np.unique(fixed // 3)
+    Arows = bsr_rows(A, rows)
+    ufull = np.zeros(A.shape[0])
+    ufull[fixed] = uc
+    b = f - A @ ufull
+    eliminate(A, fixed)
+    A = set_zero_diagonal(A, fixed, scale)
+    b[fixed] = A.diagonal()[fixed] * uc
+    x, info = SOLVERS[name](A, b, B, model.solver)
+    x[fixed] = uc
+    rf = (Arows @ x).reshape(-1, 3) - f.reshape(-1, 3)[rows]
+    return x, info, rf[np.searchsorted(rows, fixed // 3), fixed % 3]
 
 
 def solve(model: Model, solver: str | None = None) -> Result:
@@ -89,29 +115,44 @@ def solve(model: Model, solver: str | None = None) -> Result:
         uc = np.concatenate([uc, np.zeros(keep.sum())])
         order = np.argsort(fixed)
         fixed, uc = fixed[order], uc[order]
-    check_constrained(
-        Model(**{**model.__dict__, "fixed_dofs": fixed, "fixed_values": uc}), scale
-    )
-    name = choose(solver or model.solver.name, n_dofs)
-    B = rigid_modes(np.vstack([model.mesh.nodes] + [a.at[None] for a in model.anchors]))
+    check_constrained(Model(**{**model.__dict__, "fixed_dofs": fixed, "fixed_values": uc}), scale)
+    points = _points(model)
+    B = rigid_modes(points)
+    red = None
+    if model.rigid_body is not None and np.any(model.rigid_body >= 0):
+        red = reduction(points, model.mesh.elements, model.rigid_body, list(model.rigid_names))
+        r = points - points.mean(axis=0)
+        B = reduced_modes(red, B, points.mean(axis=0), float(np.sqrt((r**2).sum(1).mean())))
+        on_slave = red.slave[fixed]
+        col = np.full(n_dofs, -1, np.int64)
+        col[red.keep] = red.keep_pos
+        C = red.T[fixed[on_slave]]
+        penalty = RIGID_PENALTY * scale
+    name = choose(solver or model.solver.name, B.shape[0])
     active = np.ones(len(model.springs), bool)
     f = model.f
     info = None
     times["setup"] = times["solve"] = 0.0
-    for it in range(1, MAX_ACTIVE_SET_ITER + 1):
+    n_iter = 0
+    for n_iter in range(1, MAX_ACTIVE_SET_ITER + 1):  # noqa: B007 (used after the loop)
         S = spring_matrix([s for s, a in zip(model.springs, active, strict=True) if a], n_dofs)
         # without springs K itself is constrained in place (no copy of the largest array)
         A = sp.bsr_matrix(K + S.tobsr(blocksize=(3, 3)), blocksize=(3, 3)) if model.springs else K
-        rows = np.unique(fixed // 3)
-        Arows = bsr_rows(A, rows)
-        ufull = np.zeros(n_dofs)
-        ufull[fixed] = uc
-        b = f - A @ ufull
-        eliminate(A, fixed)
-        A = set_zero_diagonal(A, fixed, scale)
-        b[fixed] = A.diagonal()[fixed] * uc
-        x, info = SOLVERS[name](A, b, B, model.solver)
-        x[fixed] = uc
+        if red is None:
+            x, info, r_fixed = _constrain_and_solve(A, f, fixed, uc, B, name, model, scale)
+        else:
+            # reduced system; prescribed DOFs on rigid nodes by a penalty on their body
+            Ar = (red.T.T @ (A @ red.T) + penalty * (C.T @ C)).tocsr()
+            fr = red.T.T @ f + penalty * (C.T @ uc[on_slave])
+            Ar = sp.bsr_matrix(Ar, blocksize=(3, 3))
+            Ar.sort_indices()
+            q, info, r_keep = _constrain_and_solve(
+                Ar, fr, col[fixed[~on_slave]], uc[~on_slave], B, name, model, scale
+            )
+            x = red.T @ q
+            r_fixed = np.zeros(len(fixed))
+            r_fixed[~on_slave] = r_keep
+            r_fixed[on_slave] = penalty * (uc[on_slave] - C @ q)
         times["setup"] += info.setup_s
         times["solve"] += info.solve_s
         elong = spring_elongations(model.springs, x)
@@ -125,18 +166,16 @@ def solve(model: Model, solver: str | None = None) -> Result:
         log.info("tension-only springs: %d active, re-solving", int(active.sum()))
         del A
     t = time.perf_counter()
-    rf = (Arows @ x).reshape(-1, 3) - f.reshape(-1, 3)[rows]
     reactions = {}
     for set_name, dofs in model.bc_dofs.items():
         r = np.zeros(3)
-        pos = np.searchsorted(rows, dofs // 3)
-        np.add.at(r, dofs % 3, rf[pos, dofs % 3])
+        pos = np.searchsorted(fixed, dofs)
+        np.add.at(r, dofs % 3, r_fixed[pos])
         reactions[set_name] = r
     n = model.mesh.n_nodes
     u = x[: 3 * n].reshape(n, 3)
     post = recover(model.mesh.nodes, model.mesh.elements, u, model.E, model.nu)
     # K x = f + r, so u^T K u / 2 = (u.f + u_c.r_c) / 2 without keeping K
-    r_fixed = rf[np.searchsorted(rows, fixed // 3), fixed % 3]
     energy = 0.5 * float(x @ f + uc @ r_fixed)
     e_springs = 0.5 * sum(
         s.stiffness * e**2 for s, e, a in zip(model.springs, elong, active, strict=True) if a
@@ -162,5 +201,5 @@ def solve(model: Model, solver: str | None = None) -> Result:
         info,
         times,
         peak_rss_mb(),
-        it,
+        n_iter,
     )

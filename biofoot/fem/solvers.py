@@ -81,8 +81,26 @@ def solve_direct(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
     return x, SolveInfo("direct", 1, _relres(A, x, b), t1 - t0, t2 - t1)
 
 
+def _one_blas_thread():
+    """Context limiting BLAS to one thread: the AMG cycle does many tiny dense operations
+    (norms, dots) for which multi-threaded BLAS only adds wake-up and contention cost
+    (measured 2.7x slower cycles on a loaded 2-core machine)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
     """pyamg smoothed aggregation (rigid-body near-nullspace) as a CG preconditioner."""
+    with _one_blas_thread():
+        return _solve_amg(A, b, B, opts)
+
+
+def _solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
     import pyamg
 
     t0 = time.perf_counter()
@@ -118,7 +136,9 @@ def solve_cg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
     t1 = time.perf_counter()
     rr = _relres(A, x, b)
     if info != 0:
-        raise StageError(f"cg did not converge: relative residual {rr:.2e} after {count[0]} iterations")
+        raise StageError(
+            f"cg did not converge: relative residual {rr:.2e} after {count[0]} iterations"
+        )
     return x, SolveInfo("cg", count[0], rr, 0.0, t1 - t0)
 
 

@@ -71,12 +71,17 @@ def resample(points: np.ndarray, m: int, start: float = 0.0) -> np.ndarray:
 
     ``start`` is the arc-length fraction (0..1) of the first sample.
     """
+    return at_fractions(points, start + np.arange(m) / m)
+
+
+def at_fractions(points: np.ndarray, fractions: np.ndarray) -> np.ndarray:
+    """Points (m, 3) of a closed polygon (p, 3) at arc-length fractions (m,) (taken mod 1)."""
     p = np.asarray(points, float)
     closed = np.vstack([p, p[:1]])
     seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     total = s[-1]
-    q = np.mod(start + np.arange(m) / m, 1.0) * total
+    q = np.mod(np.asarray(fractions, float), 1.0) * total
     k = np.clip(np.searchsorted(s, q, side="right") - 1, 0, len(seg) - 1)
     w = (q - s[k]) / np.where(seg[k] > 0, seg[k], 1.0)
     return closed[k] + w[:, None] * (closed[k + 1] - closed[k])
@@ -108,6 +113,46 @@ def ray_start(points: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> float:
     xc = x[k] + w * (x1[k] - x[k])
     best = int(np.argmax(xc))
     return float((s[k[best]] + w[best] * seg[k[best]]) / s[-1])
+
+
+def follow(prev: np.ndarray, loop: np.ndarray, start: float, blend: float) -> np.ndarray:
+    """Samples (m, 3) of ``loop`` corresponding to the samples ``prev`` (m, 3) of its neighbour.
+
+    Sample ``i`` goes to the point of ``loop`` nearest to ``prev[i]`` (so correspondences run
+    across the surface, not along it, where a section grows on one side only), blended with
+    even arc-length spacing (weight ``blend``) so that parts of ``loop`` without a neighbour
+    (a new ridge) keep samples; the arc-length steps are kept >= ``blend / (2 m)`` and sum to
+    one loop.
+
+    Parameters
+    ----------
+    prev : (m, 3) float
+        The neighbour's samples.
+    loop : (p, 3) float
+        This section's counter-clockwise polygon.
+    start : float
+        Arc-length fraction of ``loop`` where the even spacing starts (after the twist shift).
+    blend : float
+        0..1, weight of the even arc-length spacing.
+    """
+    from scipy.spatial import cKDTree
+
+    m = len(prev)
+    fine = SAMPLES_PER_CONTROL * m
+    dense = resample(loop, fine, start)
+    _, j = cKDTree(dense).query(prev)
+    even = np.arange(m) / m
+    delta = np.mod(j / fine - even + 0.5, 1.0) - 0.5  # nearest-point offset, unwrapped
+    kernel = np.ones(2 * SAMPLES_PER_CONTROL + 1) / (2 * SAMPLES_PER_CONTROL + 1)
+    delta = np.convolve(
+        np.concatenate([delta[-len(kernel) :], delta, delta[: len(kernel)]]), kernel, "same"
+    )[len(kernel) : -len(kernel)]
+    frac = even + (1.0 - blend) * delta
+    step = np.diff(np.concatenate([frac, frac[:1] + 1.0]))
+    step = np.maximum(step, blend / (2 * m))
+    step /= step.sum()
+    frac = frac[0] + np.concatenate([[0.0], np.cumsum(step[:-1])])
+    return at_fractions(dense, frac)
 
 
 def best_shift(a: np.ndarray, b: np.ndarray, max_shift: int) -> int:

@@ -144,6 +144,16 @@ def inside_grid(mesh, axes: list[np.ndarray]) -> np.ndarray:
     return out
 
 
+def _near(a, b, gap: float) -> np.ndarray:
+    """Vertices (n, 3) of ``a`` closer than ``gap`` to the surface of ``b``."""
+    v = np.asarray(a.vertices, float)
+    lo, hi = np.asarray(b.bounds[0]) - gap, np.asarray(b.bounds[1]) + gap
+    v = v[np.all((v >= lo) & (v <= hi), axis=1)]
+    if not len(v):
+        return v
+    return v[signed_distance(b.vertices, b.faces, v) < gap]
+
+
 def _gap_field(a, b, lo, hi, max_gap: float, pitch: float):
     """``max(d_A, 0) + max(d_B, 0) - max_gap`` on a grid of ``pitch`` mm from ``lo`` to ``hi``.
 
@@ -179,11 +189,11 @@ def capsule_between(a, b, *, name: str, bones: tuple, max_gap: float, pitch: flo
     """The capsule between two closed bone meshes, or None when they are not that close."""
     from skimage.measure import marching_cubes
 
-    near_a = signed_distance(b.vertices, b.faces, a.vertices) < max_gap
-    near_b = signed_distance(a.vertices, a.faces, b.vertices) < max_gap
-    if not near_a.any() or not near_b.any():
+    near_a = _near(a, b, max_gap)
+    near_b = _near(b, a, max_gap)
+    if near_a.size == 0 or near_b.size == 0:
         return None
-    pts = np.vstack([a.vertices[near_a], b.vertices[near_b]])
+    pts = np.vstack([near_a, near_b])
     lo = pts.min(axis=0) - max_gap - 2 * pitch
     hi = pts.max(axis=0) + max_gap + 2 * pitch
     field = _gap_field(a, b, lo, hi, max_gap, pitch)
@@ -270,9 +280,12 @@ def make_capsules(
     if joints == "main":
         pairs = [p for p in MAIN_JOINTS if p[0] in bones and p[1] in bones]
     else:
-        pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :] if _boxes_close(
-            bones[a], bones[b], max_gap
-        )]
+        pairs = [
+            (a, b)
+            for i, a in enumerate(names)
+            for b in names[i + 1 :]
+            if _boxes_close(bones[a], bones[b], max_gap)
+        ]
     out: dict[str, Capsule] = {}
     for a, b in pairs:
         name = joint_name(a, b)
@@ -280,12 +293,17 @@ def make_capsules(
             bones[a], bones[b], name=name, bones=(a, b), max_gap=max_gap, pitch=pitch
         )
         if cap is None:
-            log.info("%s (%s-%s): surfaces not closer than %.1f mm, no capsule", name, a, b, max_gap)
+            log.info(
+                "%s (%s-%s): surfaces not closer than %.1f mm, no capsule", name, a, b, max_gap
+            )
             continue
         out[name] = cap
         log.info(
-            "%s: %.0f mm^3, width %.2f..%.2f mm", name, cap.volume_mm3, cap.thickness_mm["min"],
-            cap.thickness_mm["max"]
+            "%s: %.0f mm^3, width %.2f..%.2f mm",
+            name,
+            cap.volume_mm3,
+            cap.thickness_mm["min"],
+            cap.thickness_mm["max"],
         )
     return out
 

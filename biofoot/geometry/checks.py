@@ -42,10 +42,12 @@ def self_intersections(vertices: np.ndarray, faces: np.ndarray) -> int:
     t = pymeshfix.PyTMesh()
     t.set_quiet(True)
     t.load_array(np.ascontiguousarray(vertices, float), np.ascontiguousarray(faces, np.int32))
-    return int(len(np.asarray(t.select_intersecting_triangles(justproper=True))))
+    return len(np.asarray(t.select_intersecting_triangles(justproper=True)))
 
 
-def checked_mesh(mesh, *, name: str = "", units: str = "auto", repair: bool = True):
+def checked_mesh(
+    mesh, *, name: str = "", units: str = "auto", repair: bool = True, intersections: bool = True
+):
     """A watertight, outward, non-self-intersecting copy of ``mesh`` in mm, and notes.
 
     Parameters
@@ -58,6 +60,8 @@ def checked_mesh(mesh, *, name: str = "", units: str = "auto", repair: bool = Tr
         Units of the mesh; ``"auto"`` warns and converts when extents suggest metres.
     repair : bool
         Repair a non-watertight or self-intersecting surface (else refuse it).
+    intersections : bool
+        Look for self-intersections at all (the slowest check on large meshes).
 
     Returns
     -------
@@ -95,7 +99,7 @@ def checked_mesh(mesh, *, name: str = "", units: str = "auto", repair: bool = Tr
         out = repair_surface(out, name=label)
         notes.append(f"repaired a non-watertight surface (open edges: {abs(n_open)})")
         log.warning("%s: surface was not watertight; repaired", label)
-    n_x = self_intersections(out.vertices, out.faces)
+    n_x = self_intersections(out.vertices, out.faces) if intersections else 0
     if n_x:
         if not repair:
             raise InputError(f"{label}: {n_x} self-intersecting triangles (repair=False)")
@@ -130,6 +134,6 @@ def check_spacing(length: float, spacing: float, name: str = "") -> None:
     if length / spacing < MIN_SECTIONS + 1:
         raise InputError(
             f"{label}: {length:.2f} mm along its axis is too small for a {spacing:g} mm spacing "
-            f"(needs >= {MIN_SECTIONS} sections): use a spacing <= {length / (MIN_SECTIONS + 1):.2g}"
-            " mm"
+            f"(needs >= {MIN_SECTIONS} sections): use a spacing <= "
+            f"{length / (MIN_SECTIONS + 1):.2g} mm"
         )

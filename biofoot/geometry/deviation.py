@@ -9,11 +9,13 @@ swings away between sections, which the first alone can miss.
 
 Samples are area-uniform random points (fixed seed) plus all vertices, so the histogram is
 a fraction of surface *area*; distances are exact point-to-triangle distances (VTK
-``vtkImplicitPolyDataDistance``, C++).
+``vtkImplicitPolyDataDistance``, C++). The rebuilt side is a fine tessellation (chord error
+<= 0.03 mm, small against the 0.3 mm band) and is sampled without its (many) grid vertices.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
 
 import numpy as np
@@ -63,11 +65,13 @@ def signed_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray)
     return np.asarray(vtk_to_numpy(res), float).copy()
 
 
-def surface_samples(mesh, seed: int = SAMPLE_SEED) -> tuple[np.ndarray, np.ndarray]:
+def surface_samples(
+    mesh, seed: int = SAMPLE_SEED, vertices: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Area-uniform samples (n, 3) of a mesh and their area weights (n,), plus the vertices.
 
-    The vertices are appended with zero weight: they count for ``max_abs`` but not for the
-    area fractions.
+    The vertices (``vertices=True``) are appended with zero weight: they count for
+    ``max_abs`` but not for the area fractions.
     """
     area = float(mesh.area)
     n = int(np.clip(area / AREA_PER_SAMPLE_MM2, MIN_SAMPLES, MAX_SAMPLES))
@@ -80,7 +84,7 @@ def surface_samples(mesh, seed: int = SAMPLE_SEED) -> tuple[np.ndarray, np.ndarr
     r[flip] = 1 - r[flip]
     a, b, c = tri[k, 0], tri[k, 1], tri[k, 2]
     pts = a + r[:, :1] * (b - a) + r[:, 1:] * (c - a)
-    verts = np.asarray(mesh.vertices, float)
+    verts = np.asarray(mesh.vertices, float) if vertices else np.zeros((0, 3))
     w = np.concatenate([np.full(n, 1.0 / n), np.zeros(len(verts))])
     return np.vstack([pts, verts]), w
 
@@ -97,7 +101,7 @@ def summary(d: np.ndarray, w: np.ndarray) -> dict:
     """
     edges = np.asarray(BIN_EDGES_MM)
     hist, _ = np.histogram(d, bins=edges, weights=w)
-    labels = [_bin_label(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    labels = [_bin_label(a, b) for a, b in itertools.pairwise(edges)]
     wsum = w.sum()
     mean = float((w * d).sum() / wsum)
     return {
@@ -108,7 +112,7 @@ def summary(d: np.ndarray, w: np.ndarray) -> dict:
         "min_mm": float(d.min()),
         "max_mm": float(d.max()),
         "histogram_pct": {lab: float(100 * h / wsum) for lab, h in zip(labels, hist, strict=True)},
-        "samples": int(len(d)),
+        "samples": len(d),
     }
 
 
@@ -134,7 +138,7 @@ def two_way(original, rebuilt) -> tuple[dict, np.ndarray]:
     """
     p_o, w_o = surface_samples(original)
     d_o = -signed_distance(rebuilt.vertices, rebuilt.faces, p_o)
-    p_r, w_r = surface_samples(rebuilt)
+    p_r, w_r = surface_samples(rebuilt, vertices=False)  # a fine grid: samples suffice
     d_r = signed_distance(original.vertices, original.faces, p_r)
     a, b = summary(d_o, w_o), summary(d_r, w_r)
     key = f"within_{WITHIN_MM}mm"

@@ -31,7 +31,7 @@ DEFAULT_SPACING_MM = 1.0
 DEFAULT_TOLERANCE_MM = 0.05
 #: Chord tolerance (mm) of the tessellation the deviation is measured on (finer, so its own
 #: error does not show in the figures).
-DEVIATION_TOLERANCE_MM = 0.02
+DEVIATION_TOLERANCE_MM = 0.03
 #: Largest relative volume change (%) accepted for the STEP round trip.
 STEP_ROUNDTRIP_PCT = 0.5
 
@@ -90,6 +90,7 @@ def rebuild_bone(
     units: str = "auto",
     repair: bool = True,
     report: bool = True,
+    interpolation: str = loftsurf.DEFAULT_INTERPOLATION,
 ) -> Rebuild:
     """Rebuild a bone surface as a smooth closed B-spline solid.
 
@@ -109,13 +110,15 @@ def rebuild_bone(
         See :func:`biofoot.geometry.checks.checked_mesh`.
     report : bool
         Compute the two-way deviation (the costliest step).
+    interpolation : {"makima", "pchip", "cubic"}
+        Interpolation across sections, see :func:`biofoot.geometry.surface.loft`.
 
     Returns
     -------
     Rebuild
     """
     timing: dict[str, float] = {}
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     original, notes = checks.checked_mesh(mesh, name=name, units=units, repair=repair)
     ax = long_axis(original.vertices, original.faces, direction)
     checks.check_spacing(ax.length, spacing, name)
@@ -129,15 +132,21 @@ def rebuild_bone(
     n = loftsurf.n_controls(sec)
     ctrl = loftsurf.section_controls(sec, ax, n)
     lo, hi = loftsurf.tips(original.vertices, ax, sec)
-    surf = loftsurf.loft(ctrl, lo, hi, ax.axis)
+    surf = loftsurf.loft(ctrl, lo, hi, ax.axis, interpolation)
     timing["fit_s"] = time.perf_counter() - t
     t = time.perf_counter()
     solid = occ.make_solid(surf, name)
     timing["solid_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    fine = loftsurf.tessellate(surf, min(tolerance, DEVIATION_TOLERANCE_MM))
-    out_mesh = fine if tolerance <= DEVIATION_TOLERANCE_MM else loftsurf.tessellate(surf, tolerance)
+    out_mesh = loftsurf.tessellate(surf, tolerance)
+    fine = out_mesh
+    if report and out_mesh.metadata["chord_error_mm"] > DEVIATION_TOLERANCE_MM:
+        fine = loftsurf.tessellate(surf, DEVIATION_TOLERANCE_MM)
     timing["tessellation_s"] = time.perf_counter() - t
+    chord = out_mesh.metadata["chord_error_mm"]
+    if chord > tolerance:
+        notes.append(f"tessellation within {chord:.3f} mm, not the {tolerance:g} mm asked")
+        log.warning("%s: %s", name or "bone", notes[-1])
     v_orig = float(original.volume)
     v_solid = surf.volume()
     rep: dict = {
@@ -150,13 +159,18 @@ def rebuild_bone(
         "bridged_loops": sec.bridged,
         "dropped_loop_area_mm2": sec.dropped_area_mm2,
         "controls_per_section": n,
+        "interpolation": interpolation,
         "volume_original_mm3": v_orig,
         "volume_rebuilt_mm3": v_solid,
         "volume_error_pct": 100.0 * (v_solid - v_orig) / v_orig,
         "tessellation": {
             "tolerance_mm": float(tolerance),
+            "chord_error_mm": out_mesh.metadata["chord_error_mm"],
             "triangles": len(out_mesh.faces),
             "watertight": bool(out_mesh.is_watertight),
+            "self_intersecting_triangles": checks.self_intersections(
+                out_mesh.vertices, out_mesh.faces
+            ),
             "volume_mm3": float(out_mesh.volume),
         },
         "solid_valid": occ.is_valid_closed(solid),
@@ -169,6 +183,7 @@ def rebuild_bone(
         rep.update(dev)
         timing["deviation_s"] = time.perf_counter() - t
     timing["total_s"] = time.perf_counter() - t0
+    timing["cpu_s"] = time.process_time() - cpu0
     rep["timing"] = timing
     log.info(
         "%s: %d sections, %d controls, volume error %.3f %%, within ±0.3 mm %.1f %% (%.1f s)",
@@ -212,9 +227,15 @@ def write_rebuild(rb: Rebuild, out_dir: str | Path, *, png: bool = True) -> dict
     rep["files"] = {"step": step.name, "stl": f"{name}_rebuilt.stl"}
     if png and "original_to_rebuilt" in rep:
         w = 100 * rep[f"within_{deviation.WITHIN_MM}mm"]
-        title = f"{name}: {w:.1f} % within ±{deviation.WITHIN_MM} mm, max {rep['max_abs_mm']:.2f} mm"
+        title = (
+            f"{name}: {w:.1f} % within ±{deviation.WITHIN_MM} mm, max {rep['max_abs_mm']:.2f} mm"
+        )
         deviation.deviation_png(
-            rb.original.vertices, rb.original.faces, rb.d_vertices, out / f"{name}_deviation.png", title
+            rb.original.vertices,
+            rb.original.faces,
+            rb.d_vertices,
+            out / f"{name}_deviation.png",
+            title,
         )
         rep["files"]["png"] = f"{name}_deviation.png"
     return rep

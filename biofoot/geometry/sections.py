@@ -22,6 +22,10 @@ log = logging.getLogger(__name__)
 
 #: Points of a loop closer than this to their predecessor are merged (mm).
 MERGE_MM = 1e-7
+#: Share of planes with far loops / holes above which the report flags a suspect surface.
+SUSPECT_FRACTION = 0.1
+#: Width of the bridge joining a secondary loop to the main one (mm).
+BRIDGE_WIDTH_MM = 1.0
 #: Secondary loops closer than this (mm) to a plane's main loop are bridged to it, not dropped.
 MERGE_GAP_MM = 2.0
 
@@ -167,15 +171,32 @@ class Sections:
     notes: list = field(default_factory=list)
 
 
-def bridge(main: np.ndarray, other: np.ndarray) -> np.ndarray:
-    """One loop (p + q + 2, 3) joining two disjoint counter-clockwise loops by a keyhole bridge.
+def _arc_index(loop: np.ndarray, i: int, length: float, sign: int) -> int:
+    """Index of the point ``length`` mm of arc from point ``i`` of a closed loop (direction
+    ``sign``), at most an eighth of the loop away."""
+    seg = np.linalg.norm(np.roll(loop, -sign, axis=0) - loop, axis=1)
+    order = (i + sign * np.arange(len(loop))) % len(loop)
+    run = np.cumsum(seg[order])
+    k = int(np.searchsorted(run, length)) + 1
+    return int(order[min(k, max(1, len(loop) // 8))])
 
-    The bridge runs between their closest pair of points; the result traverses ``main`` up to
-    that point, all of ``other``, and back, so it stays counter-clockwise.
+
+def bridge(main: np.ndarray, other: np.ndarray, width: float = BRIDGE_WIDTH_MM) -> np.ndarray:
+    """One loop joining two disjoint counter-clockwise loops by a bridge about ``width`` wide.
+
+    The bridge runs between their closest pair of points ``main[i]``, ``other[j]``: the
+    result follows ``main`` up to ``width / 2`` before ``i``, crosses to ``width / 2`` after
+    ``j``, follows ``other`` all the way round to ``width / 2`` before ``j``, crosses back to
+    ``width / 2`` after ``i`` and goes on along ``main`` — counter-clockwise, not crossing
+    itself.
     """
     d = np.linalg.norm(main[:, None, :] - other[None, :, :], axis=2)
-    i, j = np.unravel_index(np.argmin(d), d.shape)
-    return np.vstack([main[: i + 1], np.roll(other, -j, axis=0), other[j : j + 1], main[i:]])
+    i, j = (int(x) for x in np.unravel_index(np.argmin(d), d.shape))
+    i0, i1 = _arc_index(main, i, width / 2, -1), _arc_index(main, i, width / 2, 1)
+    j0, j1 = _arc_index(other, j, width / 2, -1), _arc_index(other, j, width / 2, 1)
+    main_part = np.roll(main, -i1, axis=0)[: (i0 - i1) % len(main) + 1]  # i1 .. i0, the long way
+    other_part = np.roll(other, -j1, axis=0)[: (j0 - j1) % len(other) + 1]  # j1 .. j0
+    return np.vstack([main_part, other_part])
 
 
 def _gap(a: np.ndarray, b: np.ndarray) -> float:
@@ -190,7 +211,7 @@ def select_loops(
     The plane with the largest loop is the seed; walking outwards from it, each plane keeps the
     outer (counter-clockwise) loop whose centroid is nearest to the loop kept on the previous
     plane. Other outer loops of that plane closer than ``merge_gap`` to it (a ridge or tubercle
-    cut off in this plane) are joined to it by a keyhole :func:`bridge`; farther ones are
+    cut off in this plane) are joined to it by a :func:`bridge`; farther ones are
     dropped. Inner (clockwise) loops — holes, tunnels — are filled. Planes without a loop at the
     ends are trimmed.
 
@@ -254,6 +275,21 @@ def select_loops(
         )
     if n_holes:
         notes.append(f"{n_holes} inner loops (holes) filled")
+    n_far = sum(
+        any(_gap(raw[k][keep[k]], raw[k][i]) > merge_gap for i in outer[k] if i != keep[k])
+        for k in ks
+    )
+    if n_far > SUSPECT_FRACTION * len(ks):
+        notes.append(
+            f"far secondary loops on {n_far} of {len(ks)} planes: the surface may hold more "
+            "than one bone"
+        )
+    n_hole_planes = sum(len(raw[k]) > len(outer[k]) for k in ks)
+    if n_hole_planes > SUSPECT_FRACTION * len(ks):
+        notes.append(
+            f"holes on {n_hole_planes} of {len(ks)} planes: the surface may be a hollow shell "
+            "(the rebuilt solid is filled)"
+        )
     if ks[0] > 0 or ks[-1] < len(raw) - 1:
         notes.append(f"planes {ks[0]}..{ks[-1]} of 0..{len(raw) - 1} used (gap in the sections)")
     return Sections(

@@ -104,7 +104,10 @@ def is_valid_closed(shape) -> bool:
     ex = TopExp_Explorer(shape, TopAbs_SHELL)
     n = 0
     while ex.More():
-        if BRepCheck_Shell(TopoDS.Shell(ex.Current())).Closed() != BRepCheck_Status.BRepCheck_NoError:
+        if (
+            BRepCheck_Shell(TopoDS.Shell(ex.Current())).Closed()
+            != BRepCheck_Status.BRepCheck_NoError
+        ):
             return False
         n += 1
         ex.Next()

@@ -28,8 +28,14 @@ CONTROLS_PER_MM = 1.0
 MIN_CONTROLS, MAX_CONTROLS = 24, 256
 #: Largest number of refinements of a tessellation grid.
 MAX_REFINE = 7
+#: Weight of even arc-length spacing when a section's samples follow its neighbour's (1: pure
+#: arc length, 0: pure nearest point); see :func:`biofoot.geometry.bspline.follow`.
+FOLLOW_BLEND = 0.4
+#: Interpolation across sections (see :func:`loft`).
+INTERPOLATIONS = ("makima", "pchip", "cubic")
+DEFAULT_INTERPOLATION = "makima"
 #: Largest tessellation grid (points); a rougher surface stops refining there.
-MAX_GRID_POINTS = 300_000
+MAX_GRID_POINTS = 120_000
 #: Gauss points per knot span and direction in :meth:`LoftSurface.volume` (exact for bicubic).
 GAUSS_POINTS = 5
 
@@ -71,7 +77,6 @@ class LoftSurface:
         rows = rows.reshape(len(v), self.nu, 3)
         return bspline.evaluate(rows, u)
 
-
     def volume(self) -> float:
         """Enclosed volume (mm^3), exact: divergence theorem with Gauss quadrature per span.
 
@@ -105,18 +110,21 @@ def n_controls(sections: Sections) -> int:
     return int(4 * np.ceil(n / 4))
 
 
-def section_controls(sections: Sections, axis: BoneAxis, n: int) -> np.ndarray:
+def section_controls(
+    sections: Sections, axis: BoneAxis, n: int, follow_blend: float | None = None
+) -> np.ndarray:
     """Control points (k, n, 3) of every section on the common parametrisation.
 
-    Start points: the ray along ``e1`` from each loop's centroid; then, walking outwards from the
-    largest section, each loop is shifted cyclically to minimise its twist against the previous.
+    The largest section starts on the ray along ``e1`` from its centroid, evenly spaced by arc
+    length. Walking outwards from it, each section is first shifted cyclically to minimise its
+    twist against the previous one, then (``follow_blend`` < 1) its samples follow the previous
+    section's (:func:`biofoot.geometry.bspline.follow`).
     """
+    blend = FOLLOW_BLEND if follow_blend is None else follow_blend
     m = bspline.SAMPLES_PER_CONTROL * n
+    starts = [bspline.ray_start(p, axis.e1, axis.e2) for p in sections.loops]
     samples = np.stack(
-        [
-            bspline.resample(p, m, bspline.ray_start(p, axis.e1, axis.e2))
-            for p in sections.loops
-        ]
+        [bspline.resample(p, m, s) for p, s in zip(sections.loops, starts, strict=True)]
     )
     seed = int(np.argmax(sections.areas))
     max_shift = int(bspline.MAX_SHIFT_FRACTION * m)
@@ -124,7 +132,11 @@ def section_controls(sections: Sections, axis: BoneAxis, n: int) -> np.ndarray:
         k = seed + step
         while 0 <= k < len(samples):
             s = bspline.best_shift(samples[k - step], samples[k], max_shift)
-            samples[k] = np.roll(samples[k], -s, axis=0)
+            start = starts[k] + s / m
+            if blend < 1.0:
+                samples[k] = bspline.follow(samples[k - step], sections.loops[k], start, blend)
+            else:
+                samples[k] = bspline.resample(sections.loops[k], m, start)
             k += step
     return bspline.fit_periodic(samples, n)
 
@@ -154,7 +166,13 @@ def tips(vertices: np.ndarray, axis: BoneAxis, sections: Sections) -> tuple[np.n
     return out[0], out[1]
 
 
-def loft(ctrl: np.ndarray, tip_lo: np.ndarray, tip_hi: np.ndarray, axis: np.ndarray):
+def loft(
+    ctrl: np.ndarray,
+    tip_lo: np.ndarray,
+    tip_hi: np.ndarray,
+    axis: np.ndarray,
+    method: str = DEFAULT_INTERPOLATION,
+) -> LoftSurface:
     """Interpolate section control polygons across sections into a :class:`LoftSurface`.
 
     Parameters
@@ -165,15 +183,24 @@ def loft(ctrl: np.ndarray, tip_lo: np.ndarray, tip_hi: np.ndarray, axis: np.ndar
         The bone tips before the first and after the last section (mm).
     axis : (3,) float
         Unit axis; the surface leaves each tip perpendicular to it.
+    method : {"makima", "pchip", "cubic"}
+        Interpolation across sections: ``"cubic"`` is a C2 cubic spline (smoothest, but it
+        overshoots into fins where a section changes abruptly, at ledges and ridges);
+        ``"pchip"``/``"makima"`` are C1 piecewise cubic Hermite interpolants that do not
+        overshoot, stored exactly as a B-spline with triple interior knots.
 
     Returns
     -------
     LoftSurface
     """
-    from scipy.interpolate import make_interp_spline
+    from scipy.interpolate import Akima1DInterpolator, PchipInterpolator, make_interp_spline
 
+    if method not in INTERPOLATIONS:
+        raise ValueError(f"method must be one of {INTERPOLATIONS}, got {method!r}")
     n = ctrl.shape[1]
-    rows = np.concatenate([np.repeat(tip_lo[None, None], n, 1), ctrl, np.repeat(tip_hi[None, None], n, 1)])
+    rows = np.concatenate(
+        [np.repeat(tip_lo[None, None], n, 1), ctrl, np.repeat(tip_hi[None, None], n, 1)]
+    )
     step = np.linalg.norm(np.diff(rows, axis=0), axis=2).mean(axis=1)
     step = np.maximum(step, 1e-6)
     v = np.concatenate([[0.0], np.cumsum(step)])
@@ -183,18 +210,41 @@ def loft(ctrl: np.ndarray, tip_lo: np.ndarray, tip_hi: np.ndarray, axis: np.ndar
 
     d_lo = radial(ctrl[0] - tip_lo) / step[0]
     d_hi = radial(tip_hi - ctrl[-1]) / step[-1]
-    spl = make_interp_spline(v, rows, k=3, bc_type=([(1, d_lo)], [(1, d_hi)]))
-    poles = np.asarray(spl.c, float)
+    if method == "cubic":
+        spl = make_interp_spline(v, rows, k=3, bc_type=([(1, d_lo)], [(1, d_hi)]))
+        poles, knots = np.asarray(spl.c, float), np.asarray(spl.t, float)
+    else:
+        if method == "pchip":
+            deriv = PchipInterpolator(v, rows, axis=0).derivative()(v)
+        else:
+            deriv = Akima1DInterpolator(v, rows, axis=0, method="makima").derivative()(v)
+        deriv[0], deriv[-1] = d_lo, d_hi
+        poles, knots = _hermite_bspline(v, rows, deriv)
     poles[0] = tip_lo
     poles[-1] = tip_hi
-    return LoftSurface(poles=poles, v_knots=np.asarray(spl.t, float), v_sections=v[1:-1])
+    return LoftSurface(poles=poles, v_knots=knots, v_sections=v[1:-1])
+
+
+def _hermite_bspline(v: np.ndarray, p: np.ndarray, d: np.ndarray):
+    """Piecewise cubic Hermite data (values ``p``, derivatives ``d`` at ``v``) as B-spline
+    poles (3 (k - 1) + 1, ...) on a knot vector with triple interior knots (Bezier segments)."""
+    h = np.diff(v).reshape(-1, *([1] * (p.ndim - 1)))
+    k = len(v) - 1
+    poles = np.zeros((3 * k + 1, *p.shape[1:]))
+    poles[0::3] = p
+    poles[1::3] = p[:-1] + d[:-1] * h / 3.0
+    poles[2::3] = p[1:] - d[1:] * h / 3.0
+    knots = np.concatenate([[v[0]] * 4, np.repeat(v[1:-1], 3), [v[-1]] * 4])
+    return poles, knots
 
 
 def tessellate(surf: LoftSurface, tolerance: float = 0.05):
     """A watertight, outward triangle mesh of the surface within ``tolerance`` (mm).
 
     The grid is refined in ``u`` and ``v`` until the surface is within ``tolerance`` of the
-    midpoints of the grid edges and of the cell centres; the tip rows become single vertices.
+    midpoints of the grid edges and of the cell centres, or the grid reaches
+    :data:`MAX_GRID_POINTS`; the tip rows become single vertices. The chord error reached is
+    ``mesh.metadata["chord_error_mm"]``.
 
     Returns
     -------
@@ -203,7 +253,7 @@ def tessellate(surf: LoftSurface, tolerance: float = 0.05):
     import trimesh
 
     v0, v1 = surf.v_range
-    n_u, n_v = 2 * surf.nu, 2 * len(surf.poles)
+    n_u, n_v = surf.nu, len(np.unique(surf.v_knots))
     for _ in range(MAX_REFINE):
         u = np.arange(n_u) * surf.nu / n_u
         v = np.linspace(v0, v1, n_v)
@@ -220,16 +270,14 @@ def tessellate(surf: LoftSurface, tolerance: float = 0.05):
         grow_v = e_v > tolerance or (e_c > tolerance and e_v > e_u)
         new_u, new_v = n_u * (2 if grow_u else 1), (2 * n_v - 1) if grow_v else n_v
         if new_u * new_v > MAX_GRID_POINTS:
-            log.warning(
-                "tessellation stopped at %d x %d points, %.3f mm from the surface (asked %g mm)",
-                n_u, n_v, max(e_u, e_v, e_c), tolerance,
-            )
+            log.debug("tessellation stopped at %d x %d points (cap)", n_u, n_v)
             break
         n_u, n_v = new_u, new_v
     verts, faces = _grid_mesh(g)
     mesh = trimesh.Trimesh(verts, faces, process=False)
     if mesh.volume < 0:
         mesh.invert()
+    mesh.metadata["chord_error_mm"] = float(max(e_u, e_v, e_c))
     return mesh
 
 

@@ -28,6 +28,8 @@ from biofoot.model.springs import SpringSpec
 
 #: Region name -> material name in models/foot.toml, for non-bone regions.
 REGION_MATERIALS = {SOFT_TISSUE: "soft_tissue", CARTILAGE: "cartilage"}
+#: Depth (mm, patient z) of the leg's top cut held by ``leg_support``.
+LEG_TOP_MM = 4.0
 #: Bones the loads need.
 LOAD_BONES = ("talus", "calcaneus")
 
@@ -49,6 +51,10 @@ class LoadCase:
         Material name of the insole (``insole_soft`` / ``insole_rigid``).
     fascia, ligaments : bool
         Include the plantar fascia / plantar ligament springs.
+    leg_support : bool
+        Hold the top cut of the leg (outer facets within ``LEG_TOP_MM`` of the highest node,
+        patient z) in x and y: the body keeps the shank upright; without it the leg column,
+        held by soft tissue only, tips over under any eccentric load.
     talar_patch_mm, achilles_patch_mm, spring_patch_mm : float
         Radii of the patches loads and springs act on.
     solver : str
@@ -60,10 +66,11 @@ class LoadCase:
     insole: str = "insole_soft"
     fascia: bool = True
     ligaments: bool = True
+    leg_support: bool = True
     talar_patch_mm: float = 12.0
     achilles_patch_mm: float = 9.0
     spring_patch_mm: float = 7.0
-    solver: str = "auto"
+    solver: str = "amg"
 
     @classmethod
     def from_table(cls, t: Table) -> LoadCase:
@@ -72,13 +79,16 @@ class LoadCase:
         return cls(
             ground_reaction_N=t.number("ground_reaction_N", d.ground_reaction_N, **pos),
             achilles_fraction=t.number(
-                "achilles_fraction", d.achilles_fraction, check=lambda v: 0 <= v <= 3,
+                "achilles_fraction",
+                d.achilles_fraction,
+                check=lambda v: 0 <= v <= 3,
                 expect="in 0..3",
             ),
             direction=t.string("direction", d.direction, choices=("plane", "leg")),
             insole=t.string("insole", d.insole),
             fascia=t.boolean("fascia", d.fascia),
             ligaments=t.boolean("ligaments", d.ligaments),
+            leg_support=t.boolean("leg_support", d.leg_support),
             talar_patch_mm=t.number("talar_patch_mm", d.talar_patch_mm, **pos),
             achilles_patch_mm=t.number("achilles_patch_mm", d.achilles_patch_mm, **pos),
             spring_patch_mm=t.number("spring_patch_mm", d.spring_patch_mm, **pos),
@@ -150,7 +160,7 @@ def fe_case(
     mesh_file: Path,
     mesh: FootMesh,
     frame: FootFrame,
-    bones: dict,
+    landmarks: dict,
     springs: list[SpringSpec],
     load: LoadCase,
     materials_file: Path,
@@ -158,17 +168,20 @@ def fe_case(
 ) -> dict:
     """The FE case as a dict ready for :func:`to_toml` (paths relative to ``case_dir``).
 
+    ``landmarks`` holds ``talar_dome`` and ``achilles_insertion`` points (mm), see
+    :func:`talar_dome` and :func:`achilles_insertion`.
+
     Sets: ``insole_bottom`` (fixed), ``talar_dome`` (talar load), ``achilles`` (Achilles
     force), ``insole_top`` (interface insole / soft tissue, for the pressure map) and one patch
     per spring end.
     """
     import os
 
-    require_bones(bones, LOAD_BONES, "the load case")
+    require_bones(mesh.region_names.values(), LOAD_BONES, "the load case")
     up = frame.up
     down = -up if load.direction == "plane" else -frame.leg_axis
     regions = {}
-    for rid, rname in mesh.region_names.items():
+    for rname in mesh.region_names.values():
         if rname == INSOLE:
             regions[rname] = load.insole
         elif rname in REGION_MATERIALS:
@@ -189,11 +202,18 @@ def fe_case(
             "tol": 1e-3,
         },
         "insole_top": {"kind": "interface", "regions": [INSOLE, SOFT_TISSUE]},
-        "talar_dome": _patch("talus", talar_dome(bones["talus"], frame), load.talar_patch_mm),
-        "achilles": _patch(
-            "calcaneus", achilles_insertion(bones["calcaneus"], frame), load.achilles_patch_mm
-        ),
+        "talar_dome": _patch("talus", landmarks["talar_dome"], load.talar_patch_mm),
+        "achilles": _patch("calcaneus", landmarks["achilles_insertion"], load.achilles_patch_mm),
     }
+    bcs = [{"set": "insole_bottom", "fix": "all"}]
+    if load.leg_support:
+        top = float(mesh.nodes[:, 2].max())
+        sets["leg_top"] = {
+            "kind": "box",
+            "min": [-1e9, -1e9, top - LEG_TOP_MM],
+            "max": [1e9, 1e9, 1e9],
+        }
+        bcs.append({"set": "leg_top", "fix": ["x", "y"]})
     spring_tables = []
     for s in springs:
         if (s.group == "fascia" and not load.fascia) or (
@@ -211,7 +231,11 @@ def fe_case(
                 "tension_only": s.tension_only,
             }
         )
-    loads = [{"kind": "force", "set": "talar_dome", "force": (load.talar_force_N * down).tolist()}]
+    # talar load such that the net load along the insole normal is the ground reaction
+    talar = (load.ground_reaction_N + load.achilles_force_N * float(frame.leg_axis @ up)) / float(
+        -(down @ up)
+    )
+    loads = [{"kind": "force", "set": "talar_dome", "force": (talar * down).tolist()}]
     if load.achilles_force_N > 0:
         loads.append(
             {
@@ -226,7 +250,7 @@ def fe_case(
         "materials": {"set": os.path.relpath(materials_file, case_dir)},
         "regions": regions,
         "sets": sets,
-        "bc": [{"set": "insole_bottom", "fix": "all"}],
+        "bc": bcs,
         "load": loads,
         "solver": {"name": load.solver, "tol": 1e-8, "maxiter": 2000},
         "output": {"vtu": True},

@@ -156,3 +156,38 @@ def foot_frame(bones: dict, skin) -> FootFrame:
 def _calc_half_length(bones: dict, fwd: np.ndarray) -> float:
     s = np.asarray(bones["calcaneus"].vertices) @ fwd
     return float(s.max() - s.min()) / 2.0
+
+
+def tilted(frame: FootFrame, skin, tilt_deg: float) -> FootFrame:
+    """The support plane rotated by ``tilt_deg`` about the medial axis and moved to touch the skin.
+
+    Positive angles lift the forefoot off the plane (heel strike: the foot dorsiflexed against
+    the ground), negative angles lift the heel (push-off).
+    """
+    if tilt_deg == 0:
+        return frame
+    t = np.radians(tilt_deg)
+    up = _unit(np.cos(t) * frame.up + np.sin(t) * frame.forward)
+    forward = _unit(np.cross(frame.medial, up))
+    v = np.asarray(skin.vertices)
+    low = v[np.argmin(v @ up)]
+    return FootFrame(low, up, forward, frame.medial, frame.leg_axis, dict(frame.landmarks))
+
+
+def frame_to_dict(frame: FootFrame) -> dict:
+    """JSON-ready dict of a frame (mm, unit vectors)."""
+    return {
+        "origin": frame.origin.tolist(),
+        "up": frame.up.tolist(),
+        "forward": frame.forward.tolist(),
+        "medial": frame.medial.tolist(),
+        "leg_axis": frame.leg_axis.tolist(),
+        "landmarks": {k: np.asarray(v).tolist() for k, v in frame.landmarks.items()},
+    }
+
+
+def frame_from_dict(d: dict) -> FootFrame:
+    """Inverse of :func:`frame_to_dict`."""
+    a = {k: np.asarray(d[k], float) for k in ("origin", "up", "forward", "medial", "leg_axis")}
+    marks = {k: np.asarray(v, float) for k, v in d.get("landmarks", {}).items()}
+    return FootFrame(landmarks=marks, **a)

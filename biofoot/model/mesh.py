@@ -41,8 +41,10 @@ class SizePreset:
     max_size: float
 
 
-#: Presets, tuned on the phantom foot (coarse ~40k, standard ~200k tets).
+#: Presets, tuned on the phantom foot (tiny ~10k for the demo and tests, coarse ~40k,
+#: standard ~200k tets).
 PRESETS = {
+    "tiny": SizePreset(bone_edge=6.0, skin_edge=10.0, max_size=10.0),
     "coarse": SizePreset(bone_edge=4.0, skin_edge=6.0, max_size=6.0),
     "standard": SizePreset(bone_edge=2.2, skin_edge=3.2, max_size=3.5),
 }
@@ -271,7 +273,7 @@ def mark_cartilage(nodes, elem, region, names, bones, gap_mm):
     soft = np.flatnonzero(region == 1)
     c = nodes[elem[soft]].mean(axis=1)
     pts, owner = [], []
-    for k, (name, m) in enumerate(bones.items()):
+    for k, m in enumerate(bones.values()):
         s = np.asarray(m.sample(max(2000, int(m.area / 1.0))))
         pts.append(s)
         owner.append(np.full(len(s), k))

@@ -20,6 +20,8 @@ log = logging.getLogger(__name__)
 
 #: Area of an equilateral triangle of unit edge (mm^2 per mm^2 of edge squared).
 _EQUI_AREA = np.sqrt(3.0) / 4.0
+#: Surfaces closer than this (mm) count as touching after separation.
+TOUCH_MM = 0.1
 #: Fewest faces a resampled surface keeps (small bones stay closed and smooth).
 MIN_FACES = 160
 
@@ -93,10 +95,12 @@ def resample(mesh, edge_mm: float, name: str = ""):
 
 
 def _signed_distance(mesh, points: np.ndarray) -> np.ndarray:
-    """Signed distance (n,) mm of points to a closed mesh, positive inside (trimesh)."""
-    import trimesh
+    """Signed distance (n,) mm of points to a closed mesh, positive inside (VTK implicit
+    distance via :func:`biofoot.geometry.deviation.signed_distance`, ~100x faster than
+    trimesh's)."""
+    from biofoot.geometry.deviation import signed_distance
 
-    return trimesh.proximity.signed_distance(mesh, points)
+    return -signed_distance(np.asarray(mesh.vertices), np.asarray(mesh.faces), points)
 
 
 def _close_pairs(meshes: dict, margin: float) -> list[tuple[str, str]]:
@@ -118,10 +122,19 @@ def _push(mesh, other, gap: float, outside: bool):
     stay inside ``other`` (a bone in the skin). Returns (new mesh, number of vertices moved).
     """
     import trimesh
+    from scipy.spatial import cKDTree
 
     v = np.asarray(mesh.vertices)
     lo, hi = other.bounds[0] - gap, other.bounds[1] + gap
     near = np.flatnonzero(np.all((v >= lo) & (v <= hi), axis=1))
+    if near.size == 0:
+        return mesh, 0
+    # only vertices near the other surface need the exact (slow) signed distance: one farther
+    # than gap + its longest edge from all of its vertices is clear of it (deep overlaps of
+    # two bones are a segmentation error that the mesher reports)
+    reach = gap + float(other.edges_unique_length.max())
+    dv, _ = cKDTree(np.asarray(other.vertices)).query(v[near], distance_upper_bound=reach)
+    near = near[np.isfinite(dv)]
     if near.size == 0:
         return mesh, 0
     d = _signed_distance(other, v[near])  # > 0 inside other
@@ -130,13 +143,17 @@ def _push(mesh, other, gap: float, outside: bool):
     if not bad.any():
         return mesh, 0
     idx = near[bad]
-    shift = (gap - clearance[bad]) * 1.05 + 1e-3
+    # move each offending vertex to the closest point of the other surface, offset by the gap
+    # along that face's outward normal (outside) or against it (inside the skin)
+    c, _, tri = trimesh.proximity.closest_point(other, v[idx])
+    nrm = np.asarray(other.face_normals)[tri]
+    sign = 1.0 if outside else -1.0
     v = v.copy()
-    v[idx] -= np.asarray(mesh.vertex_normals)[idx] * shift[:, None]
+    v[idx] = c + sign * (gap * 1.05 + 1e-3) * nrm
     return trimesh.Trimesh(v, np.asarray(mesh.faces), process=False), int(idx.size)
 
 
-def separate(bones: dict, skin, gap_mm: float, iterations: int = 6) -> dict:
+def separate(bones: dict, skin, gap_mm: float, iterations: int = 10) -> dict:
     """Keep bones at least ``gap_mm`` apart from each other and inside the skin.
 
     Vertices of one bone that are closer than ``gap_mm`` to (or inside) a neighbour are moved
@@ -175,6 +192,16 @@ def separate(bones: dict, skin, gap_mm: float, iterations: int = 6) -> dict:
         log.debug("separate pass %d: %d vertices moved", it + 1, moved)
         if moved == 0:
             return out
+    # what Gmsh needs is surfaces that do not touch: accept a gap below gap_mm at a few vertices
+    touching = sum(
+        _push(out[a], out[b], TOUCH_MM, outside=True)[1] for a, b in _close_pairs(out, gap_mm)
+    )
+    touching += sum(_push(m, skin, TOUCH_MM, outside=False)[1] for m in out.values())
+    if touching == 0:
+        log.info(
+            "bones apart: %d vertices still closer than %.1f mm (none touching)", moved, gap_mm
+        )
+        return out
     raise InputError(
         f"bone surfaces still closer than {gap_mm} mm after {iterations} passes: "
         "check the segmentation for overlapping or merged bones"

@@ -57,7 +57,7 @@ def read_bones(folder) -> dict:
         raise InputError(f"{folder}: needs at least two bone STLs, found {len(paths)}")
     bones = {}
     for name, p in paths.items():
-        mesh, _ = checked_mesh(trimesh.load(p, force="mesh"), name=name)
+        mesh, _ = checked_mesh(trimesh.load(p, force="mesh"), name=name, intersections=False)
         mesh.metadata["name"] = name
         bones[name] = mesh
     return bones

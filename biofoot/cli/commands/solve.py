@@ -13,7 +13,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("case", metavar="CASE.toml", help="FE case file (schema: docs/fe_case.md)")
     p.add_argument("--out", default=None, help="output folder (default out/<case name>/solve)")
     p.add_argument(
-        "--solver", default=None, choices=("auto", "amg", "direct", "cg"),
+        "--solver",
+        default=None,
+        choices=("auto", "amg", "direct", "cg"),
         help="override the case's [solver] name",
     )
 

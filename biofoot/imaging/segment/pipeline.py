@@ -13,7 +13,14 @@ from biofoot.imaging.segment.feet import Foot, split_feet
 from biofoot.imaging.segment.joints import sheetness
 from biofoot.imaging.segment.masks import BONE_HU, bone_mask, skin_mask
 from biofoot.imaging.segment.naming import name_regions
-from biofoot.imaging.segment.regions import JOINT_SHEET, MERGE_SHEET, refine_surface, separate
+from biofoot.imaging.segment.regions import (
+    JOINT_SHEET,
+    MERGE_SHEET,
+    phalanx_markers,
+    refine_surface,
+    seeded_flood,
+    separate,
+)
 from biofoot.imaging.segment.seeds import Seed, seed_markers
 from biofoot.imaging.volume import Volume
 
@@ -55,6 +62,9 @@ class Segmentation:
 
 
 LEFT_OFFSET = 100
+#: With at least this many seed points inside a foot the seeds alone are the markers
+#: (:func:`.regions.seeded_flood`); fewer seeds are hints added to the automatic markers.
+SEED_FLOOD_MIN = 8
 
 
 def _one_foot(volume: Volume, foot: Foot, seeds, label_map, bone_hu, joint, merge, timings):
@@ -80,9 +90,16 @@ def _one_foot(volume: Volume, foot: Foot, seeds, label_map, bone_hu, joint, merg
     _, sheet = sheetness(hu, volume.spacing, mask=filled)  # the two-sided (gated) response
     lap("joint sheetness")
     hints, forced_at = seed_markers(filled.shape, sub_affine, volume.spacing, seeds, label_map, box)
-    regions = separate(
-        filled, sheet, volume.spacing, seeds=hints, joint=joint, merge=merge, core=solid
-    )
+    if seeds and label_map is None and len(forced_at) >= SEED_FLOOD_MIN:
+        # one seed per bone: the seeds are the markers (see regions.seeded_flood)
+        got = {name for _, name in forced_at}
+        pts = {s.name: s.point for s in seeds if s.name in got}
+        toes = phalanx_markers(solid & filled, sheet, volume.spacing, sub_affine, pts)
+        regions = seeded_flood(filled, sheet, volume.spacing, hints, extra=toes)
+    else:
+        regions = separate(
+            filled, sheet, volume.spacing, seeds=hints, joint=joint, merge=merge, core=solid
+        )
     regions = refine_surface(regions, hu, volume.spacing, bone_hu=bone_hu)
     lap("separate")
     forced = {}

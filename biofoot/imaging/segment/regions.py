@@ -293,3 +293,81 @@ def refine_surface(regions: np.ndarray, hu: np.ndarray, spacing, *, bone_hu: flo
     keep_piece = np.zeros(n + 1, bool)
     keep_piece[[p for p, _ in best.values()]] = True
     return np.where(keep_piece[lab], out, 0).astype(np.int32)
+
+
+#: With seed points for the metatarsals, automatic markers farther than this beyond their mean
+#: along the heel→metatarsal direction are kept as phalanx markers (mm): a metatarsal seed
+#: sits mid-shaft, ~30–35 mm from its head.
+PHALANX_BEYOND_MM = 55.0
+
+
+def seeded_flood(
+    filled: np.ndarray,
+    sheet: np.ndarray,
+    spacing,
+    seeds: np.ndarray,
+    *,
+    extra: np.ndarray | None = None,
+) -> np.ndarray:
+    """Seed-controlled watershed: every seed grows its own region, no automatic merging.
+
+    The automatic markers of :func:`separate` cut thin bones at their medullary canal (a
+    dark 2–4 mm tube reads as a joint sheet at 1 mm), and merging cannot repair it when the
+    canal border is as strong as a tight joint. With one seed per bone the seeds are the
+    only markers: the flood of the (gated) sheetness crosses a canal inside a bone long
+    before a neighbour's flood crosses the joint, so each bone is reached from its own seed.
+
+    Parameters
+    ----------
+    filled : (planes, rows, cols) bool
+    sheet : (planes, rows, cols) float
+        Gated sheetness (the relief).
+    spacing : (3,) float
+    seeds : (planes, rows, cols) int
+        Seed marker id per voxel (0 = none).
+    extra : (planes, rows, cols) int, optional
+        Further markers (e.g. phalanges) where no seed is; they get ids above the seeds'.
+
+    Returns
+    -------
+    (planes, rows, cols) int32
+        Region id = seed id (extra markers: ``seeds.max() + their id``); 0 = not reached.
+    """
+    from skimage.segmentation import watershed
+
+    mk = np.asarray(seeds, np.int32).copy()
+    if extra is not None:
+        base = int(mk.max())
+        mk = np.where((mk == 0) & (extra > 0), base + extra.astype(np.int32), mk)
+    return watershed(sheet, mk, mask=filled).astype(np.int32)
+
+
+def phalanx_markers(
+    core: np.ndarray, sheet: np.ndarray, spacing, affine, seed_points: dict
+) -> np.ndarray | None:
+    """Automatic markers (:func:`markers`) distal to the metatarsal seeds, for the toes.
+
+    ``seed_points`` maps bone name -> (3,) patient mm; needs metatarsal seeds and a
+    calcaneus or talus seed (else None). Kept: markers whose centroid lies more than
+    :data:`PHALANX_BEYOND_MM` beyond the mean metatarsal seed along heel → metatarsals.
+    """
+    mts = [np.asarray(p, float) for n, p in seed_points.items() if n.startswith("metatarsal_")]
+    heel = [np.asarray(seed_points[n], float) for n in ("calcaneus", "talus") if n in seed_points]
+    if not mts or not heel:
+        return None
+    mt = np.mean(mts, axis=0)
+    fwd = mt - heel[0]
+    fwd /= np.linalg.norm(fwd)
+    am = markers(core, sheet, spacing)
+    n = int(am.max())
+    if n == 0:
+        return None
+    com = np.array(ndimage.center_of_mass(am > 0, am, range(1, n + 1)))
+    aff = np.asarray(affine, float)
+    xyz = com @ aff[:3, :3].T + aff[:3, 3]
+    keep = np.flatnonzero((xyz - mt) @ fwd > PHALANX_BEYOND_MM) + 1
+    if keep.size == 0:
+        return None
+    lut = np.zeros(n + 1, np.int32)
+    lut[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
+    return lut[am]

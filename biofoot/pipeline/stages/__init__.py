@@ -7,11 +7,21 @@ A stage is ``fn(ctx: StageContext, options: Table) -> dict`` writing its files i
 from __future__ import annotations
 
 from biofoot.pipeline.stages.ct import ct_stage
+from biofoot.pipeline.stages.mesh import mesh_stage
 from biofoot.pipeline.stages.read import read_stage
+from biofoot.pipeline.stages.rebuild import rebuild_stage
+from biofoot.pipeline.stages.report import report_stage
+from biofoot.pipeline.stages.segment import segment_stage
+from biofoot.pipeline.stages.solve import solve_stage
 
 STAGES = {
     "ct": ct_stage,
     "read": read_stage,
+    "segment": segment_stage,
+    "rebuild": rebuild_stage,
+    "mesh": mesh_stage,
+    "solve": solve_stage,
+    "report": report_stage,
 }
 
 __all__ = ["STAGES"]

@@ -1,0 +1,42 @@
+"""``biofoot model SEG_DIR --out DIR``: mesh a foot from bone STLs and skin (docs/foot_model.md)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+NAME = "model"
+HELP = "build the foot FE mesh (bones, soft tissue, cartilage, insole) and springs from STLs"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("seg_dir", metavar="SEG_DIR", help="folder with <bone>.stl, skin.stl")
+    p.add_argument("--out", required=True, help="output folder (mesh.vtu, mesh.msh, model.json)")
+    p.add_argument("--preset", default="coarse", choices=("tiny", "coarse", "standard"))
+    p.add_argument("--insole-thickness", type=float, default=8.0, help="mm (default 8)")
+    p.add_argument("--contact-depth", type=float, default=1.5, help="mm (default 1.5)")
+    p.add_argument("--tilt", type=float, default=0.0, help="support plane tilt, degrees")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from biofoot.io.atomic import atomic_dir
+    from biofoot.model.build import MeshOptions, build_foot_model, write_model
+    from biofoot.model.surfaces import read_surfaces
+
+    bones, skin = read_surfaces(args.seg_dir)
+    opts = MeshOptions(
+        preset=args.preset,
+        insole_thickness=args.insole_thickness,
+        contact_depth=args.contact_depth,
+        tilt_deg=args.tilt,
+    )
+    model = build_foot_model(bones, skin, opts)
+    with atomic_dir(Path(args.out)) as tmp:
+        s = write_model(model, tmp)
+    sys.stdout.write(
+        f"{s['elements']} tets, {s['nodes']} nodes, min dihedral {s['min_dihedral_deg']} deg, "
+        f"footprint {s['footprint_area_mm2'] / 100:.1f} cm2 -> {args.out}\n"
+    )
+    return 0

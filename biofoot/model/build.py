@@ -1,0 +1,223 @@
+"""From bone and skin surfaces to a meshed foot: the steps of the ``mesh`` stage in one call.
+
+resample surfaces -> keep bones apart -> foot frame (support plane, leg axis) -> optional tilt
+-> cut the sole and build the insole -> Gmsh multi-region mesh (+ joint cartilage) -> quality
+check -> springs and load landmarks. Writing is done by :func:`write_model`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.model.frame import FootFrame, foot_frame, frame_to_dict, require_bones, tilted
+from biofoot.model.insole import SoleCut, cut_sole
+from biofoot.model.mesh import PRESETS, FootMesh, SizePreset, tet_mesh
+from biofoot.model.quality import QualityThresholds, check_quality, quality_report
+from biofoot.model.springs import SpringSpec, foot_springs
+
+log = logging.getLogger(__name__)
+
+#: Bones every foot model needs (frame, loads, springs, measures).
+REQUIRED_BONES = (
+    "calcaneus",
+    "talus",
+    "tibia",
+    "navicular",
+    "cuboid",
+    "metatarsal_1",
+    "metatarsal_2",
+    "metatarsal_3",
+    "metatarsal_4",
+    "metatarsal_5",
+)
+
+
+@dataclass(frozen=True)
+class MeshOptions:
+    """Options of the mesh stage (mm, degrees)."""
+
+    preset: str = "coarse"
+    insole_thickness: float = 8.0
+    contact_depth: float = 1.5
+    min_gap: float = 1.0
+    cartilage_gap: float = 2.5
+    tilt_deg: float = 0.0
+    thresholds: QualityThresholds = field(default_factory=QualityThresholds)
+    size: SizePreset | None = None
+
+    @property
+    def size_preset(self) -> SizePreset:
+        return self.size if self.size is not None else PRESETS[self.preset]
+
+
+@dataclass(frozen=True)
+class FootModel:
+    """A meshed foot and what the load cases need.
+
+    Attributes
+    ----------
+    mesh : FootMesh
+    frame : FootFrame
+        Support plane (tilted if asked) and directions.
+    springs : list of SpringSpec
+    bones : dict
+        name -> the resampled, separated bone surfaces the mesh was made from.
+    sole : SoleCut
+    quality : dict
+    timings : dict
+        seconds per step.
+    """
+
+    mesh: FootMesh
+    frame: FootFrame
+    springs: list[SpringSpec]
+    bones: dict
+    sole: SoleCut
+    quality: dict
+    timings: dict
+
+
+def build_foot_model(bones: dict, skin, opts: MeshOptions | None = None) -> FootModel:
+    """Mesh a foot from its bone surfaces and skin.
+
+    Parameters
+    ----------
+    bones : dict
+        name -> closed ``trimesh.Trimesh`` in patient mm (at least :data:`REQUIRED_BONES`).
+    skin : trimesh.Trimesh
+    opts : MeshOptions
+
+    Raises
+    ------
+    InputError
+        Missing bones (named), an insole plane not touching the foot, a mesh failing the
+        quality thresholds.
+    """
+    from biofoot.model.surfaces import resample, separate
+
+    opts = opts or MeshOptions()
+    require_bones(bones, REQUIRED_BONES, "the foot model")
+    size = opts.size_preset
+    times = {}
+    t = time.perf_counter()
+    b = {n: resample(m, size.bone_edge, n) for n, m in bones.items()}
+    s = resample(skin, size.skin_edge, "skin")
+    log.info(
+        "surfaces resampled (%.1f s): %d bone + %d skin faces",
+        time.perf_counter() - t,
+        sum(len(m.faces) for m in b.values()),
+        len(s.faces),
+    )
+    b = separate(b, s, opts.min_gap)
+    times["surfaces"] = time.perf_counter() - t
+    log.info("bones kept %.1f mm apart (%.1f s total)", opts.min_gap, times["surfaces"])
+    # the frame comes from the full-resolution surfaces (decimation moves the sole)
+    frame = tilted(foot_frame(bones, skin), s, opts.tilt_deg)
+    sole = cut_sole(
+        s,
+        frame.origin,
+        frame.up,
+        contact_depth=opts.contact_depth,
+        thickness=opts.insole_thickness,
+        edge=size.skin_edge / 2.0,  # a finer footprint: the pressure map's resolution
+    )
+    _check_bones_above(b, frame, opts.contact_depth)
+    t = time.perf_counter()
+    mesh = tet_mesh(b, sole, preset=size, cartilage_gap_mm=opts.cartilage_gap)
+    times["tet_mesh"] = time.perf_counter() - t
+    quality = quality_report(mesh, opts.thresholds)
+    check_quality(quality)
+    springs = foot_springs(b, frame)
+    log.info(
+        "foot model: %d tets, %d nodes, %d springs",
+        len(mesh.elements),
+        len(mesh.nodes),
+        len(springs),
+    )
+    return FootModel(mesh, frame, springs, b, sole, quality, times)
+
+
+def _check_bones_above(bones: dict, frame: FootFrame, depth: float) -> None:
+    from biofoot.errors import InputError
+
+    for n, m in bones.items():
+        h = float(frame.height(np.asarray(m.vertices)).min())
+        if h <= depth:
+            raise InputError(
+                f"bone {n!r} reaches {h:.1f} mm above the insole plane, below the sole cut at "
+                f"{depth} mm: the insole plane cuts the bone"
+            )
+
+
+def write_model(model: FootModel, out: Path) -> dict:
+    """Write ``mesh.vtu``, ``mesh.msh`` (+ ``mesh.regions.json``), ``model.json``,
+    ``quality.json``, ``quality.png``; returns a JSON-ready summary."""
+    from biofoot.io.atomic import write_json
+    from biofoot.model.case import achilles_insertion, talar_dome
+    from biofoot.model.mesh import write_mesh
+    from biofoot.model.quality import quality_png
+
+    write_mesh(out / "mesh.vtu", model.mesh)
+    write_mesh(out / "mesh.msh", model.mesh)
+    write_json(out / "quality.json", model.quality)
+    quality_png(out / "quality.png", model.mesh)
+    info = {
+        "frame": frame_to_dict(model.frame),
+        "landmarks": {
+            "talar_dome": talar_dome(model.bones["talus"], model.frame).tolist(),
+            "achilles_insertion": achilles_insertion(
+                model.bones["calcaneus"], model.frame
+            ).tolist(),
+        },
+        "springs": [
+            {
+                "name": s.name,
+                "bone_a": s.bone_a,
+                "bone_b": s.bone_b,
+                "a": s.a.tolist(),
+                "b": s.b.tolist(),
+                "stiffness_N_per_mm": s.stiffness,
+                "length_mm": s.length,
+                "tension_only": s.tension_only,
+                "group": s.group,
+                "source": s.source,
+            }
+            for s in model.springs
+        ],
+        "insole_thickness_mm": model.sole.thickness,
+        "footprint_area_mm2": model.sole.footprint_area,
+        "regions": {str(k): v for k, v in model.mesh.region_names.items()},
+    }
+    write_json(out / "model.json", info)
+    return {
+        "elements": len(model.mesh.elements),
+        "nodes": len(model.mesh.nodes),
+        "per_region": model.mesh.counts(),
+        "min_dihedral_deg": model.quality["min_dihedral_deg"],
+        "scaled_jacobian_min": model.quality["scaled_jacobian"]["min"],
+        "footprint_area_mm2": round(model.sole.footprint_area, 1),
+        "timings_s": {k: round(v, 2) for k, v in model.timings.items()},
+    }
+
+
+def springs_from_json(items: list[dict]) -> list[SpringSpec]:
+    """Springs back from ``model.json``."""
+    return [
+        SpringSpec(
+            d["name"],
+            d["bone_a"],
+            d["bone_b"],
+            np.asarray(d["a"]),
+            np.asarray(d["b"]),
+            d["stiffness_N_per_mm"],
+            d["tension_only"],
+            d["group"],
+            d["source"],
+        )
+        for d in items
+    ]

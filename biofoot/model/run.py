@@ -1,0 +1,127 @@
+"""Solve one foot load case and derive its results (pressure, measures) — the ``solve`` stage.
+
+:func:`solve_foot` writes the FE case for :mod:`biofoot.fem`, solves it and post-processes;
+it works on files (``mesh.msh`` + ``model.json`` of the mesh stage) so that a case can be
+re-solved without re-meshing.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.model.case import LoadCase, fe_case, to_toml
+from biofoot.model.frame import FootFrame, frame_from_dict
+
+log = logging.getLogger(__name__)
+
+#: Default material set, relative to the package root (models/foot.toml).
+DEFAULT_MATERIALS = Path(__file__).resolve().parents[2] / "models" / "foot.toml"
+
+
+@dataclass(frozen=True)
+class FootResult:
+    """A solved foot case: the FE result, its pressure map and the derived numbers."""
+
+    result: object
+    frame: FootFrame
+    pressure: object
+    summary: dict
+
+
+def solve_foot(
+    model_dir: Path,
+    out: Path,
+    load: LoadCase,
+    *,
+    name: str = "foot",
+    materials: Path | None = None,
+    mesh=None,
+) -> FootResult:
+    """Solve a meshed foot (``model_dir`` of the mesh stage) under ``load``; write into ``out``.
+
+    Parameters
+    ----------
+    model_dir : Path
+        Holds ``mesh.msh``, ``mesh.regions.json`` and ``model.json``.
+    out : Path
+        Existing folder for ``fe_case.toml``, ``result.vtu``, ``fe_summary.json``,
+        ``pressure.npz``.
+    load : LoadCase
+    materials : Path, optional
+        Material set (default ``models/foot.toml``).
+    mesh : biofoot.model.mesh.FootMesh, optional
+        The mesh already in memory (skips reading it back).
+    """
+    from biofoot import fem
+    from biofoot.io.atomic import write_json, write_text
+    from biofoot.model.build import springs_from_json
+    from biofoot.model.mesh import read_mesh
+    from biofoot.post.measures import foot_measures
+    from biofoot.post.pressure import plantar_pressure, pressure_summary
+
+    t0 = time.perf_counter()
+    info = json.loads((model_dir / "model.json").read_text())
+    frame = frame_from_dict(info["frame"])
+    springs = springs_from_json(info["springs"])
+    fmesh = mesh if mesh is not None else read_mesh(model_dir / "mesh.msh")
+    marks = {k: np.asarray(v) for k, v in info["landmarks"].items()}
+    doc = fe_case(
+        name,
+        model_dir / "mesh.msh",
+        fmesh,
+        frame,
+        marks,
+        springs,
+        load,
+        Path(materials or DEFAULT_MATERIALS),
+        out,
+    )
+    case_path = write_text(out / "fe_case.toml", to_toml(doc))
+    case = fem.read_case(case_path)
+    tmesh = fem.TetMesh.from_arrays(
+        fmesh.nodes,
+        fmesh.elements,
+        fmesh.region,
+        {v: k for k, v in fmesh.region_names.items()},
+    )
+    model = fem.build_model(case, tmesh)
+    result = fem.solve(model)
+    fe_sum = fem.write_result(result, out)
+    if (out / "summary.json").is_file():  # the engine's summary: keep it beside ours
+        (out / "summary.json").replace(out / "fe_summary.json")
+    pp = plantar_pressure(result, frame.up)
+    applied = model.f.reshape(-1, 3).sum(axis=0)
+    p_sum = pressure_summary(pp, frame, float(-(applied @ frame.up)))
+    measures = foot_measures(model.mesh, result.displacement, frame)
+    np.savez_compressed(
+        out / "pressure.npz",
+        facets=pp.facets,
+        pressure=pp.pressure,
+        area=pp.area,
+        centroids=pp.centroids,
+    )
+    summary = {
+        "load": load.__dict__
+        | {"talar_force_N": load.talar_force_N, "achilles_force_N": load.achilles_force_N},
+        "pressure": p_sum,
+        "measures": measures,
+        "springs_N": {k: round(v, 3) for k, v in result.spring_forces.items()},
+        "solver": {
+            "dofs": fe_sum["dofs"],
+            "elements": fe_sum["elements"],
+            "name": fe_sum["solver"]["name"],
+            "iterations": fe_sum["solver"]["iterations"],
+            "residual": fe_sum["solver"]["residual"],
+            "times_s": fe_sum["times_s"],
+            "peak_rss_mb": fe_sum["peak_rss_mb"],
+            "total_s": round(time.perf_counter() - t0, 2),
+        },
+    }
+    write_json(out / "summary.json", summary)
+    return FootResult(result, frame, pp, summary)

@@ -1,0 +1,60 @@
+"""Stage ``rebuild``: smooth each bone (loft rebuild, issue 4) or pass the raw STLs through.
+
+Options (``[stages.rebuild]``)
+------------------------------
+method : "raw" | "loft"
+    ``raw`` (default) copies the segmented STLs unchanged (fast; the mesher resamples them
+    anyway); ``loft`` runs :func:`biofoot.geometry.rebuild.rebuild_bone` per bone and keeps the
+    rebuilt tessellation, falling back to the raw STL of a bone whose rebuild fails (listed in
+    the summary).
+spacing : float
+    Section spacing of the loft (mm).
+
+Outputs: ``<bone>.stl``, ``skin.stl``, ``bones.json`` (same layout as stage ``segment``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+from typing import Any
+
+from biofoot.config import Table
+from biofoot.errors import BiofootError, InputError
+from biofoot.io.atomic import write_json
+from biofoot.pipeline.runner import StageContext
+
+log = logging.getLogger(__name__)
+
+
+def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
+    method = opt.string("method", "raw", choices=("raw", "loft"))
+    spacing = opt.number("spacing", 2.0, check=lambda v: 0.2 <= v <= 10, expect="in 0.2..10 mm")
+    src = ctx.upstream.get("segment")
+    if src is None:
+        raise InputError(f"{opt.where}: stage 'rebuild' needs stage 'segment' before it")
+    entries = json.loads((src / "bones.json").read_text())
+    shutil.copyfile(src / "skin.stl", ctx.work / "skin.stl")
+    failed: list[str] = []
+    for e in entries:
+        stl = src / e["stl"]
+        if method == "raw":
+            shutil.copyfile(stl, ctx.work / e["stl"])
+            continue
+        import trimesh
+
+        from biofoot.geometry.rebuild import rebuild_bone
+
+        try:
+            rb = rebuild_bone(trimesh.load_mesh(stl), spacing, name=e["name"], report=False)
+            rb.mesh.export(ctx.work / e["stl"])
+        except BiofootError as exc:
+            log.warning("rebuild of %s failed (%s): raw STL kept", e["name"], exc)
+            failed.append(e["name"])
+            shutil.copyfile(stl, ctx.work / e["stl"])
+    write_json(ctx.work / "bones.json", entries)
+    out: dict[str, Any] = {"method": method, "bones": [e["name"] for e in entries]}
+    if failed:
+        out["raw_fallback"] = failed
+    return out
