@@ -52,7 +52,7 @@ def main() -> None:
         bones = {k: v for k, v in bones.items() if k in args.bones}
     print(
         f"{'bone':24s} {'o→r ±0.3':>9s} {'r→o ±0.3':>9s} {'max|d|':>7s} {'rms':>6s} "
-        f"{'dV %':>7s} {'planes':>6s} {'multi':>5s} {'time s':>6s}  accept"
+        f"{'dV %':>7s} {'planes':>6s} {'multi':>5s} {'time s':>6s} {'cpu s':>5s}  accept"
     )
     rows, rebuilt = {}, {}
     for name, mesh in bones.items():
@@ -77,7 +77,8 @@ def main() -> None:
         print(
             f"{name:24s} {100 * a['within_0.3mm']:8.2f}% {100 * b['within_0.3mm']:8.2f}% "
             f"{r['max_abs_mm']:7.2f} {r['rms_mm']:6.3f} {r['volume_error_pct']:+7.3f} "
-            f"{r['sections']:6d} {r['multi_loop_planes']:5d} {dt:6.1f}  {flag}"
+            f"{r['sections']:6d} {r['multi_loop_planes']:5d} {dt:6.1f} "
+            f"{r['timing']['cpu_s']:5.1f}  {flag}"
         )
         rows[name] = {k: v for k, v in r.items() if k not in ("axis",)} | {"wall_s": dt}
     if args.out:
