@@ -81,7 +81,9 @@ def test_demo_case_runs_then_reuses_stages(tmp_path, caplog):
 
 
 def test_failed_stage_leaves_earlier_outputs_intact(tmp_path):
-    case = _case(tmp_path, '[case]\nname = "t"\n[stages.ct]\nspacing = 2.0\n')
+    case = _case(
+        tmp_path, '[case]\nname = "t"\nstages = ["ct", "read"]\n[stages.ct]\nspacing = 2.0\n'
+    )
     out = tmp_path / "out"
     run_case(case, out)
     before = (out / "read" / "summary.json").read_text()

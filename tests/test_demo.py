@@ -35,7 +35,7 @@ def test_demo_case_runs_to_a_report_and_a_failed_rerun_keeps_it(tmp_path):
     s = json.loads((out / "report" / "summary.json").read_text())
     assert abs(s["pressure"]["contact_force_N"] - 350.0) < 0.005 * 350.0
     assert 50 <= s["pressure"]["peak_pressure_kPa"] <= 500
-    assert re.search(r"method 'truth'", html)  # the fallback is said in the report
+    assert re.search(r"stage segment: method .{1,6}truth", html)  # the fallback is reported
     before = (out / "solve" / "summary.json").read_text()
     with pytest.raises(InputError, match="mesh fails quality thresholds"):
         run_case(

@@ -105,7 +105,7 @@ def build_foot_model(bones: dict, skin, opts: MeshOptions | None = None) -> Foot
     size = opts.size_preset
     times = {}
     t = time.perf_counter()
-    b = {n: resample(m, size.bone_edge, n) for n, m in bones.items()}
+    b = {n: resample(m, size.bone_edge, n) for n, m in trim_top(bones, skin).items()}
     s = resample(skin, size.skin_edge, "skin")
     log.info(
         "surfaces resampled (%.1f s): %d bone + %d skin faces",
@@ -140,6 +140,33 @@ def build_foot_model(bones: dict, skin, opts: MeshOptions | None = None) -> Foot
         len(springs),
     )
     return FootModel(mesh, frame, springs, b, sole, quality, times)
+
+
+#: Bones cut by the top of the CT are trimmed this far (mm) below the skin's top cut.
+TOP_MARGIN_MM = 4.0
+
+
+def trim_top(bones: dict, skin, margin: float = TOP_MARGIN_MM) -> dict:
+    """Trim bones (tibia, fibula) that reach the top of the scan below the skin's top cut.
+
+    A CT truncates the leg: the skin and the tibia then end in the same axial plane, and a
+    mesher cannot take two coincident surfaces. Bones reaching above ``z_top - margin``
+    (patient z of the skin's highest point) are cut there (manifold3d, closed result).
+    """
+    import manifold3d as mf
+    import trimesh
+
+    z_cut = float(skin.bounds[1][2]) - margin
+    out = {}
+    for n, m in bones.items():
+        if m.bounds[1][2] <= z_cut:
+            out[n] = m
+            continue
+        man = mf.Manifold(mf.Mesh64(np.asarray(m.vertices, float), np.asarray(m.faces, np.uint64)))
+        cut = man.trim_by_plane((0.0, 0.0, -1.0), -z_cut).to_mesh64()
+        out[n] = trimesh.Trimesh(np.asarray(cut.vert_properties)[:, :3], np.asarray(cut.tri_verts))
+        log.info("bone %s trimmed at z = %.1f mm (top of the scan)", n, z_cut)
+    return out
 
 
 def _check_bones_above(bones: dict, frame: FootFrame, depth: float) -> None:

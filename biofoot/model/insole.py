@@ -93,10 +93,10 @@ def cut_sole(
             f"it, more than the contact depth {contact_depth} mm"
         )
     cut = p0 + contact_depth * n
-    m = mf.Manifold(mf.Mesh(v.astype(np.float32), np.asarray(skin.faces, np.uint32)))
+    m = mf.Manifold(mf.Mesh64(v, np.asarray(skin.faces, np.uint64)))
     clipped = m.trim_by_plane(tuple(n), float(cut @ n))
-    mesh = clipped.to_mesh()
-    V = np.asarray(mesh.vert_properties, float)[:, :3]
+    mesh = clipped.to_mesh64()
+    V = np.array(mesh.vert_properties, float)[:, :3]
     F = np.asarray(mesh.tri_verts, np.int64)
     if len(F) == 0:
         raise InputError("insole plane lies above the whole foot: nothing left after the cut")

@@ -20,6 +20,8 @@ log = logging.getLogger(__name__)
 
 #: Area of an equilateral triangle of unit edge (mm^2 per mm^2 of edge squared).
 _EQUI_AREA = np.sqrt(3.0) / 4.0
+#: Shrink steps and limit (fractions) for a bone that still crosses a neighbour.
+SHRINK_STEP, MAX_SHRINK = 0.01, 0.08
 #: Surfaces closer than this (mm) count as touching after separation.
 TOUCH_MM = 0.1
 #: Fewest faces a resampled surface keeps (small bones stay closed and smooth).
@@ -178,7 +180,61 @@ def separate(bones: dict, skin, gap_mm: float, iterations: int = 10) -> dict:
     InputError
         If the surfaces still overlap after ``iterations`` passes.
     """
-    out = dict(bones)
+    out = _vertex_passes(dict(bones), skin, gap_mm, iterations)
+    # vertices clear of each other can still leave crossing triangles: cut the overlap out of
+    # the second bone of each overlapping pair (exact booleans) and push apart again
+    clash = [(a, b) for a, b in _close_pairs(out, gap_mm) if _overlap(out[a], out[b]) > 0]
+    if clash:
+        for a, b in clash:
+            out[b] = _difference(out[b], out[a])
+        log.info("bone overlaps cut away: %s", ", ".join(f"{a}/{b}" for a, b in clash))
+        out = _vertex_passes(out, skin, gap_mm, iterations)
+    # last resort: shrink the smaller bone of a still-crossing pair about its centroid
+    for a, b in [(a, b) for a, b in _close_pairs(out, gap_mm) if _overlap(out[a], out[b]) > 0]:
+        small = a if out[a].volume < out[b].volume else b
+        other = b if small == a else a
+        base = out[small]
+        for k in range(1, int(MAX_SHRINK / SHRINK_STEP) + 1):
+            c = np.asarray(base.vertices).mean(axis=0)
+            f = 1.0 - k * SHRINK_STEP
+            cand = base.copy()
+            cand.vertices = c + (np.asarray(base.vertices) - c) * f
+            if _overlap(cand, out[other]) == 0:
+                out[small] = cand
+                log.warning("bone %s shrunk %.0f %% to clear %s", small, 100 * (1 - f), other)
+                break
+    left = [(a, b) for a, b in _close_pairs(out, gap_mm) if _overlap(out[a], out[b]) > 0]
+    if left:
+        raise InputError(
+            f"bone surfaces still intersect after separation: "
+            f"{', '.join(f'{a}/{b}' for a, b in left)}; check the segmentation"
+        )
+    return out
+
+
+def _manifold(m):
+    import manifold3d as mf
+
+    return mf.Manifold(mf.Mesh64(np.asarray(m.vertices, float), np.asarray(m.faces, np.uint64)))
+
+
+def _overlap(a, b) -> float:
+    """Intersection volume (mm^3) of two closed meshes (manifold3d)."""
+    return float((_manifold(a) ^ _manifold(b)).volume())
+
+
+def _difference(a, b):
+    """``a`` minus ``b`` as a closed trimesh (largest piece)."""
+    import trimesh
+
+    from biofoot.imaging.surfaces import repair
+
+    m = (_manifold(a) - _manifold(b)).to_mesh64()
+    return repair(trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts)))
+
+
+def _vertex_passes(out: dict, skin, gap_mm: float, iterations: int) -> dict:
+    """Vertex pushes until no vertex is closer than the gap (or none touches)."""
     half = gap_mm / 2.0
     for it in range(iterations):
         moved = 0
