@@ -83,8 +83,20 @@ def test_right_foot_automatic(vhf):
     by = {n: k for k, n in seg.names.items()}
     calc = (seg.labels == by["calcaneus"]).sum() * voxel_cm3
     assert CALCANEUS_CM3[0] <= calc <= CALCANEUS_CM3[1]
-    # regression floor of the automatic separation (measured: tibia, fibula, talus-sized,
-    # calcaneus, medial cuneiform, metatarsal 1 in range)
+    # the atlas seeds (segment/atlas.py) separate all 14 with plausible volumes
+    got = plausible_bones(seg)
+    assert got == set(PLAUSIBLE_CM3), sorted(set(PLAUSIBLE_CM3) - got)
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_right_foot_markers_only_floor(vhf):
+    """Regression floor of the pure automatic markers (no atlas): measured 5 of 14 in range
+    (tibia, fibula, calcaneus, medial cuneiform, metatarsal 1; the talus-sized label also
+    holds the navicular)."""
+    from biofoot.imaging.segment import segment_ct
+
+    seg = segment_ct(vhf, side="right", atlas=False)
     assert len(plausible_bones(seg)) >= 5
     # the right foot lies at the patient's right (smaller LPS x) of the volume centre
     import numpy as np
@@ -108,12 +120,12 @@ def test_label_map_hint_grid_mismatch(vhf):
 
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_right_foot_seeded_all_14(vhf):
+def test_left_foot_seeded_all_14(vhf):
     from pathlib import Path
 
     from biofoot.imaging.segment import read_seeds, segment_ct
 
-    case = Path(__file__).resolve().parents[1] / "cases" / "vhf_right_seeds.toml"
+    case = Path(__file__).resolve().parents[1] / "cases" / "vhf_left_seeds.toml"
     seeds, side = read_seeds(case)
     seg = segment_ct(vhf, side=side, seeds=seeds)
     got = plausible_bones(seg)

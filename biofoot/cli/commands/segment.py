@@ -25,6 +25,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--series", default=None, help="series number or UID if CT_DIR holds several")
     p.add_argument("--bone-hu", type=float, default=None, help="bone threshold (HU, default 250)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG pictures")
+    p.add_argument(
+        "--no-atlas",
+        action="store_true",
+        help="without seeds: automatic markers only, no atlas seeds (docs/segment.md)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,7 +64,14 @@ def run(args: argparse.Namespace) -> int:
                 f"grid {vol.shape} (or its affine differs)"
             )
     bone_hu = BONE_HU if args.bone_hu is None else args.bone_hu
-    seg = segment_ct(vol, side=args.side, seeds=seeds, label_map=label_map, bone_hu=bone_hu)
+    seg = segment_ct(
+        vol,
+        side=args.side,
+        seeds=seeds,
+        label_map=label_map,
+        bone_hu=bone_hu,
+        atlas=not args.no_atlas,
+    )
     out = Path(args.out) if args.out else Path("out") / f"segment_{args.side}"
     bones = write_segmentation(seg, vol, out, figures=not args.no_figures)
     log.info("%d bones written to %s", len(bones), out)

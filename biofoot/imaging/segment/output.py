@@ -45,6 +45,28 @@ def _sub_affine(affine: np.ndarray, box) -> np.ndarray:
 MIN_PIECE_VOX = 27
 
 
+#: Largest normal offset :func:`_match_volume` applies (mm).
+MAX_OFFSET_MM = 0.3
+
+
+def _match_volume(mesh, volume_mm3: float):
+    """Move the vertices along their normals by the uniform offset that gives the mesh the
+    voxel volume: marching cubes on a binary mask cuts the voxel corners, which loses 2–3 %
+    on ragged small bones (1 mm voxels). The offset is ~0.05 mm, far below the edge length,
+    so the mesh stays watertight and unfolded; offsets above :data:`MAX_OFFSET_MM` are not
+    applied."""
+    area = float(mesh.area)
+    if area <= 0:
+        return mesh
+    d = (volume_mm3 - float(mesh.volume)) / area
+    if abs(d) > MAX_OFFSET_MM:
+        return mesh
+    out = mesh.copy()
+    out.vertices = out.vertices + d * out.vertex_normals
+    out.metadata.update(mesh.metadata)
+    return out
+
+
 def _pieces_surface(mask: np.ndarray, affine: np.ndarray, faces: int, name: str):
     """Surface of a label that may hold several disjoint pieces (phalanges of one toe): each
     piece is meshed on its own (watertight) and the bodies are concatenated."""
@@ -58,7 +80,8 @@ def _pieces_surface(mask: np.ndarray, affine: np.ndarray, faces: int, name: str)
         if sizes[k] < MIN_PIECE_VOX:
             continue
         share = max(int(faces * sizes[k] / total), 500)
-        meshes.append(mask_surface(lab == k, affine, target_faces=share, name=f"{name}#{k}"))
+        mesh = mask_surface(lab == k, affine, target_faces=share, name=f"{name}#{k}")
+        meshes.append(_match_volume(mesh, sizes[k] * abs(np.linalg.det(affine[:3, :3]))))
     if not meshes:
         raise InputError(f"{name}: no piece of >= {MIN_PIECE_VOX} voxels to mesh")
     mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)

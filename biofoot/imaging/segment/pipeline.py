@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from biofoot.errors import InputError
+from biofoot.imaging.segment.atlas import MAX_RESIDUAL_MM as ATLAS_MAX_RESIDUAL_MM
+from biofoot.imaging.segment.atlas import atlas_seeds
 from biofoot.imaging.segment.feet import Foot, split_feet
 from biofoot.imaging.segment.joints import sheetness
 from biofoot.imaging.segment.masks import BONE_HU, bone_mask, skin_mask
@@ -67,7 +69,9 @@ LEFT_OFFSET = 100
 SEED_FLOOD_MIN = 8
 
 
-def _one_foot(volume: Volume, foot: Foot, seeds, label_map, bone_hu, joint, merge, timings):
+def _one_foot(
+    volume: Volume, foot: Foot, seeds, label_map, bone_hu, joint, merge, timings, atlas=True
+):
     t = time.perf_counter()
 
     def lap(name):
@@ -89,6 +93,18 @@ def _one_foot(volume: Volume, foot: Foot, seeds, label_map, bone_hu, joint, merg
     lap("bone mask")
     _, sheet = sheetness(hu, volume.spacing, mask=filled)  # the two-sided (gated) response
     lap("joint sheetness")
+    if atlas and not seeds and label_map is None:
+        got, resid, _ = atlas_seeds(filled, sub_affine, volume.spacing, foot.side)
+        ok = resid <= ATLAS_MAX_RESIDUAL_MM and len(got) >= SEED_FLOOD_MIN
+        log.info(
+            "segment: atlas fit %.2f mm median, %d seeds %s",
+            resid,
+            len(got),
+            "used" if ok else "rejected",
+        )
+        if ok:
+            seeds = got
+        lap("atlas")
     hints, forced_at = seed_markers(filled.shape, sub_affine, volume.spacing, seeds, label_map, box)
     if seeds and label_map is None and len(forced_at) >= SEED_FLOOD_MIN:
         # one seed per bone: the seeds are the markers (see regions.seeded_flood)
@@ -123,6 +139,7 @@ def segment_ct(
     bone_hu: float = BONE_HU,
     joint: float = JOINT_SHEET,
     merge: float = MERGE_SHEET,
+    atlas: bool = True,
 ) -> Segmentation:
     """Segment the feet of a CT into named bones and skin.
 
@@ -139,6 +156,9 @@ def segment_ct(
         Bone threshold (HU).
     joint, merge : float
         Sheetness thresholds of markers and merging (see :mod:`.regions`).
+    atlas : bool
+        Without seeds or a label map, place one seed per bone from the registered reference
+        foot (:mod:`.atlas`) when it fits; False: automatic markers only.
 
     Returns
     -------
@@ -170,7 +190,9 @@ def segment_ct(
     names: dict[int, str] = {}
     sides = []
     for foot in feet:
-        lab, nm, sk, got = _one_foot(volume, foot, seeds, label_map, bone_hu, joint, merge, timings)
+        lab, nm, sk, got = _one_foot(
+            volume, foot, seeds, label_map, bone_hu, joint, merge, timings, atlas
+        )
         if got not in want:
             raise InputError(f"--side {side}: the CT holds a {got} foot only")
         off = LEFT_OFFSET if (side == "both" and got == "left") else 0

@@ -295,10 +295,10 @@ def refine_surface(regions: np.ndarray, hu: np.ndarray, spacing, *, bone_hu: flo
     return np.where(keep_piece[lab], out, 0).astype(np.int32)
 
 
-#: With seed points for the metatarsals, automatic markers farther than this beyond their mean
-#: along the heel→metatarsal direction are kept as phalanx markers (mm): a metatarsal seed
-#: sits mid-shaft, ~30–35 mm from its head.
-PHALANX_BEYOND_MM = 55.0
+#: With seed points for the metatarsals, automatic markers farther than this beyond the seed of
+#: their ray (the metatarsal seed nearest across heel → metatarsals) along that direction are
+#: kept as phalanx markers (mm): a metatarsal seed sits mid-shaft, ~30–40 mm from its head.
+PHALANX_BEYOND_MM = 50.0
 
 
 def seeded_flood(
@@ -349,7 +349,7 @@ def phalanx_markers(
 
     ``seed_points`` maps bone name -> (3,) patient mm; needs metatarsal seeds and a
     calcaneus or talus seed (else None). Kept: markers whose centroid lies more than
-    :data:`PHALANX_BEYOND_MM` beyond the mean metatarsal seed along heel → metatarsals.
+    :data:`PHALANX_BEYOND_MM` beyond the seed of their ray along heel → metatarsals.
     """
     mts = [np.asarray(p, float) for n, p in seed_points.items() if n.startswith("metatarsal_")]
     heel = [np.asarray(seed_points[n], float) for n in ("calcaneus", "talus") if n in seed_points]
@@ -365,7 +365,12 @@ def phalanx_markers(
     com = np.array(ndimage.center_of_mass(am > 0, am, range(1, n + 1)))
     aff = np.asarray(affine, float)
     xyz = com @ aff[:3, :3].T + aff[:3, 3]
-    keep = np.flatnonzero((xyz - mt) @ fwd > PHALANX_BEYOND_MM) + 1
+    mtp = np.array(mts)
+    r = xyz[:, None, :] - mtp[None]  # (markers, rays, 3)
+    along = r @ fwd
+    across = np.linalg.norm(r - along[..., None] * fwd, axis=2)
+    ray = across.argmin(axis=1)
+    keep = np.flatnonzero(along[np.arange(n), ray] > PHALANX_BEYOND_MM) + 1
     if keep.size == 0:
         return None
     lut = np.zeros(n + 1, np.int32)
