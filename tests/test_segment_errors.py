@@ -73,3 +73,22 @@ def test_fill_closed_caps_block_faces():
     m[:, 2:7, 2:7] = True
     m[:, 3:6, 3:6] = False
     assert fill_closed(m)[:, 4, 4].all()
+
+
+def test_open_joint_gaps_separates_touching_labels_only():
+    import numpy as np
+    from scipy import ndimage
+
+    from biofoot.imaging.segment.gaps import open_joint_gaps
+
+    lab = np.zeros((12, 12, 12), np.uint8)
+    lab[2:10, 2:10, 2:6] = 1
+    lab[2:10, 2:10, 6:10] = 2  # face contact with label 1
+    lab[0, 0, 11] = 3  # isolated voxel: untouched
+    out = open_joint_gaps(lab, gap=1)
+    assert (out == 1).sum() == (lab == 1).sum()  # the lower label keeps everything
+    assert (out == 2).sum() == (lab == 2).sum() - 64  # one layer of 8 x 8 removed
+    near1 = ndimage.binary_dilation(out == 1, structure=np.ones((3, 3, 3)))
+    assert not np.any(near1 & (out == 2))  # no 26-neighbour contact left
+    assert out[0, 0, 11] == 3
+    np.testing.assert_array_equal(open_joint_gaps(lab, gap=0), lab)

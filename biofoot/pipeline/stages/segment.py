@@ -13,6 +13,11 @@ path : str
     Segmentation folder for ``method = "stl"`` (relative to the case file).
 skin_faces : int
     Faces of the skin surface made from the truth labels (``truth``).
+joint_gap_voxels : int
+    Voxel layers removed at every contact between two bone labels before the surfaces are
+    made (``auto``; default 1), so that the mesher gets bones that do not touch or cross.
+    ``labels.nii.gz`` keeps the segmentation as it was; the STLs and volumes in
+    ``bones.json`` are those of the gapped labels.
 """
 
 from __future__ import annotations
@@ -41,6 +46,9 @@ def segment_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     skin_faces = opt.number(
         "skin_faces", 20000, integer=True, check=lambda v: v >= 500, expect=">= 500"
     )
+    gap = opt.number(
+        "joint_gap_voxels", 1, integer=True, check=lambda v: 0 <= v <= 3, expect="0..3 voxels"
+    )
     if method == "stl":
         if path is None:
             raise InputError(f"{opt.where}: method 'stl' needs 'path' (a segmentation folder)")
@@ -52,7 +60,7 @@ def segment_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
         if ct.get("source") != "phantom":
             raise InputError(f"{opt.where}: method 'truth' needs a phantom CT (source 'phantom')")
         return _truth(ctx, skin_faces)
-    return _auto(ctx, ct, side)
+    return _auto(ctx, ct, side, gap)
 
 
 def _copy_stl(src, ctx: StageContext) -> dict[str, Any]:
@@ -110,12 +118,24 @@ def _truth(ctx: StageContext, skin_faces: int) -> dict[str, Any]:
     }
 
 
-def _auto(ctx: StageContext, ct: dict, side: str) -> dict[str, Any]:
+def _auto(ctx: StageContext, ct: dict, side: str, gap: int) -> dict[str, Any]:
+    import dataclasses
+
     from biofoot.imaging.dicom import read_ct
     from biofoot.imaging.segment import segment_ct
+    from biofoot.imaging.segment.gaps import open_joint_gaps
     from biofoot.imaging.segment.output import write_segmentation
+    from biofoot.io.nifti import write_labels
 
     vol = read_ct(ct["dicom_dir"], series=ct.get("series"))
     seg = segment_ct(vol, side=side)
-    bones = write_segmentation(seg, vol, ctx.work, figures=False)
-    return {"method": "auto", "bones": [b["name"] for b in bones]}
+    if gap:
+        gapped = dataclasses.replace(seg, labels=open_joint_gaps(seg.labels, gap))
+        removed = int(np.count_nonzero(seg.labels) - np.count_nonzero(gapped.labels))
+        log.info("segment: opened %d-voxel joint gaps (%d voxels removed)", gap, removed)
+        bones = write_segmentation(gapped, vol, ctx.work, figures=False)
+        write_labels(ctx.work / "labels.nii.gz", seg.labels, vol.affine)
+    else:
+        removed = 0
+        bones = write_segmentation(seg, vol, ctx.work, figures=False)
+    return {"method": "auto", "bones": [b["name"] for b in bones], "gap_voxels_removed": removed}
