@@ -21,6 +21,7 @@ from functools import cache
 import numpy as np
 from scipy import ndimage
 
+from biofoot import anatomy
 from biofoot.errors import InputError
 from biofoot.imaging.shapes import Capsule, Ellipsoid, Solid, place_at_gap, rotation
 from biofoot.imaging.volume import Volume
@@ -46,23 +47,8 @@ NOISE_HU = 12.0
 GRID_LO = (-12.0, -58.0, -6.0)
 GRID_HI = (248.0, 52.0, 166.0)
 
-#: Bone names in label order (label = index + 1).
-BONE_NAMES = (
-    "calcaneus",
-    "talus",
-    "tibia",
-    "fibula",
-    "navicular",
-    "cuboid",
-    "medial_cuneiform",
-    "intermediate_cuneiform",
-    "lateral_cuneiform",
-    "metatarsal_1",
-    "metatarsal_2",
-    "metatarsal_3",
-    "metatarsal_4",
-    "metatarsal_5",
-)
+#: Bone names in label order (label = index + 1), see :mod:`biofoot.anatomy`.
+BONE_NAMES = anatomy.BONE_NAMES
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biofoot.anatomy import METATARSALS
 from biofoot.model.frame import FootFrame, foot_frame, frame_to_dict, require_bones, tilted
 from biofoot.model.insole import SoleCut, cut_sole
 from biofoot.model.mesh import PRESETS, FootMesh, SizePreset, tet_mesh
@@ -23,18 +24,7 @@ from biofoot.model.springs import SpringSpec, foot_springs
 log = logging.getLogger(__name__)
 
 #: Bones every foot model needs (frame, loads, springs, measures).
-REQUIRED_BONES = (
-    "calcaneus",
-    "talus",
-    "tibia",
-    "navicular",
-    "cuboid",
-    "metatarsal_1",
-    "metatarsal_2",
-    "metatarsal_3",
-    "metatarsal_4",
-    "metatarsal_5",
-)
+REQUIRED_BONES = ("calcaneus", "talus", "tibia", "navicular", "cuboid", *METATARSALS)
 
 
 @dataclass(frozen=True)

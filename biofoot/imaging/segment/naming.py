@@ -22,35 +22,14 @@ import logging
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from biofoot.anatomy import BONE_NAMES, LEG_BONES, PHALANX_GROUPS
 from biofoot.errors import InputError
 from biofoot.imaging.segment.regions import border_stats
 
 log = logging.getLogger(__name__)
 
-LEG_BONES = ("tibia", "fibula")
-FOOT_BONES = (
-    "calcaneus",
-    "talus",
-    "navicular",
-    "cuboid",
-    "medial_cuneiform",
-    "intermediate_cuneiform",
-    "lateral_cuneiform",
-    "metatarsal_1",
-    "metatarsal_2",
-    "metatarsal_3",
-    "metatarsal_4",
-    "metatarsal_5",
-)
 #: Every name the segmentation can give, in label order (phalanges by ray after the bones).
-ALL_NAMES = (
-    "calcaneus",
-    "talus",
-    "tibia",
-    "fibula",
-    *FOOT_BONES[2:],
-    *(f"phalanges_{k}" for k in range(1, 6)),
-)
+ALL_NAMES = (*BONE_NAMES, *PHALANX_GROUPS)
 #: Leg-bone candidates reach within this distance of the top of the skeleton (mm).
 LEG_TOP_MM = 25.0
 #: Smallest leg bone (mm^3).
