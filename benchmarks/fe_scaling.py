@@ -1,7 +1,8 @@
 """FE scaling benchmark: box with a stiff inclusion (E 7300 in 0.5 MPa, nu 0.45).
 
 Bottom face fixed, 0.01 MPa pressure on top; ~25k, ~100k, ~250k TET10 elements. For each size
-the biofoot route (vectorised block assembly + pyamg SA-PCG with rigid-body near-nullspace) and,
+the biofoot route (vectorised block assembly + p-multigrid PCG: Gauss-Seidel on the TET10 field,
+smoothed aggregation with rigid-body near-nullspace on its linear (P1) Galerkin level) and,
 on the smaller sizes, the stock route (scikit-fem ``asm`` + pyamg SA without near-nullspace)
 run in fresh subprocesses so that peak RSS is per run.
 
@@ -27,6 +28,9 @@ PRESSURE = 0.01  # MPa on the top face
 LENGTH = 100.0  # mm box side
 RADIUS = 0.25 * LENGTH  # inclusion radius, mm
 TOL = 1e-8
+#: inclusion made of whole grid cells (face-connected, as from a conforming mesher); False tags
+#: single tets by centroid, which leaves tets hanging on the inclusion by an edge (--tets)
+WHOLE_CELLS = True
 
 
 def _mesh(n_elements: int):
@@ -34,7 +38,7 @@ def _mesh(n_elements: int):
 
     div = box_for_elements(n_elements)
     c = (0.5 * LENGTH,) * 3
-    return box_with_inclusion((LENGTH,) * 3, div, (0.0, 0.0, 0.0), c, RADIUS)
+    return box_with_inclusion((LENGTH,) * 3, div, (0.0, 0.0, 0.0), c, RADIUS, WHOLE_CELLS)
 
 
 def _bc(mesh):
@@ -59,6 +63,7 @@ def _top_load(mesh, n_dofs):
 
 #: AMG variants compared with --variants (overrides of biofoot.fem.solvers.AMG_OPTIONS)
 VARIANTS = {
+    "pmg": {},
     "sa": {},
     "sa-no-nullspace": {},
     "sa-theta0-jacobi": {"strength": ("symmetric", {"theta": 0.0}), "smooth": "jacobi"},
@@ -114,7 +119,7 @@ def run_ours(n_elements: int, variant: str = "sa") -> dict:
     from biofoot.fem.constraints import eliminate
     from biofoot.fem.model import SolverOptions
     from biofoot.fem.solve import peak_rss_mb
-    from biofoot.fem.solvers import rigid_modes, solve_amg
+    from biofoot.fem.solvers import p1_transfer, rigid_modes, solve_pmg, solve_sa
 
     t0 = time.perf_counter()
     mesh = _mesh(n_elements)
@@ -134,7 +139,10 @@ def run_ours(n_elements: int, variant: str = "sa") -> dict:
     saved = dict(solvers.AMG_OPTIONS)
     solvers.AMG_OPTIONS.update(VARIANTS.get(variant, {}))
     try:
-        x, info = solve_amg(K, f, B, opts)
+        if variant == "pmg":
+            x, info = solve_pmg(K, f, B, opts, p1_transfer(mesh.elements, mesh.n_nodes), fixed)
+        else:
+            x, info = solve_sa(K, f, B, opts)
     finally:
         solvers.AMG_OPTIONS.clear()
         solvers.AMG_OPTIONS.update(saved)
@@ -269,8 +277,13 @@ def main() -> int:
     p.add_argument("--sizes", type=int, nargs="+", default=[25_000, 100_000, 250_000])
     p.add_argument("--stock-max", type=int, default=100_000)
     p.add_argument("--variants", action="store_true", help="compare AMG variants")
+    p.add_argument(
+        "--tets", action="store_true", help="tag single tets by centroid (edge-hanging tets)"
+    )
     p.add_argument("--one", nargs=2, metavar=("ROUTE", "N"), help=argparse.SUPPRESS)
     a = p.parse_args()
+    global WHOLE_CELLS
+    WHOLE_CELLS = not a.tets
     if a.one:
         route, n = a.one[0], int(a.one[1])
         if route == "stock":
@@ -283,14 +296,14 @@ def main() -> int:
         return 0
     rows = []
     for n in a.sizes:
-        routes = [*VARIANTS, "rigid"] if a.variants else ["sa"]
+        routes = [*VARIANTS, "rigid"] if a.variants else ["pmg"]
         routes += ["stock"] if n <= a.stock_max else []
         for route in routes:
-            r = _sub(["--one", route, str(n)])
+            r = _sub(["--one", route, str(n), *(["--tets"] if a.tets else [])])
             rows.append(r)
             print(_table([r]).splitlines()[-1], flush=True)
     print("\n" + _table(rows))
-    ours = {r["elements"]: r for r in rows if r.get("route") == "biofoot/sa"}
+    ours = {r["elements"]: r for r in rows if r.get("route") == "biofoot/pmg"}
     for r in rows:
         if r.get("route", "").startswith("stock") and r.get("elements") in ours:
             o = ours[r["elements"]]

@@ -12,6 +12,7 @@ from biofoot.fem import TetMesh, build_model, read_case, solve, write_mesh
 from biofoot.fem.assembly import assemble_stiffness, basis_at, gradients, jacobians, lame
 from biofoot.fem.generate import box_with_inclusion, sphere_shell_octant
 from biofoot.fem.mesh import box_mesh
+from biofoot.fem.solvers import p1_transfer
 
 
 def run(tmp_path: Path, body: str, mesh: TetMesh | None = None, solver: str = "direct", tol=1e-12):
@@ -375,10 +376,68 @@ def test_amg_matches_direct_on_contrast_block(tmp_path):
     traction = [0.001, 0.0, -0.01]
     """
     _, direct = run(tmp_path, body, mesh, solver="direct")
-    _, amg = run(tmp_path, body, mesh, solver="amg", tol=1e-9)
-    assert amg.info.iterations < 150
     scale = np.abs(direct.displacement).max()
-    assert np.abs(amg.displacement - direct.displacement).max() < 1e-6 * scale
+    for name in ("amg", "sa"):
+        _, amg = run(tmp_path, body, mesh, solver=name, tol=1e-9)
+        assert amg.info.solver == ("pmg" if name == "amg" else "sa")
+        assert amg.info.iterations < 150
+        assert np.abs(amg.displacement - direct.displacement).max() < 1e-6 * scale
+
+
+def test_p1_transfer_reproduces_linear_fields_and_keeps_extra_points():
+    mesh = box_with_inclusion((3.0, 2.0, 1.0), (3, 2, 2))
+    tr = p1_transfer(mesh.elements, mesh.n_nodes + 1)  # one extra point (a spring anchor)
+    corners = np.unique(mesh.elements[:, :4])
+    assert np.array_equal(tr.coarse, np.append(corners, mesh.n_nodes))
+    pts = np.vstack([mesh.nodes, [[9.0, 9.0, 9.0]]])
+    lin = pts @ np.array([0.3, -1.2, 2.0]) + 0.7
+    assert np.allclose(tr.P @ lin[tr.coarse], lin, atol=1e-12)
+    assert np.allclose(tr.P.sum(axis=1), 1.0)
+
+
+def test_pmg_converges_where_tets_hang_on_the_inclusion_by_an_edge(tmp_path):
+    """Centroid-tagged inclusion tets (some hanging by one edge) at contrast 14600."""
+    mesh = box_with_inclusion((10.0, 10.0, 10.0), (8, 8, 8), center=(5, 5, 5), radius=3.3)
+    cells = box_with_inclusion(
+        (10.0, 10.0, 10.0), (8, 8, 8), center=(5, 5, 5), radius=3.3, whole_cells=True
+    )
+    # whole cells: a cell's six tets share its region; centroid tagging splits some cells
+    cen = mesh.nodes[mesh.elements[:, :4]].mean(axis=1)
+    cell = np.floor(cen / 1.25).astype(int) @ np.array([100, 10, 1])
+    for m, split in ((cells, False), (mesh, True)):
+        tagged = np.unique(cell[m.region == 2])
+        assert np.any(np.isin(cell[m.region == 1], tagged)) == split
+    body = """
+    [materials.inline.soft]
+    E = 0.5
+    nu = 0.45
+    [materials.inline.bone]
+    E = 7300.0
+    nu = 0.45
+    [regions]
+    matrix = "soft"
+    inclusion = "bone"
+    [sets.bottom]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [0.0, 0.0, 1.0]
+    [sets.top]
+    kind = "plane"
+    point = [0.0, 0.0, 10.0]
+    normal = [0.0, 0.0, 1.0]
+    [[bc]]
+    set = "bottom"
+    fix = "all"
+    [[load]]
+    kind = "pressure"
+    set = "top"
+    pressure = 0.01
+    """
+    _, direct = run(tmp_path, body, mesh, solver="direct")
+    _, pmg = run(tmp_path, body, mesh, solver="pmg", tol=1e-9)
+    scale = np.abs(direct.displacement).max()
+    assert pmg.info.iterations < 100
+    assert np.abs(pmg.displacement - direct.displacement).max() < 1e-6 * scale
 
 
 def test_gravity_body_force_and_nodal_loads_balance(tmp_path):

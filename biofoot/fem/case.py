@@ -32,7 +32,7 @@ from biofoot.fem.sets import Selection, face_table, node_weights, select
 
 log = logging.getLogger(__name__)
 
-SOLVER_NAMES = ("auto", "amg", "direct", "cg")
+SOLVER_NAMES = ("auto", "amg", "pmg", "sa", "direct", "cg")
 LOAD_KINDS = ("force", "nodal", "traction", "pressure", "gravity", "body_force")
 #: standard gravity, mm/s^2
 GRAVITY = (0.0, 0.0, -9810.0)

@@ -15,14 +15,26 @@ def box_with_inclusion(
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
     center: tuple[float, float, float] | None = None,
     radius: float = 0.0,
+    whole_cells: bool = False,
 ) -> TetMesh:
-    """A structured TET10 box (6 tets per cell); elements whose centroid lies within
-    ``radius`` of ``center`` form region ``inclusion`` (id 2), the rest ``matrix`` (id 1)."""
+    """A structured TET10 box (6 tets per cell) with a spherical inclusion.
+
+    Elements whose centroid lies within ``radius`` of ``center`` form region ``inclusion``
+    (id 2), the rest ``matrix`` (id 1). With ``whole_cells`` a grid cell's six tets go
+    together (by the cell centre): the inclusion is then a face-connected staircase, as a
+    conforming mesher would give, whereas tagging single tets leaves some inclusion tets
+    hanging on the rest by one edge or vertex (mechanisms at the stiff scale that slow
+    iterative solvers; see docs/fe_case.md). Lengths and radius in mm.
+    """
     nodes, tets = box_mesh(lengths, divisions, origin)
     region = np.ones(len(tets), int)
     names = {"matrix": 1}
     if center is not None and radius > 0:
         cen = nodes[tets].mean(axis=1)
+        if whole_cells:
+            h = np.asarray(lengths, float) / np.asarray(divisions, float)
+            o = np.asarray(origin, float)
+            cen = o + (np.floor((cen - o) / h) + 0.5) * h
         inside = np.linalg.norm(cen - np.asarray(center), axis=1) <= radius
         if inside.any():
             region[inside] = 2

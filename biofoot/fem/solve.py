@@ -15,7 +15,7 @@ from biofoot.fem.constraints import bsr_rows, check_constrained, eliminate, set_
 from biofoot.fem.model import Model
 from biofoot.fem.post import principal, recover, von_mises
 from biofoot.fem.rigid import reduced_modes, reduction
-from biofoot.fem.solvers import SOLVERS, SolveInfo, choose, rigid_modes
+from biofoot.fem.solvers import SOLVERS, SolveInfo, choose, p1_transfer, rigid_modes
 from biofoot.fem.springs import spring_elongations, spring_matrix
 
 log = logging.getLogger(__name__)
@@ -80,7 +80,7 @@ def stiffness(model: Model) -> sp.bsr_matrix:
     return assemble_stiffness(_points(model), model.mesh.elements, model.E, model.nu, active)
 
 
-def _constrain_and_solve(A, f, fixed, uc, B, name, model, scale):
+def _constrain_and_solve(A, f, fixed, uc, B, name, model, scale, transfer=None):
     """Solve ``A x = f`` with ``x[fixed] = uc``; returns x, info and the reactions (fixed,)."""
     rows = np.unique(fixed // 3)
     Arows = bsr_rows(A, rows)
@@ -90,7 +90,7 @@ def _constrain_and_solve(A, f, fixed, uc, B, name, model, scale):
     eliminate(A, fixed)
     A = set_zero_diagonal(A, fixed, scale)
     b[fixed] = A.diagonal()[fixed] * uc
-    x, info = SOLVERS[name](A, b, B, model.solver)
+    x, info = SOLVERS[name](A, b, B, model.solver, transfer, fixed)
     x[fixed] = uc
     rf = (Arows @ x).reshape(-1, 3) - f.reshape(-1, 3)[rows]
     return x, info, rf[np.searchsorted(rows, fixed // 3), fixed % 3]
@@ -129,6 +129,10 @@ def solve(model: Model, solver: str | None = None) -> Result:
         C = red.T[fixed[on_slave]]
         penalty = RIGID_PENALTY * scale
     name = choose(solver or model.solver.name, B.shape[0])
+    # TET10 without rigid reduction: the p-multigrid route has the linear field as coarse level
+    transfer = None
+    if red is None and model.mesh.elements.shape[1] == 10 and name in ("amg", "pmg"):
+        transfer = p1_transfer(model.mesh.elements, len(points))
     active = np.ones(len(model.springs), bool)
     f = model.f
     info = None
@@ -139,7 +143,9 @@ def solve(model: Model, solver: str | None = None) -> Result:
         # without springs K itself is constrained in place (no copy of the largest array)
         A = sp.bsr_matrix(K + S.tobsr(blocksize=(3, 3)), blocksize=(3, 3)) if model.springs else K
         if red is None:
-            x, info, r_fixed = _constrain_and_solve(A, f, fixed, uc, B, name, model, scale)
+            x, info, r_fixed = _constrain_and_solve(
+                A, f, fixed, uc, B, name, model, scale, transfer
+            )
         else:
             # reduced system; prescribed DOFs on rigid nodes by a penalty on their body
             Ar = (red.T.T @ (A @ red.T) + penalty * (C.T @ C)).tocsr()

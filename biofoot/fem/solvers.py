@@ -1,7 +1,18 @@
 """Linear solvers for the reduced stiffness system, chosen by name from :data:`SOLVERS`.
 
-Each solver is ``f(A, b, B, opts) -> (x, SolveInfo)`` with ``A`` symmetric positive definite
-(BSR or CSR), ``b`` (N,) and ``B`` (N, 6) the rigid-body modes (near-nullspace for AMG).
+Each solver is ``f(A, b, B, opts, transfer=None) -> (x, SolveInfo)`` with ``A`` symmetric
+positive definite (BSR or CSR), ``b`` (N,), ``B`` (N, 6) the rigid-body modes (near-nullspace
+for AMG) and ``transfer`` an optional :class:`P1Transfer` (TET10 -> linear) for the
+p-multigrid solver.
+
+The default iterative solver ``"amg"`` is a p-multigrid preconditioned CG when the system is a
+TET10 mesh (``"pmg"``: the quadratic field is smoothed by Gauss-Seidel, the error is corrected
+on the linear (P1) field of the same mesh, whose Galerkin operator is solved by smoothed
+aggregation) and plain smoothed aggregation (``"sa"``) otherwise. Measured on the
+stiffness-contrast box (E 7300 in 0.5 MPa, 447k DOFs, ``benchmarks/fe_scaling.py``): SA with
+rigid-body modes needs 25 s of setup and ~1 s per iteration; p-multigrid 2.5 s of setup, 36
+iterations at 0.36 s, and it stays convergent where SA diverges (stiff elements hanging on an
+inclusion by one edge).
 """
 
 from __future__ import annotations
@@ -50,6 +61,62 @@ class SolveInfo:
     levels: int = 0
 
 
+#: settings of the smoothed-aggregation solver of the p-multigrid coarse (linear) level
+PMG_COARSE_OPTIONS = {**AMG_OPTIONS}
+
+
+@dataclass(frozen=True)
+class P1Transfer:
+    """Linear interpolation from the corner nodes of a TET10 mesh to all its nodes.
+
+    Attributes
+    ----------
+    P : (n_points, n_coarse) csr_matrix
+        Node-level prolongation: 1 at a corner (and at nodes of no edge, e.g. anchors), 1/2 and
+        1/2 at the two ends of a mid-edge node's edge.
+    coarse : (n_coarse,) int
+        Point index of each coarse node.
+    """
+
+    P: sp.csr_matrix
+    coarse: np.ndarray
+
+
+#: TET10 (meshio order) mid-edge node -> its edge's corner nodes
+_TET10_EDGES = ((4, 0, 1), (5, 1, 2), (6, 0, 2), (7, 0, 3), (8, 1, 3), (9, 2, 3))
+
+
+def p1_transfer(elements: np.ndarray, n_points: int) -> P1Transfer:
+    """The P1 -> P2 prolongation of a TET10 mesh (reproduces every linear field exactly).
+
+    Parameters
+    ----------
+    elements : (m, 10) int
+        TET10 connectivity (meshio order).
+    n_points : int
+        Number of points (mesh nodes plus any extra points such as spring anchors, which are
+        kept as coarse nodes of their own).
+    """
+    el = np.asarray(elements)
+    mid = np.concatenate([el[:, k] for k, _, _ in _TET10_EDGES])
+    ea = np.concatenate([el[:, a] for _, a, _ in _TET10_EDGES])
+    eb = np.concatenate([el[:, b] for _, _, b in _TET10_EDGES])
+    mid, first = np.unique(mid, return_index=True)
+    corner = np.ones(n_points, bool)
+    corner[mid] = False
+    corner[np.unique(el[:, :4])] = True
+    keep = ~corner[mid]
+    mid, ea, eb = mid[keep], ea[first][keep], eb[first][keep]
+    coarse = np.flatnonzero(corner)
+    cid = np.full(n_points, -1)
+    cid[coarse] = np.arange(len(coarse))
+    rows = np.concatenate([coarse, mid, mid])
+    cols = np.concatenate([np.arange(len(coarse)), cid[ea], cid[eb]])
+    vals = np.concatenate([np.ones(len(coarse)), np.full(2 * len(mid), 0.5)])
+    P = sp.csr_matrix((vals, (rows, cols)), shape=(n_points, len(coarse)))
+    return P1Transfer(P, coarse)
+
+
 def rigid_modes(points: np.ndarray, center: np.ndarray | None = None) -> np.ndarray:
     """The six rigid-body modes (3n, 6) of points (n, 3): translations x, y, z and rotations
     about x, y, z through ``center`` (default the mean), rotations scaled to ~1 mm."""
@@ -71,7 +138,9 @@ def _relres(A, x, b) -> float:
     return float(np.linalg.norm(b - A @ x)) / (nb if nb > 0 else 1.0)
 
 
-def solve_direct(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
+def solve_direct(
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None
+) -> tuple[np.ndarray, SolveInfo]:
     """Sparse LU (SuperLU) on the CSC matrix."""
     t0 = time.perf_counter()
     lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A")
@@ -94,10 +163,86 @@ def _one_blas_thread():
     return threadpool_limits(limits=1, user_api="blas")
 
 
-def solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
+def solve_amg(
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None
+) -> tuple[np.ndarray, SolveInfo]:
+    """p-multigrid (:func:`solve_pmg`) for TET10 systems with a transfer, else :func:`solve_sa`."""
+    if transfer is not None:
+        return solve_pmg(A, b, B, opts, transfer, fixed)
+    return solve_sa(A, b, B, opts)
+
+
+def solve_sa(
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None
+) -> tuple[np.ndarray, SolveInfo]:
     """pyamg smoothed aggregation (rigid-body near-nullspace) as a CG preconditioner."""
     with _one_blas_thread():
         return _solve_amg(A, b, B, opts)
+
+
+def pmg_hierarchy(A, B, transfer: P1Transfer, fixed=None, nullspace: bool = True):
+    """The p-multigrid hierarchy: TET10 level with Gauss-Seidel, then SA on the P1 level.
+
+    Eliminated DOFs ``fixed`` (int array) are left out of the interpolation (their rows of P
+    are zero and a fixed corner DOF keeps an identity column), so the coarse operator is the
+    Galerkin ``P^T A P`` of the free field.
+    """
+    import pyamg
+    from pyamg.multilevel import MultilevelSolver
+    from pyamg.relaxation.smoothing import change_smoothers
+
+    n = A.shape[0]
+    Pn = transfer.P.tocoo()
+    if 3 * Pn.shape[0] != n:
+        raise ValueError(f"transfer has {3 * Pn.shape[0]} rows for a system of {n} DOFs")
+    rows = (3 * Pn.row[:, None] + np.arange(3)).ravel()
+    cols = (3 * Pn.col[:, None] + np.arange(3)).ravel()
+    vals = np.repeat(Pn.data, 3)
+    if fixed is not None and len(fixed):
+        free = np.ones(n, bool)
+        free[fixed] = False
+        keep = free[rows]
+        is_corner = np.zeros(n // 3, bool)
+        is_corner[transfer.coarse] = True
+        fc = fixed[is_corner[fixed // 3]]
+        fcol = 3 * np.searchsorted(transfer.coarse, fc // 3) + fc % 3
+        rows = np.concatenate([rows[keep], fc])
+        cols = np.concatenate([cols[keep], fcol])
+        vals = np.concatenate([vals[keep], np.ones(len(fc))])
+    P = sp.csr_matrix((vals, (rows, cols)), shape=(n, 3 * Pn.shape[1]))
+    P = sp.bsr_matrix(P, blocksize=(3, 3))
+    Af = sp.csr_matrix(A)
+    Ac = sp.bsr_matrix(P.T @ (Af @ P), blocksize=(3, 3))
+    Ac.sort_indices()
+    cd = (3 * transfer.coarse[:, None] + np.arange(3)).ravel()
+    coarse = pyamg.smoothed_aggregation_solver(
+        Ac, B=B[cd] if nullspace else None, **PMG_COARSE_OPTIONS
+    )
+    top = MultilevelSolver.Level()
+    top.A, top.P, top.R = Af, P, sp.bsr_matrix(P.T, blocksize=(3, 3))
+    ml = MultilevelSolver([top, *coarse.levels], coarse_solver=PMG_COARSE_OPTIONS["coarse_solver"])
+    # forward sweep before, backward after: a symmetric V-cycle at half the cost of symmetric
+    # sweeps on both sides (measured 36 iterations at 0.36 s vs 27 at 0.73 s, 447k DOFs)
+    change_smoothers(
+        ml,
+        presmoother=("gauss_seidel", {"sweep": "forward"}),
+        postsmoother=("gauss_seidel", {"sweep": "backward"}),
+    )
+    return ml
+
+
+def solve_pmg(
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None
+) -> tuple[np.ndarray, SolveInfo]:
+    """p-multigrid preconditioned CG (see the module docstring); needs a :class:`P1Transfer`;
+    ``fixed`` are the eliminated DOFs of ``A``."""
+    if transfer is None:
+        raise StageError("solver 'pmg' needs a TET10 mesh (no P1 transfer for this system)")
+    with _one_blas_thread():
+        t0 = time.perf_counter()
+        ml = pmg_hierarchy(A, B, transfer, fixed, opts.nullspace)
+        t1 = time.perf_counter()
+        return _krylov(ml, A, b, opts, "pmg", t1 - t0)
 
 
 def _solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
@@ -108,21 +253,28 @@ def _solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
         A = sp.bsr_matrix(A, blocksize=(3, 3))
     ml = pyamg.smoothed_aggregation_solver(A, B=B if opts.nullspace else None, **AMG_OPTIONS)
     t1 = time.perf_counter()
+    return _krylov(ml, A, b, opts, "sa", t1 - t0)
+
+
+def _krylov(ml, A, b, opts: SolverOptions, name: str, setup_s: float):
+    t1 = time.perf_counter()
     res: list[float] = []
     x = ml.solve(b, tol=opts.tol, maxiter=opts.maxiter, accel="cg", residuals=res)
     t2 = time.perf_counter()
     it = max(len(res) - 1, 0)
     rr = _relres(A, x, b)
-    log.info("amg: %d levels, %d iterations, residual %.2e", len(ml.levels), it, rr)
-    if rr > 100 * opts.tol:
+    log.info("%s: %d levels, %d iterations, residual %.2e", name, len(ml.levels), it, rr)
+    if not rr <= 100 * opts.tol:
         raise StageError(
-            f"amg did not converge: relative residual {rr:.2e} after {it} iterations "
+            f"{name} did not converge: relative residual {rr:.2e} after {it} iterations "
             f"(tol {opts.tol:g}, maxiter {opts.maxiter}); raise maxiter or try solver 'direct'"
         )
-    return x, SolveInfo("amg", it, rr, t1 - t0, t2 - t1, len(ml.levels))
+    return x, SolveInfo(name, it, rr, setup_s, t2 - t1, len(ml.levels))
 
 
-def solve_cg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
+def solve_cg(
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None
+) -> tuple[np.ndarray, SolveInfo]:
     """Jacobi-preconditioned conjugate gradients (a baseline)."""
     t0 = time.perf_counter()
     d = A.diagonal()
@@ -142,7 +294,13 @@ def solve_cg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
     return x, SolveInfo("cg", count[0], rr, 0.0, t1 - t0)
 
 
-SOLVERS = {"direct": solve_direct, "amg": solve_amg, "cg": solve_cg}
+SOLVERS = {
+    "direct": solve_direct,
+    "amg": solve_amg,
+    "pmg": solve_pmg,
+    "sa": solve_sa,
+    "cg": solve_cg,
+}
 
 
 def choose(name: str, n_dofs: int) -> str:

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from biofoot.config import Table
+from biofoot.fem.case import SOLVER_NAMES
 from biofoot.model.frame import FootFrame, require_bones
 from biofoot.model.mesh import CARTILAGE, INSOLE, SOFT_TISSUE, FootMesh
 from biofoot.model.springs import SpringSpec
@@ -92,7 +93,7 @@ class LoadCase:
             talar_patch_mm=t.number("talar_patch_mm", d.talar_patch_mm, **pos),
             achilles_patch_mm=t.number("achilles_patch_mm", d.achilles_patch_mm, **pos),
             spring_patch_mm=t.number("spring_patch_mm", d.spring_patch_mm, **pos),
-            solver=t.string("solver", d.solver, choices=("auto", "amg", "direct", "cg")),
+            solver=t.string("solver", d.solver, choices=SOLVER_NAMES),
         )
 
     @property

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from biofoot.fem.case import SOLVER_NAMES
+
 NAME = "solve"
 HELP = "solve a linear-elastic TET10 FE case file (writes result.vtu and summary.json)"
 
@@ -15,7 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--solver",
         default=None,
-        choices=("auto", "amg", "direct", "cg"),
+        choices=SOLVER_NAMES,
         help="override the case's [solver] name",
     )
 
