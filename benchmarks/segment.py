@@ -1,7 +1,10 @@
 """Benchmark: one foot of the VHF CT (or the phantom) to labelled bones + STLs.
 
-Run: ``.venv/bin/python benchmarks/segment.py [CT_DIR] [--side right]``; prints per-stage
-times and the peak RSS. Target (issue 3): <= 60 s and <= 4 GB on 2 cores.
+Run: ``.venv/bin/python benchmarks/segment.py [CT_DIR] [--side right] [--atlas NAME]
+[--evaluate]``; prints per-stage times and the peak RSS. Target (issue 3): <= 60 s and <= 4 GB
+on 2 cores. ``--evaluate`` (VHF only) also segments the foot with its seed file
+(``cases/vhf_<side>_seeds.toml``) and prints the bone-by-bone score of the automatic result
+against it (:mod:`biofoot.imaging.segment.evaluate`); the peak RSS then covers both runs.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("ct_dir", nargs="?", default=str(DEFAULT_CT))
     ap.add_argument("--side", default="right")
+    ap.add_argument("--atlas", default="contralateral", help="atlas name, or 'none'")
+    ap.add_argument("--evaluate", action="store_true", help="score against the seeded result")
     args = ap.parse_args()
     from biofoot.imaging import make_phantom, read_ct
     from biofoot.imaging.segment import segment_ct
@@ -32,7 +37,7 @@ def main() -> None:
         vol = make_phantom().volume
     t_read = time.perf_counter() - t0
     t = time.perf_counter()
-    seg = segment_ct(vol, side=args.side)
+    seg = segment_ct(vol, side=args.side, atlas=False if args.atlas == "none" else args.atlas)
     t_seg = time.perf_counter() - t
     t = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
@@ -46,6 +51,15 @@ def main() -> None:
     print(f"one foot total     {t_seg + t_out:6.1f} s (without reading the CT)")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     print(f"peak RSS           {rss:6.2f} GB")
+    if args.evaluate:
+        from biofoot.imaging.segment import read_seeds
+        from biofoot.imaging.segment.evaluate import format_scores, score_bones
+
+        root = Path(__file__).resolve().parents[1]
+        seeds, _ = read_seeds(root / "cases" / f"vhf_{args.side}_seeds.toml")
+        ref = segment_ct(vol, side=args.side, seeds=seeds)
+        print(f"atlas {args.atlas!r} vs seeded ({args.side} foot):")
+        print(format_scores(score_bones(seg.labels, seg.names, ref.labels, ref.names)))
 
 
 if __name__ == "__main__":

@@ -26,3 +26,66 @@ def test_fit_recovers_a_known_similarity():
     assert abs(s - 1.1) < 0.01
     x = s * ref @ r.T + t
     assert np.median(np.linalg.norm(x - target, axis=1)) < 0.5
+
+
+def test_stored_atlases_and_the_contralateral_default():
+    from biofoot.errors import InputError
+    from biofoot.imaging.segment.atlas import ATLASES, DEFAULT_ATLAS, get_atlas, resolve_atlas
+
+    for name in ATLASES:
+        a = get_atlas(name)
+        assert a.points.shape == (4000, 3) and len(a.seeds) == 14, name
+        # every seed lies inside the reference's bounding box
+        lo, hi = a.points.min(axis=0), a.points.max(axis=0)
+        assert all(np.all(p >= lo) and np.all(p <= hi) for p in a.seeds.values()), name
+    assert DEFAULT_ATLAS == "contralateral"
+    assert resolve_atlas("contralateral", "right") == "vhf_left"
+    assert resolve_atlas("contralateral", "left") == "vhf_right"
+    import pytest
+
+    with pytest.raises(InputError, match="unknown atlas"):
+        resolve_atlas("nope", "right")
+
+
+def test_atlas_from_labels_seeds_at_the_deepest_voxel():
+    from biofoot.imaging.segment.atlas import SEED_SPACING_MM, SEEDS_PER_BONE, atlas_from_labels
+
+    lab = np.zeros((20, 20, 40), np.uint8)
+    lab[2:18, 2:18, 2:18] = 1
+    lab[5:15, 5:15, 22:38] = 2
+    aff = np.eye(4)
+    aff[:3, 3] = (10.0, 20.0, 30.0)
+    a = atlas_from_labels(
+        lab,
+        {1: "talus", 2: "navicular"},
+        aff,
+        (1, 1, 1),
+        side="right",
+        name="t",
+        source="test",
+        n_points=500,
+    )
+    assert a.points.shape == (500, 3)
+    talus = a.seeds["talus"]  # (k, 3), the deepest first
+    np.testing.assert_allclose(talus[0], np.array([9.5, 9.5, 9.5]) + aff[:3, 3], atol=0.6)
+    nav = a.seeds["navicular"]  # an elongated box: the deepest anywhere on its mid-line
+    np.testing.assert_allclose(nav[0, :2], [19.5, 29.5], atol=0.6)
+    assert 22 + 30 + 4 <= nav[0, 2] <= 37 + 30 - 4
+    for pts, k in ((talus, 1), (nav, 2)):
+        assert 1 <= len(pts) <= SEEDS_PER_BONE
+        ijk = np.rint(pts - aff[:3, 3]).astype(int)
+        assert np.all(lab[tuple(ijk.T)] == k)  # every seed inside its bone
+        d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+        assert np.all(d[np.triu_indices(len(pts), 1)] >= SEED_SPACING_MM - 1e-9)
+
+
+def test_unknown_atlas_name_is_an_input_error():
+    import pytest
+
+    from biofoot.errors import InputError
+    from biofoot.imaging.segment import segment_ct
+    from biofoot.imaging.volume import Volume
+
+    vol = Volume(hu=np.zeros((4, 4, 4), np.int16), spacing=(1.0, 1.0, 1.0), affine=np.eye(4))
+    with pytest.raises(InputError, match="unknown atlas 'nope'"):
+        segment_ct(vol, atlas="nope")

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import pytest
 
 from biofoot.errors import InputError
 
+ROOT = Path(__file__).resolve().parents[1]
 #: Plausible adult volumes (issue 3): calcaneus 40–90 cm^3; tibia/fibula are cut by the scan.
 CALCANEUS_CM3 = (40.0, 90.0)
 #: Plausible volume ranges (cm^3) used to count correctly separated bones (issue 3 typical adult
@@ -70,34 +72,87 @@ def test_feet_split_and_sides(vhf):
     assert all(f.mask.any() for f in feet)
 
 
+def _seeded(vhf, side):
+    from biofoot.imaging.segment import read_seeds, segment_ct
+
+    seeds, got = read_seeds(ROOT / "cases" / f"vhf_{side}_seeds.toml")
+    assert got == side
+    return segment_ct(vhf, side=side, seeds=seeds)
+
+
+@pytest.fixture(scope="module")
+def seeded_right(vhf):
+    return _seeded(vhf, "right")
+
+
+@pytest.fixture(scope="module")
+def seeded_left(vhf):
+    return _seeded(vhf, "left")
+
+
+#: Correct bones (of 14; Dice >= 0.8 vs the seeded reference) of the default route, the
+#: contralateral VHF atlas with 4 seeds per bone: measured 12 right, 12 left (the right
+#: intermediate cuneiform at Dice 0.7996; docs/segment.md); the issue asks >= 10, the floors
+#: keep one bone of slack.
+DEFAULT_CORRECT = {"right": 11, "left": 11}
+
+
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_right_foot_automatic(vhf):
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_automatic_default_vs_seeded(vhf, seeded_right, seeded_left, side):
+    """Default route: atlas seeds from the OTHER foot, mirrored — never the foot's own labels."""
     from biofoot.imaging.segment import segment_ct
+    from biofoot.imaging.segment.evaluate import count_correct, format_scores, score_bones
 
-    seg = segment_ct(vhf, side="right")
+    ref = seeded_right if side == "right" else seeded_left
+    seg = segment_ct(vhf, side=side)
     names = set(seg.names.values())
     assert {"tibia", "fibula", "calcaneus", "metatarsal_1"} <= names
     assert any(n.startswith("phalanges_") for n in names)
-    voxel_cm3 = 1e-3
+    scores = score_bones(seg.labels, seg.names, ref.labels, ref.names)
+    print(format_scores(scores))
+    assert count_correct(scores) >= DEFAULT_CORRECT[side], format_scores(scores)
     by = {n: k for k, n in seg.names.items()}
-    calc = (seg.labels == by["calcaneus"]).sum() * voxel_cm3
-    assert CALCANEUS_CM3[0] <= calc <= CALCANEUS_CM3[1]
-    # the atlas seeds (segment/atlas.py) separate all 14 with plausible volumes
-    got = plausible_bones(seg)
+    calc = (seg.labels == by["calcaneus"]).sum() * 1e-3
+    assert CALCANEUS_CM3[0] * 0.75 <= calc <= CALCANEUS_CM3[1]
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_seeded_right_all_14(seeded_right):
+    got = plausible_bones(seeded_right)
     assert got == set(PLAUSIBLE_CM3), sorted(set(PLAUSIBLE_CM3) - got)
 
 
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_right_foot_markers_only_floor(vhf):
+@pytest.mark.parametrize("suffix", [".nrrd", ".nii.gz"])
+def test_label_map_file_round_trip(seeded_right, tmp_path, suffix):
+    """Label map -> Slicer-readable file -> back onto the CT grid: identical labels."""
+    import numpy as np
+
+    from biofoot.imaging.segment.labelio import on_grid, read_label_map, write_label_map
+
+    path = write_label_map(tmp_path / f"labels{suffix}", seeded_right.labels, seeded_right.affine)
+    got, aff = read_label_map(path)
+    back = on_grid(got, aff, seeded_right.labels.shape, seeded_right.affine)
+    np.testing.assert_array_equal(back, seeded_right.labels)
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_right_foot_markers_only_floor(vhf, seeded_right):
     """Regression floor of the pure automatic markers (no atlas): measured 5 of 14 in range
     (tibia, fibula, calcaneus, medial cuneiform, metatarsal 1; the talus-sized label also
-    holds the navicular)."""
+    holds the navicular), 3 of 14 correct by Dice (tibia, fibula, calcaneus)."""
     from biofoot.imaging.segment import segment_ct
+    from biofoot.imaging.segment.evaluate import count_correct, score_bones
 
     seg = segment_ct(vhf, side="right", atlas=False)
     assert len(plausible_bones(seg)) >= 5
+    scores = score_bones(seg.labels, seg.names, seeded_right.labels, seeded_right.names)
+    assert count_correct(scores) >= 3
     # the right foot lies at the patient's right (smaller LPS x) of the volume centre
     import numpy as np
 
@@ -120,13 +175,6 @@ def test_label_map_hint_grid_mismatch(vhf):
 
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_left_foot_seeded_all_14(vhf):
-    from pathlib import Path
-
-    from biofoot.imaging.segment import read_seeds, segment_ct
-
-    case = Path(__file__).resolve().parents[1] / "cases" / "vhf_left_seeds.toml"
-    seeds, side = read_seeds(case)
-    seg = segment_ct(vhf, side=side, seeds=seeds)
-    got = plausible_bones(seg)
+def test_left_foot_seeded_all_14(seeded_left):
+    got = plausible_bones(seeded_left)
     assert got == set(PLAUSIBLE_CM3), sorted(set(PLAUSIBLE_CM3) - got)

@@ -21,7 +21,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", default=None, help="output folder (default out/segment_<side>)")
     p.add_argument("--seeds", default=None, help="seed-point TOML file (docs/segment.md)")
-    p.add_argument("--labels", default=None, help="external label map hint (NIfTI, CT grid)")
+    p.add_argument(
+        "--labels",
+        default=None,
+        help="external label map hint (NIfTI .nii/.nii.gz or NRRD .nrrd, e.g. from 3D Slicer or "
+        "TotalSegmentator; resampled onto the CT grid by its affine)",
+    )
     p.add_argument("--series", default=None, help="series number or UID if CT_DIR holds several")
     p.add_argument("--bone-hu", type=float, default=None, help="bone threshold (HU, default 250)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG pictures")
@@ -30,19 +35,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="without seeds: automatic markers only, no atlas seeds (docs/segment.md)",
     )
+    p.add_argument(
+        "--atlas",
+        default="contralateral",
+        choices=("contralateral", "vhf_right", "vhf_left", "phantom"),
+        help="reference foot of the atlas seeds (default: the VHF foot of the other side, "
+        "mirrored; docs/segment.md)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    import numpy as np
-
     from biofoot.errors import InputError
     from biofoot.imaging import read_ct
     from biofoot.imaging.segment import read_seeds, segment_ct
+    from biofoot.imaging.segment.labelio import on_grid, read_label_map
     from biofoot.imaging.segment.masks import BONE_HU
     from biofoot.imaging.segment.output import write_segmentation
-    from biofoot.io.nifti import read_labels
 
     series = args.series
     if series is not None and series.isdigit():
@@ -57,11 +67,12 @@ def run(args: argparse.Namespace) -> int:
             )
     label_map = None
     if args.labels:
-        label_map, aff = read_labels(args.labels)
-        if label_map.shape != vol.shape or not np.allclose(aff, vol.affine, atol=1e-3):
+        raw, aff = read_label_map(args.labels)
+        label_map = on_grid(raw, aff, vol.shape, vol.affine)
+        if not label_map.any():
             raise InputError(
-                f"{args.labels}: label map grid {label_map.shape} does not match the CT "
-                f"grid {vol.shape} (or its affine differs)"
+                f"{args.labels}: no label of the map (grid {raw.shape}) lies on the CT grid "
+                f"{vol.shape}: is it a label map of this CT?"
             )
     bone_hu = BONE_HU if args.bone_hu is None else args.bone_hu
     seg = segment_ct(
@@ -70,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         seeds=seeds,
         label_map=label_map,
         bone_hu=bone_hu,
-        atlas=not args.no_atlas,
+        atlas=False if args.no_atlas else args.atlas,
     )
     out = Path(args.out) if args.out else Path("out") / f"segment_{args.side}"
     bones = write_segmentation(seg, vol, out, figures=not args.no_figures)

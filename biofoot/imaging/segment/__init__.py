@@ -2,8 +2,9 @@
 
 Stages: feet split and side (:mod:`.feet`), skin and filled-bone masks (:mod:`.masks`),
 joint-space sheetness (:mod:`.joints`), markers/watershed/merging (:mod:`.regions`), naming
-(:mod:`.naming`), hints (:mod:`.seeds`), the pipeline (:mod:`.pipeline`) and the outputs
-(:mod:`.output`).
+(:mod:`.naming`), hints (:mod:`.seeds`), atlas seeds (:mod:`.atlas`), the pipeline
+(:mod:`.pipeline`), the outputs (:mod:`.output`), label-map files (:mod:`.labelio`, NIfTI and
+NRRD) and bone-by-bone scoring against a reference (:mod:`.evaluate`).
 """
 
 from biofoot.imaging.segment.naming import ALL_NAMES

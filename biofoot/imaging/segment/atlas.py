@@ -1,29 +1,38 @@
 """Atlas seeds: one seed point per bone for a new foot, from a registered reference foot.
 
 The automatic markers of :mod:`.regions` cut thin bones at their medullary canal and miss
-tight joints, so the automatic path can instead *place the seeds itself*: the reference
-(:mod:`.atlas_data`, the VHF right foot's filled-bone surface and its 14 seed points from
-``cases/vhf_right_seeds.toml``) is mirrored for a left foot, aligned to the new foot's
-bone surface by principal axes (all four proper sign choices) and refined by a
-similarity ICP (rotation, translation, uniform scale in :data:`SCALE_RANGE`, trimmed to the
-closest :data:`TRIM` of the pairs); the mapped seed points, each moved to the deepest bone
-voxel within :data:`SNAP_MM`, then drive :func:`.regions.seeded_flood`. A fit whose median
-surface distance exceeds :data:`MAX_RESIDUAL_MM` is rejected (the caller falls back to the
-automatic markers).
+tight joints, so the automatic path can instead *place the seeds itself*: a reference foot
+(an :class:`Atlas`: the surface of its filled bone mask and one seed point per bone) is
+mirrored when it is of the other side, aligned to the new foot's bone surface by principal
+axes (all four proper sign choices) and refined by a similarity ICP (rotation, translation,
+uniform scale in :data:`SCALE_RANGE`, trimmed to the closest :data:`TRIM` of the pairs); the
+mapped seed points, each moved to the deepest bone voxel within :data:`SNAP_MM`, then drive
+:func:`.regions.seeded_flood`. A fit whose median surface distance exceeds
+:data:`MAX_RESIDUAL_MM` is rejected (the caller falls back to the automatic markers).
 
-Caveat: with one reference the atlas only knows one anatomy, and that reference is the VHF
-specimen itself — on the VHF feet this is not an independent test.
+References (:data:`ATLASES`, data in :mod:`.atlas_data`, made by :mod:`.atlas_build`):
+
+- ``vhf_right`` / ``vhf_left``: the Visible Human Female right / left foot, from its seeded
+  segmentation (``cases/vhf_*_seeds.toml``); seeds = the deepest voxel of each bone.
+- ``phantom``: the truth of :func:`biofoot.imaging.make_phantom` (analytic bones, neutral
+  ankle, no toes); seeds = the deepest voxel of each bone.
+
+The default (:data:`DEFAULT_ATLAS` = ``"contralateral"``) takes the VHF foot of the *other*
+side, mirrored: on the VHF CT no foot is ever segmented with its own labels (but the two
+feet are of one specimen, so this is a leave-one-side-out test, not a new anatomy).
 """
 
 from __future__ import annotations
 
 import base64
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from biofoot.errors import InputError
 from biofoot.imaging.segment.seeds import Seed
 
 #: Uniform scale range of the fit (new foot / reference).
@@ -38,16 +47,153 @@ MAX_RESIDUAL_MM = 2.0
 SNAP_MM = 2.0
 #: Target surface points used (at most).
 MAX_TARGET_POINTS = 40000
+#: Surface points stored per reference.
+ATLAS_POINTS = 4000
+#: Default reference: the VHF foot of the other side (see the module docstring).
+DEFAULT_ATLAS = "contralateral"
+#: Seed points per bone in a reference (at most): the deepest voxel, then farthest-point
+#: samples of the bone's deep interior. Several seeds per bone make the flood of a large or
+#: irregular bone (calcaneus, cuboid, cuneiforms) reach its far parts before a neighbour
+#: does; on the VHF contralateral test 1 seed gave 10/9 correct bones (right/left), 4 seeds
+#: 12/12 (3–5 seeds and spacings 6–10 mm gave 12–13 / 9–12).
+SEEDS_PER_BONE = 4
+#: Smallest spacing of the seeds of one bone (mm).
+SEED_SPACING_MM = 10.0
+#: Seeds lie at least this deep in their bone, or half its largest depth if that is more
+#: (mm): deeper than the registration error, so that a mapped seed stays in its bone.
+SEED_DEPTH_MM = 2.5
 
 
-@lru_cache(maxsize=1)
-def reference() -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Reference surface points (n, 3) mm and seeds {name: (3,) mm} (a right foot)."""
+@dataclass(frozen=True)
+class Atlas:
+    """A reference foot for :func:`atlas_seeds`.
+
+    Attributes
+    ----------
+    name : str
+    side : {"right", "left"}
+    points : (n, 3) float
+        Surface points of the filled bone mask, patient LPS mm.
+    seeds : dict
+        bone name -> (k, 3) float seed points (mm) inside the bone, the deepest first.
+    source : str
+        Where it comes from (one line).
+    """
+
+    name: str
+    side: str
+    points: np.ndarray
+    seeds: dict
+    source: str
+
+
+def encode_points(points: np.ndarray) -> str:
+    """Points (n, 3) mm → base64 of little-endian int16 triples in 0.1 mm."""
+    q = np.rint(np.asarray(points, float) * 10.0)
+    if np.abs(q).max(initial=0) > np.iinfo(np.int16).max:
+        raise InputError("atlas points beyond +-3276 mm cannot be stored")
+    return base64.b64encode(q.astype("<i2").tobytes()).decode("ascii")
+
+
+def decode_points(text: str) -> np.ndarray:
+    """Inverse of :func:`encode_points`: (n, 3) float mm."""
+    raw = base64.b64decode(text)
+    return np.frombuffer(raw, "<i2").reshape(-1, 3).astype(float) / 10.0
+
+
+def atlas_from_labels(
+    labels: np.ndarray,
+    names: dict,
+    affine: np.ndarray,
+    spacing,
+    *,
+    side: str,
+    name: str,
+    source: str,
+    n_points: int = ATLAS_POINTS,
+) -> Atlas:
+    """Reference foot from a label map: surface of the bones' union, seeds per bone.
+
+    A bone's seeds are its deepest voxel, then up to :data:`SEEDS_PER_BONE` - 1 farthest-point
+    samples, at least :data:`SEED_SPACING_MM` apart, of its voxels deeper than
+    ``max(SEED_DEPTH_MM, half its largest depth)``.
+
+    Parameters
+    ----------
+    labels : (planes, rows, cols) int
+        Bone labels (0 = background).
+    names : dict
+        label -> bone name; bones with these names get a seed.
+    affine : (4, 4) float
+        Voxel → patient LPS mm.
+    spacing : (3,) float
+    side, name, source : str
+    n_points : int
+        Surface points kept (evenly strided).
+
+    Returns
+    -------
+    Atlas
+    """
+    lab = np.asarray(labels)
+    a = np.asarray(affine, float)
+    bone = ndimage.binary_fill_holes(lab > 0)
+    surf = np.argwhere(bone & ~ndimage.binary_erosion(bone))
+    if len(surf) == 0:
+        raise InputError(f"atlas {name}: the label map holds no bone")
+    surf = surf[np.linspace(0, len(surf) - 1, min(n_points, len(surf))).astype(int)]
+    seeds = {}
+    for k, nm in names.items():
+        m = lab == k
+        if not m.any():
+            continue
+        box = ndimage.find_objects(m.astype(np.uint8))[0]
+        box = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in box)
+        depth = ndimage.distance_transform_edt(m[box], sampling=spacing)
+        deep = np.argwhere(depth >= min(max(SEED_DEPTH_MM, 0.5 * depth.max()), depth.max()))
+        xyz = (deep + [s.start for s in box]) @ a[:3, :3].T + a[:3, 3]
+        chosen = [int(depth[tuple(deep.T)].argmax())]
+        dist = np.linalg.norm(xyz - xyz[chosen[0]], axis=1)
+        while len(chosen) < SEEDS_PER_BONE and dist.max() >= SEED_SPACING_MM:
+            chosen.append(int(dist.argmax()))
+            dist = np.minimum(dist, np.linalg.norm(xyz - xyz[chosen[-1]], axis=1))
+        seeds[nm] = np.round(xyz[chosen], 1)
+    pts = surf @ a[:3, :3].T + a[:3, 3]
+    return Atlas(name, side, np.round(pts, 1), seeds, source)
+
+
+@lru_cache(maxsize=8)
+def get_atlas(name: str) -> Atlas:
+    """The stored reference ``name`` (one of :data:`ATLASES`)."""
     from biofoot.imaging.segment import atlas_data
 
-    raw = base64.b64decode("".join(atlas_data.POINTS))
-    pts = np.frombuffer(raw, "<i2").reshape(-1, 3).astype(float) / 10.0
-    return pts, {k: np.asarray(v, float) for k, v in atlas_data.SEEDS.items()}
+    if name not in atlas_data.ATLASES:
+        raise InputError(f"unknown atlas {name!r}; expected one of {', '.join(ATLASES)}")
+    d = atlas_data.ATLASES[name]
+    pts = decode_points("".join(d["points"]))
+    seeds = {k: np.asarray(v, float).reshape(-1, 3) for k, v in d["seeds"].items()}
+    return Atlas(name, d["side"], pts, seeds, d["source"])
+
+
+#: Stored references (see the module docstring).
+ATLASES = ("vhf_right", "vhf_left", "phantom")
+
+
+def resolve_atlas(name: str, side: str | None) -> str:
+    """Reference name for a foot: ``"contralateral"`` → the VHF foot of the other side."""
+    if name == "contralateral":
+        return "vhf_left" if side == "right" else "vhf_right"
+    if name not in ATLASES:
+        raise InputError(
+            f"unknown atlas {name!r}; expected 'contralateral' or one of {', '.join(ATLASES)}"
+        )
+    return name
+
+
+def reference() -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Surface points (n, 3) mm and seeds {name: (k, 3) mm} of the ``vhf_right`` reference."""
+    a = get_atlas("vhf_right")
+    return a.points, a.seeds
 
 
 def _surface_points(filled: np.ndarray, affine: np.ndarray) -> np.ndarray:
@@ -95,9 +241,15 @@ def fit(ref: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, float, 
 
 
 def atlas_seeds(
-    filled: np.ndarray, affine: np.ndarray, spacing, side: str | None, *, radius_mm: float = 2.0
+    filled: np.ndarray,
+    affine: np.ndarray,
+    spacing,
+    side: str | None,
+    *,
+    atlas: str | Atlas = DEFAULT_ATLAS,
+    radius_mm: float = 2.0,
 ) -> tuple[list[Seed], float, str]:
-    """Seeds for a foot block from the registered reference.
+    """Seeds for a foot block from a registered reference.
 
     Parameters
     ----------
@@ -108,38 +260,44 @@ def atlas_seeds(
     spacing : (3,) float
     side : {"right", "left"} or None
         None: both mirrorings are tried, the better fit wins.
+    atlas : str or Atlas
+        A name of :data:`ATLASES`, ``"contralateral"`` (:func:`resolve_atlas`) or a reference.
+    radius_mm : float
+        Radius of the seed balls (mm).
 
     Returns
     -------
     seeds : list of Seed
+        Several per bone (same name), the deepest first.
     residual : float
         Median surface distance of the fit (mm).
     side : str
     """
-    ref, seeds = reference()
-    target = _surface_points(filled, affine)
     tries = [side] if side else ["right", "left"]
+    target = _surface_points(filled, affine)
     best = None
     for sd in tries:
-        m = np.array([1.0, 1.0, 1.0]) if sd == "right" else np.array([-1.0, 1.0, 1.0])
-        res = fit(ref * m, target)
+        ref = atlas if isinstance(atlas, Atlas) else get_atlas(resolve_atlas(atlas, sd))
+        m = np.array([1.0, 1.0, 1.0]) if sd == ref.side else np.array([-1.0, 1.0, 1.0])
+        res = fit(ref.points * m, target)
         if best is None or res[0] < best[0][0]:
-            best = (res, sd, m)
-    (med, rot, s, t), sd, m = best
+            best = (res, sd, m, ref)
+    (med, rot, s, t), sd, m, ref = best
     a = np.asarray(affine, float)
     inv = np.linalg.inv(a)
     depth = ndimage.distance_transform_edt(filled, sampling=spacing)
     r = np.ceil(SNAP_MM / np.asarray(spacing, float)).astype(int)
     out = []
-    for name, p in seeds.items():
-        q = s * rot @ (p * m) + t
-        c = np.rint(q @ inv[:3, :3].T + inv[:3, 3]).astype(int)
-        lo = np.clip(c - r, 0, np.array(filled.shape) - 1)
-        hi = np.clip(c + r + 1, 1, np.array(filled.shape))
-        sub = depth[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
-        if sub.size == 0 or sub.max() <= 0:
-            continue
-        b = np.array(np.unravel_index(int(sub.argmax()), sub.shape)) + lo
-        x = b @ a[:3, :3].T + a[:3, 3]
-        out.append(Seed(name, tuple(float(v) for v in x), radius_mm))
+    for name, pts in ref.seeds.items():
+        for p in np.asarray(pts, float).reshape(-1, 3):
+            q = s * rot @ (p * m) + t
+            c = np.rint(q @ inv[:3, :3].T + inv[:3, 3]).astype(int)
+            lo = np.clip(c - r, 0, np.array(filled.shape) - 1)
+            hi = np.clip(c + r + 1, 1, np.array(filled.shape))
+            sub = depth[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+            if sub.size == 0 or sub.max() <= 0:
+                continue
+            b = np.array(np.unravel_index(int(sub.argmax()), sub.shape)) + lo
+            x = b @ a[:3, :3].T + a[:3, 3]
+            out.append(Seed(name, tuple(float(v) for v in x), radius_mm))
     return out, med, sd

@@ -12,6 +12,10 @@ from biofoot.io.atomic import atomic_path
 
 #: Number of slices in a montage.
 N_SLICES = 8
+#: Resolution of the montages (dots per inch of a 6-inch panel): ~2 px per 1 mm voxel.
+DPI = 90
+#: Tint of the label interiors (0 = outlines only).
+TINT_ALPHA = 0.25
 
 
 def overlay_montage(
@@ -24,12 +28,18 @@ def overlay_montage(
     window: tuple[float, float] = (-200.0, 1000.0),
 ) -> Path:
     """Save :data:`N_SLICES` slices along ``axis`` through the labelled bones, labels drawn in
-    colour with their names, as one PNG."""
+    colour with their names, as one PNG.
+
+    Each label is a light tint plus its outline (the label's own boundary voxels, opaque), so
+    the grey CT stays visible and one can see whether two neighbouring outlines meet at the
+    dark joint space between their cortices (:data:`DPI` for the detail).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
+    from skimage.segmentation import find_boundaries
 
     idx = np.argwhere(labels > 0)
     lo, hi = idx.min(axis=0), idx.max(axis=0) + 1
@@ -47,15 +57,17 @@ def overlay_montage(
         lb = np.take(lab, p, axis=axis)
         origin = "upper" if axis == 0 else "lower"
         ax.imshow(img, cmap="gray", vmin=window[0], vmax=window[1], origin=origin)
-        ax.imshow(
-            np.ma.masked_equal(lb, 0),
-            cmap=cmap,
-            vmin=0,
-            vmax=labels.max(),
-            alpha=0.45,
-            origin=origin,
-            interpolation="nearest",
-        )
+        edge = find_boundaries(lb, mode="inner") & (lb > 0)
+        for data, alpha in ((lb, TINT_ALPHA), (np.where(edge, lb, 0), 1.0)):
+            ax.imshow(
+                np.ma.masked_equal(data, 0),
+                cmap=cmap,
+                vmin=0,
+                vmax=labels.max(),
+                alpha=alpha,
+                origin=origin,
+                interpolation="nearest",
+            )
         for k in np.unique(lb)[1:]:
             yx = np.argwhere(lb == k).mean(axis=0)
             ax.text(yx[1], yx[0], names.get(int(k), str(k)), color="w", fontsize=7)
@@ -63,7 +75,7 @@ def overlay_montage(
         ax.set_axis_off()
     fig.tight_layout()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=70, format="png")
+        fig.savefig(tmp, dpi=DPI, format="png")
     plt.close(fig)
     return Path(path)
 

@@ -5,6 +5,7 @@ Folder layout (``out_dir``)::
     <name>.stl        one watertight surface per bone, patient LPS mm
     skin.stl          the skin envelope
     labels.nii.gz     label map (3D Slicer opens it; RAS on disk, see biofoot.io.nifti)
+    labels.nrrd       the same label map as NRRD (LPS, gzip; see .labelio)
     bones.json        [{name, label, volume_mm3, centroid_mm, stl, watertight,
                         surface_volume_mm3}, ...]
     summary.json      sides, stage timings (s), parameters
@@ -21,11 +22,11 @@ import numpy as np
 from scipy import ndimage
 
 from biofoot.errors import InputError
+from biofoot.imaging.segment.labelio import write_label_map
 from biofoot.imaging.segment.pipeline import Segmentation
 from biofoot.imaging.surfaces import mask_surface
 from biofoot.imaging.volume import Volume
 from biofoot.io.atomic import atomic_path, write_json
-from biofoot.io.nifti import write_labels
 from biofoot.progress import track
 
 log = logging.getLogger(__name__)
@@ -95,7 +96,8 @@ def write_segmentation(
     """Write every output of ``seg`` into ``out_dir`` (created); returns the bones.json list."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    write_labels(out / "labels.nii.gz", seg.labels, seg.affine)
+    write_label_map(out / "labels.nii.gz", seg.labels, seg.affine)
+    write_label_map(out / "labels.nrrd", seg.labels, seg.affine)
     boxes = ndimage.find_objects(seg.labels)
     voxel = float(np.prod(seg.spacing))
     bones = []

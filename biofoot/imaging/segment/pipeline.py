@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from biofoot.errors import InputError
+from biofoot.imaging.segment.atlas import DEFAULT_ATLAS, atlas_seeds, resolve_atlas
 from biofoot.imaging.segment.atlas import MAX_RESIDUAL_MM as ATLAS_MAX_RESIDUAL_MM
-from biofoot.imaging.segment.atlas import atlas_seeds
 from biofoot.imaging.segment.feet import Foot, split_feet
 from biofoot.imaging.segment.joints import sheetness
 from biofoot.imaging.segment.masks import BONE_HU, bone_mask, skin_mask
@@ -64,7 +64,7 @@ class Segmentation:
 
 
 LEFT_OFFSET = 100
-#: With at least this many seed points inside a foot the seeds alone are the markers
+#: With seed points of at least this many bones inside a foot the seeds alone are the markers
 #: (:func:`.regions.seeded_flood`); fewer seeds are hints added to the automatic markers.
 SEED_FLOOD_MIN = 8
 
@@ -94,8 +94,9 @@ def _one_foot(
     _, sheet = sheetness(hu, volume.spacing, mask=filled)  # the two-sided (gated) response
     lap("joint sheetness")
     if atlas and not seeds and label_map is None:
-        got, resid, _ = atlas_seeds(filled, sub_affine, volume.spacing, foot.side)
-        ok = resid <= ATLAS_MAX_RESIDUAL_MM and len(got) >= SEED_FLOOD_MIN
+        name = DEFAULT_ATLAS if atlas is True else atlas
+        got, resid, _ = atlas_seeds(filled, sub_affine, volume.spacing, foot.side, atlas=name)
+        ok = resid <= ATLAS_MAX_RESIDUAL_MM and len({s.name for s in got}) >= SEED_FLOOD_MIN
         log.info(
             "segment: atlas fit %.2f mm median, %d seeds %s",
             resid,
@@ -106,10 +107,14 @@ def _one_foot(
             seeds = got
         lap("atlas")
     hints, forced_at = seed_markers(filled.shape, sub_affine, volume.spacing, seeds, label_map, box)
-    if seeds and label_map is None and len(forced_at) >= SEED_FLOOD_MIN:
+    if seeds and label_map is None and len({n for _, n in forced_at}) >= SEED_FLOOD_MIN:
         # one seed per bone: the seeds are the markers (see regions.seeded_flood)
         got = {name for _, name in forced_at}
-        pts = {s.name: s.point for s in seeds if s.name in got}
+        by_bone: dict[str, list] = {}
+        for s in seeds:  # several atlas seeds of a bone: their mean (~ mid-shaft)
+            if s.name in got:
+                by_bone.setdefault(s.name, []).append(s.point)
+        pts = {n: np.mean(p, axis=0) for n, p in by_bone.items()}
         toes = phalanx_markers(solid & filled, sheet, volume.spacing, sub_affine, pts)
         regions = seeded_flood(filled, sheet, volume.spacing, hints, extra=toes)
     else:
@@ -139,7 +144,7 @@ def segment_ct(
     bone_hu: float = BONE_HU,
     joint: float = JOINT_SHEET,
     merge: float = MERGE_SHEET,
-    atlas: bool = True,
+    atlas: bool | str = True,
 ) -> Segmentation:
     """Segment the feet of a CT into named bones and skin.
 
@@ -156,9 +161,11 @@ def segment_ct(
         Bone threshold (HU).
     joint, merge : float
         Sheetness thresholds of markers and merging (see :mod:`.regions`).
-    atlas : bool
-        Without seeds or a label map, place one seed per bone from the registered reference
-        foot (:mod:`.atlas`) when it fits; False: automatic markers only.
+    atlas : bool or str
+        Without seeds or a label map, place one seed per bone from a registered reference
+        foot (:mod:`.atlas`) when it fits: True = :data:`.atlas.DEFAULT_ATLAS` (the VHF foot
+        of the other side, mirrored), or a name (``"vhf_right"``, ``"vhf_left"``,
+        ``"phantom"``, ``"contralateral"``); False: automatic markers only.
 
     Returns
     -------
@@ -171,6 +178,8 @@ def segment_ct(
     """
     if side not in SIDES:
         raise InputError(f"side must be one of {SIDES}, got {side!r}")
+    if isinstance(atlas, str):
+        resolve_atlas(atlas, "right")  # raises on an unknown name
     if label_map is not None and np.shape(label_map) != volume.shape:
         raise InputError(
             f"label map grid {np.shape(label_map)} does not match the CT grid {volume.shape}"

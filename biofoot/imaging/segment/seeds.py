@@ -77,7 +77,7 @@ def seed_markers(shape, affine, spacing, seeds, label_map, box):
     Returns
     -------
     hints : (planes, rows, cols) int32 or None
-        Marker id per hint (0 = none).
+        Marker id per hint (0 = none); seeds of one name share one id (the first's).
     forced : list of ((3,) int, str)
         Voxel index in the block and bone name of each seed inside the block.
     """
@@ -87,13 +87,15 @@ def seed_markers(shape, affine, spacing, seeds, label_map, box):
     forced = []
     inv = np.linalg.inv(np.asarray(affine, float))
     grid = np.indices(shape, sparse=True)
-    for i, s in enumerate(seeds or [], start=1):
+    ids: dict[str, int] = {}
+    for j, s in enumerate(seeds or [], start=1):
+        i = ids.setdefault(s.name, j)
         ijk = np.asarray(s.point, float) @ inv[:3, :3].T + inv[:3, 3]
         c = np.rint(ijk).astype(int)
         if np.any(c < 0) or np.any(c >= np.asarray(shape)):
             continue  # a seed of the other foot
         r2 = sum(((g - ci) * sp) ** 2 for g, ci, sp in zip(grid, c, spacing, strict=True))
-        hints[r2 <= s.radius_mm**2] = i
+        hints[(r2 <= s.radius_mm**2) & (hints == 0)] = i  # earlier (deeper) seeds win
         forced.append((c, s.name))
     if label_map is not None:
         lm = np.asarray(label_map)[box]
