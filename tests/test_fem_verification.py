@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from biofoot.errors import InputError
 from biofoot.fem import TetMesh, build_model, read_case, solve, write_mesh
 from biofoot.fem.assembly import assemble_stiffness, basis_at, gradients, jacobians, lame
 from biofoot.fem.generate import box_with_inclusion, sphere_shell_octant
@@ -557,3 +558,45 @@ def test_bc_on_rigid_region_holds_the_body(tmp_path):
     inc = model.sets["incl"].nodes
     assert np.abs(res.displacement[inc]).max() < 1e-6 * np.abs(res.displacement).max()
     assert res.reactions["incl"] == pytest.approx([0.0, 0.0, 0.5], abs=1e-6)
+
+
+def test_elastic_support_balances_and_carries_nothing_along_its_free_direction(tmp_path):
+    p, t = box_mesh((2.0, 2.0, 4.0), (2, 2, 4))
+    mesh = TetMesh.from_arrays(p, t, np.ones(len(t), int), {"col": 1})
+    body = """
+    [materials.inline.m]
+    E = 100.0
+    nu = 0.3
+    [regions]
+    col = "m"
+    [sets.bottom]
+    kind = "plane"
+    point = [0.0, 0.0, 0.0]
+    normal = [0.0, 0.0, 1.0]
+    [sets.top]
+    kind = "plane"
+    point = [0.0, 0.0, 4.0]
+    normal = [0.0, 0.0, 1.0]
+    [[bc]]
+    set = "bottom"
+    fix = "all"
+    [[bc]]
+    set = "top"
+    support = { stiffness = 5.0, free = [0.0, 0.0, 1.0] }
+    [[load]]
+    kind = "force"
+    set = "top"
+    force = [3.0, -1.0, -20.0]
+    """
+    _, res = run(tmp_path, body, mesh)
+    sup, base = res.reactions["top"], res.reactions["bottom"]
+    assert abs(sup[2]) < 1e-12  # free direction: the whole vertical load goes to the base
+    assert np.allclose(base[2], 20.0, rtol=1e-9)
+    assert np.linalg.norm(sup[:2]) > 0.1  # the support takes part of the shear
+    assert np.allclose(sup + base + [3.0, -1.0, -20.0], 0.0, atol=1e-8)
+    assert res.energy == pytest.approx(res.energy_integrated, rel=1e-8)
+    # held by the sliding support alone, the block is free to move along z: named
+    (tmp_path / "b").mkdir()
+    alone = body.replace('[[bc]]\n    set = "bottom"\n    fix = "all"\n', "")
+    with pytest.raises(InputError, match=r"under-constrained.*translation z"):
+        run(tmp_path / "b", alone, mesh)

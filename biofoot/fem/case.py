@@ -22,6 +22,7 @@ from biofoot.fem.model import (
     SolverOptions,
     Spring,
     SpringEnd,
+    Support,
     add_facet_traction,
     add_set_force,
     dofs_of,
@@ -201,7 +202,7 @@ def build_model(case: Case | str | os.PathLike[str], mesh: TetMesh | None = None
             raise InputError(f"{t.where}: spring {s.name!r} has zero length (ends coincide)")
         springs.append(s)
 
-    parts, bc_dofs = [], {}
+    parts, bc_dofs, supports = [], {}, []
     for k, a in enumerate(anchors):
         if a.fixed.any():
             d = dofs_of([mesh.n_nodes + k], list(np.flatnonzero(a.fixed)))
@@ -209,11 +210,15 @@ def build_model(case: Case | str | os.PathLike[str], mesh: TetMesh | None = None
             bc_dofs[f"anchor:{a.name}"] = d
     for t in _list_of_tables(case, "bc"):
         sel = lookup(t.string("set"), t.where)
-        given = [k for k in ("fix", "displacement", "normal") if t.has(k)]
+        given = [k for k in ("fix", "displacement", "normal", "support") if t.has(k)]
         if len(given) != 1:
             raise ConfigError(
-                f"{t.where}: give exactly one of fix, displacement, normal; got {given}"
+                f"{t.where}: give exactly one of fix, displacement, normal, support; got {given}"
             )
+        if given[0] == "support":
+            supports.append(_support(t.table("support"), sel))
+            t.done()
+            continue
         if given[0] == "fix":
             comps = _components(t, "fix")
             vals = np.zeros(len(comps))
@@ -257,6 +262,7 @@ def build_model(case: Case | str | os.PathLike[str], mesh: TetMesh | None = None
         case.write_vtu,
         rigid_body,
         tuple(rigid_names),
+        tuple(supports),
     )
 
 
@@ -345,3 +351,17 @@ def _add_load(
         else:
             add_facet_traction(f, mesh.nodes, sel.facets, None, pressure=t.number("pressure"))
     t.done()
+
+
+def _support(t, sel) -> Support:
+    """``support = {stiffness = k, free = [nx, ny, nz]}``: springs to ground (N/mm per node)."""
+    k = t.number("stiffness", check=lambda v: v > 0, expect="> 0 N/mm per node")
+    m = k * np.eye(3)
+    if t.has("free"):
+        n = np.asarray(t.vector("free", 3), float)
+        if not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
+            raise ConfigError(f"{t.where}.free: expected a non-zero direction [x, y, z], got {n}")
+        n = n / np.linalg.norm(n)
+        m = k * (np.eye(3) - np.outer(n, n))
+    t.done()
+    return Support(sel.name, np.asarray(sel.nodes, np.int64), m)

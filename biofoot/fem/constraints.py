@@ -129,6 +129,10 @@ def check_constrained(model: Model, stiffness_scale: float) -> None:
         d, g = spring_vector(s)
         v = R[d].T @ g
         H += s.stiffness * np.outer(v, v)
+    for sup in model.supports:
+        Rs = R[(3 * sup.nodes[:, None] + np.arange(3)).ravel()]
+        Ms = sp.kron(sp.eye(len(sup.nodes)), sp.csr_matrix(sup.matrix), format="csr")
+        H += np.asarray((Rs.T @ (Ms @ Rs)).todense())
     Rc = R[model.fixed_dofs].toarray()
     H += stiffness_scale * Rc.T @ Rc
     w, V = np.linalg.eigh(H)

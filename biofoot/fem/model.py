@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from biofoot.errors import InputError
 from biofoot.fem.mesh import TetMesh
@@ -58,6 +59,32 @@ class Spring:
 
 
 @dataclass(frozen=True)
+class Support:
+    """An elastic support: a spring to ground at every node of a set.
+
+    Each node ``i`` of ``nodes`` (k,) gets the force ``-matrix @ u_i`` (N), ``matrix`` (3, 3)
+    N/mm: ``stiffness * I``, or ``stiffness * (I - n n^T)`` when the direction ``n`` is left
+    free (a sliding support that carries no force along ``n``).
+    """
+
+    name: str
+    nodes: np.ndarray
+    matrix: np.ndarray
+
+    def sparse(self, n_dofs: int) -> sp.csr_matrix:
+        """The support stiffness over all DOFs, (n_dofs, n_dofs) N/mm."""
+        d = (3 * self.nodes[:, None] + np.arange(3)).ravel()
+        rows = np.repeat(d.reshape(-1, 3), 3, axis=1).ravel()
+        cols = np.tile(d.reshape(-1, 3), (1, 3)).ravel()
+        vals = np.tile(self.matrix.ravel(), len(self.nodes))
+        return sp.csr_matrix((vals, (rows, cols)), shape=(n_dofs, n_dofs))
+
+    def reaction(self, u: np.ndarray) -> np.ndarray:
+        """Total force (3,) N of the support on the model for nodal displacements u (n, 3)."""
+        return -(u[self.nodes] @ self.matrix.T).sum(axis=0)
+
+
+@dataclass(frozen=True)
 class SolverOptions:
     name: str = "auto"
     tol: float = 1e-8
@@ -85,6 +112,7 @@ class Model:
     write_vtu: bool = True
     rigid_body: np.ndarray | None = None  # (m,) body index per element, -1 deformable
     rigid_names: tuple[str, ...] = ()
+    supports: tuple[Support, ...] = ()
 
     @property
     def n_dofs(self) -> int:

@@ -140,8 +140,11 @@ def solve(model: Model, solver: str | None = None) -> Result:
     n_iter = 0
     for n_iter in range(1, MAX_ACTIVE_SET_ITER + 1):  # noqa: B007 (used after the loop)
         S = spring_matrix([s for s, a in zip(model.springs, active, strict=True) if a], n_dofs)
+        for sup in model.supports:
+            S = S + sup.sparse(n_dofs)
         # without springs K itself is constrained in place (no copy of the largest array)
-        A = sp.bsr_matrix(K + S.tobsr(blocksize=(3, 3)), blocksize=(3, 3)) if model.springs else K
+        extra = model.springs or model.supports
+        A = sp.bsr_matrix(K + S.tobsr(blocksize=(3, 3)), blocksize=(3, 3)) if extra else K
         if red is None:
             x, info, r_fixed = _constrain_and_solve(
                 A, f, fixed, uc, B, name, model, scale, transfer
@@ -180,11 +183,17 @@ def solve(model: Model, solver: str | None = None) -> Result:
         reactions[set_name] = r
     n = model.mesh.n_nodes
     u = x[: 3 * n].reshape(n, 3)
+    for sup in model.supports:
+        reactions[sup.name] = reactions.get(sup.name, np.zeros(3)) + sup.reaction(u)
     post = recover(model.mesh.nodes, model.mesh.elements, u, model.E, model.nu)
     # K x = f + r, so u^T K u / 2 = (u.f + u_c.r_c) / 2 without keeping K
+    # elastic supports store energy too: u^T (K + S) u / 2 = (u.f + u_c.r_c) / 2
     energy = 0.5 * float(x @ f + uc @ r_fixed)
     e_springs = 0.5 * sum(
         s.stiffness * e**2 for s, e, a in zip(model.springs, elong, active, strict=True) if a
+    )
+    e_springs += 0.5 * sum(
+        float(np.einsum("ni,ij,nj->", u[p.nodes], p.matrix, u[p.nodes])) for p in model.supports
     )
     times["post"] = time.perf_counter() - t
     forces = {

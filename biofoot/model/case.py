@@ -31,6 +31,8 @@ from biofoot.model.springs import SpringSpec
 REGION_MATERIALS = {SOFT_TISSUE: "soft_tissue", CARTILAGE: "cartilage"}
 #: Depth (mm, patient z) of the leg's top cut held by ``leg_support``.
 LEG_TOP_MM = 4.0
+#: Stiffness (N/mm per node) of the sliding elastic support of the leg's top cut.
+LEG_SUPPORT_N_PER_MM = 10.0
 #: Bones the loads need.
 LOAD_BONES = ("talus", "calcaneus")
 
@@ -53,9 +55,13 @@ class LoadCase:
     fascia, ligaments : bool
         Include the plantar fascia / plantar ligament springs.
     leg_support : bool
-        Hold the top cut of the leg (outer facets within ``LEG_TOP_MM`` of the highest node,
-        patient z) in x and y: the body keeps the shank upright; without it the leg column,
-        held by soft tissue only, tips over under any eccentric load.
+        Hold the top cut of the leg (nodes within ``LEG_TOP_MM`` of the highest node, patient
+        z) against sliding parallel to the insole: an elastic support of
+        ``LEG_SUPPORT_N_PER_MM`` per node that leaves the insole normal free (engine
+        ``support = {stiffness, free}``). The body keeps the shank upright (without it
+        the leg column, held by soft tissue only, tips over under any eccentric load), while
+        the whole load normal to the insole still goes into the insole: the contact force
+        equals the applied normal load.
     talar_patch_mm, achilles_patch_mm, spring_patch_mm : float
         Radii of the patches loads and springs act on.
     solver : str
@@ -130,6 +136,8 @@ def _fmt(v) -> str:
         return f"{float(v):.9g}"
     if isinstance(v, list | tuple | np.ndarray):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, dict):  # inline table
+        return "{ " + ", ".join(f"{_quote(k)} = {_fmt(x)}" for k, x in v.items()) + " }"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
@@ -207,6 +215,7 @@ def fe_case(
         "achilles": _patch("calcaneus", landmarks["achilles_insertion"], load.achilles_patch_mm),
     }
     bcs = [{"set": "insole_bottom", "fix": "all"}]
+    spring_tables = []
     if load.leg_support:
         top = float(mesh.nodes[:, 2].max())
         sets["leg_top"] = {
@@ -214,8 +223,12 @@ def fe_case(
             "min": [-1e9, -1e9, top - LEG_TOP_MM],
             "max": [1e9, 1e9, 1e9],
         }
-        bcs.append({"set": "leg_top", "fix": ["x", "y"]})
-    spring_tables = []
+        bcs.append(
+            {
+                "set": "leg_top",
+                "support": {"stiffness": LEG_SUPPORT_N_PER_MM, "free": up.tolist()},
+            }
+        )
     for s in springs:
         if (s.group == "fascia" and not load.fascia) or (
             s.group == "ligament" and not load.ligaments
