@@ -1,9 +1,11 @@
 """Benchmark and acceptance table of the bone-axis loft rebuild (issue 4).
 
 Run: ``.venv/bin/python benchmarks/rebuild.py [BONES_DIR] [--spacing 1] [--out DIR]
-[--bones talus calcaneus ...] [--capsules]``. Without ``BONES_DIR`` the phantom's bones are used.
-Prints, per bone, the share of surface within ±0.3 mm and max |d| both ways, RMS, the volume
-error, the multi-loop planes and the time (section + fit + solid + tessellation + report);
+[--bones talus calcaneus ...] [--capsules] [--no-refine]``. Without ``BONES_DIR`` the phantom's
+bones are used. Prints, per bone, the share of surface within ±0.3 mm and max |d| both ways,
+RMS, the volume error, the sections (regular planes + added half-way planes), the multi-loop
+planes, the self-intersecting triangles of the rebuilt tessellation, the STEP round trip (with
+``--out``) and the time (section + fit + solid + tessellation + report);
 targets: >= 97 %, <= 2.5 mm, <= 0.5 %, <= 10 s per bone on 2 cores.
 """
 
@@ -43,6 +45,9 @@ def main() -> None:
     ap.add_argument("--out", help="also write STEP/STL/PNG and deviation.json here")
     ap.add_argument("--bones", nargs="*", help="only these bones")
     ap.add_argument("--capsules", action="store_true", help="also build the capsules")
+    ap.add_argument(
+        "--no-refine", action="store_true", help="regular planes only (no half-way planes)"
+    )
     args = ap.parse_args()
     from biofoot.errors import BiofootError
     from biofoot.geometry import make_capsules, rebuild_bone, write_rebuild
@@ -51,21 +56,20 @@ def main() -> None:
     if args.bones:
         bones = {k: v for k, v in bones.items() if k in args.bones}
     print(
-        f"{'bone':24s} {'o→r ±0.3':>9s} {'r→o ±0.3':>9s} {'max|d|':>7s} {'rms':>6s} "
-        f"{'dV %':>7s} {'planes':>6s} {'multi':>5s} {'time s':>6s} {'cpu s':>5s}  accept"
+        f"{'bone':24s} {'o→r ±0.3':>9s} {'r→o ±0.3':>9s} {'max o→r':>7s} {'max r→o':>7s} "
+        f"{'rms':>6s} {'dV %':>7s} {'planes':>7s} {'multi':>5s} {'self-x':>6s} {'step %':>7s} "
+        f"{'time s':>6s} {'cpu s':>5s}  accept"
     )
     rows, rebuilt = {}, {}
     for name, mesh in bones.items():
         t0 = time.perf_counter()
         try:
-            rb = rebuild_bone(mesh, args.spacing, name=name)
+            rb = rebuild_bone(mesh, args.spacing, name=name, refine=not args.no_refine)
+            dt = time.perf_counter() - t0
+            r = write_rebuild(rb, args.out) if args.out else rb.report
         except BiofootError as exc:
             print(f"{name:24s} failed: {exc}")
             continue
-        dt = time.perf_counter() - t0
-        r = rb.report
-        if args.out:
-            r = write_rebuild(rb, args.out)
         rebuilt[name] = rb.mesh
         a, b = r["original_to_rebuilt"], r["rebuilt_to_original"]
         ok = (
@@ -74,10 +78,13 @@ def main() -> None:
             and abs(r["volume_error_pct"]) <= 0.5
         )
         flag = ("PASS" if ok else "FAIL") if name in ACCEPT else ("ok" if ok else "-")
+        step = r.get("step_roundtrip", {}).get("error_pct", float("nan"))
+        planes = f"{r['planes']}+{r['refined_planes']}"
         print(
             f"{name:24s} {100 * a['within_0.3mm']:8.2f}% {100 * b['within_0.3mm']:8.2f}% "
-            f"{r['max_abs_mm']:7.2f} {r['rms_mm']:6.3f} {r['volume_error_pct']:+7.3f} "
-            f"{r['sections']:6d} {r['multi_loop_planes']:5d} {dt:6.1f} "
+            f"{a['max_abs_mm']:7.2f} {b['max_abs_mm']:7.2f} {r['rms_mm']:6.3f} "
+            f"{r['volume_error_pct']:+7.3f} {planes:>7s} {r['multi_loop_planes']:5d} "
+            f"{r['tessellation']['self_intersecting_triangles']:6d} {step:+7.3f} {dt:6.1f} "
             f"{r['timing']['cpu_s']:5.1f}  {flag}"
         )
         rows[name] = {k: v for k, v in r.items() if k not in ("axis",)} | {"wall_s": dt}

@@ -14,8 +14,8 @@ from biofoot.geometry import solid as occ
 from biofoot.geometry import surface as loftsurf
 from biofoot.geometry.axes import long_axis
 from biofoot.geometry.checks import UnitsWarning
-from biofoot.geometry.rebuild import rebuild_bone, write_rebuild
-from biofoot.geometry.sections import loop_area, select_loops, slice_loops
+from biofoot.geometry.rebuild import plane_heights, rebuild_bone, refined_sections, write_rebuild
+from biofoot.geometry.sections import loop_area, loop_jumps, select_loops, slice_loops
 
 
 def ellipsoid(a=20.0, b=8.0, c=6.0, subdivisions=5) -> trimesh.Trimesh:
@@ -78,6 +78,75 @@ def test_close_loops_are_bridged_into_one_ccw_loop():
     assert sec.areas[0] == pytest.approx(loop_area(a, e1, e2) + loop_area(b, e1, e2) + 1.0, abs=1.0)
     far = select_loops([[a, b + np.array([5.0, 0, 0])]], np.zeros(1), e1, e2, merge_gap=2.0)
     assert far.bridged == 0 and far.dropped_area_mm2 > 0
+
+
+def test_branch_loops_are_bridged_fragments_dropped():
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    e1, e2 = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+
+    def circle(x, r):
+        return np.stack([x + r * np.cos(t), r * np.sin(t), np.zeros_like(t)], 1)
+
+    main = circle(0.0, 5.0)
+    # a branch (area 0.36 of the main loop) 3 mm away: bridged, not dropped
+    sec = select_loops([[main, circle(11.0, 3.0)]], np.zeros(1), e1, e2)
+    assert sec.bridged == 1 and sec.dropped_area_mm2 == 0
+    # a fragment (area 0.04) as far: dropped
+    sec = select_loops([[main, circle(9.0, 1.0)]], np.zeros(1), e1, e2)
+    assert sec.bridged == 0 and sec.dropped_area_mm2 > 0
+
+
+def test_loop_jumps_is_the_radial_step_between_sections():
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    ring = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], 1)
+    loops = [5.0 * ring, 5.0 * ring + [0, 0, 1.0], 8.0 * ring + [0, 0, 2.0], 8.0 * ring + [1, 0, 3]]
+    jumps = loop_jumps(loops, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
+    assert jumps == pytest.approx([0.0, 3.0, 1.0], abs=0.01)
+
+
+def stepped_cylinder() -> trimesh.Trimesh:
+    """Radius 8 mm below z = 11 mm, a steep smooth step (0.15 mm tanh), radius 4 mm above;
+    hemispherical ends (z from 0 to 22 mm)."""
+    a = np.linspace(-np.pi / 2, 0, 24)
+    lo = np.stack([8 * np.cos(a), 8 + 8 * np.sin(a)], 1)
+    z = np.linspace(8.5, 13.5, 101)
+    mid = np.stack([6 - 2 * np.tanh((z - 11) / 0.15), z], 1)
+    b = np.linspace(0, np.pi / 2, 24)
+    hi = np.stack([4 * np.cos(b), 18 + 4 * np.sin(b)], 1)
+    prof = np.vstack([lo, mid, [[4.0, 15.0], [4.0, 18.0]], hi[1:]])
+    prof[0, 0] = prof[-1, 0] = 0.0
+    m = trimesh.creation.revolve(prof, sections=96)
+    m.merge_vertices()
+    return m
+
+
+def test_planes_are_added_where_sections_jump():
+    m = stepped_cylinder()
+    ax = long_axis(m.vertices, m.faces, direction=(0, 0, 1.0))
+    h = plane_heights(ax, 1.0)
+    sec, added = refined_sections(m.vertices, m.faces, ax, h, jump=1.5, levels=4)
+    z = sec.heights + ax.origin @ ax.axis
+    extra = np.setdiff1d(np.round(z, 6), np.round(h + ax.origin @ ax.axis, 6))
+    # only around the step (the 4 mm step needs planes <= 1.5 mm apart radially)
+    assert 3 <= added <= 12 and added == len(extra)
+    assert np.all(np.abs(extra - 11.0) <= 0.5 + 1e-9)
+    for loop, zk in zip(sec.loops, sec.heights, strict=True):  # still exact cuts
+        assert np.allclose((loop - ax.origin) @ ax.axis, zk)
+    _, none = refined_sections(m.vertices, m.faces, ax, h, levels=0)
+    assert none == 0
+
+
+def test_refinement_fixes_the_curtain_at_a_step():
+    """At d = 1 mm the loft spans the 4 mm step with a slanted curtain the two-way check sees;
+    the half-way planes remove it."""
+    m = stepped_cylinder()
+    plain = rebuild_bone(m, 1.0, name="step", direction=(0, 0, 1.0), refine=False).report
+    fine = rebuild_bone(m, 1.0, name="step", direction=(0, 0, 1.0)).report
+    assert fine["refined_planes"] > 0 and plain["refined_planes"] == 0
+    back = "rebuilt_to_original"
+    assert plain[back]["within_0.3mm"] < 0.97 < fine[back]["within_0.3mm"]
+    assert fine["original_to_rebuilt"]["within_0.3mm"] >= 0.97
+    assert abs(fine["volume_error_pct"]) < 0.5 < abs(plain["volume_error_pct"])
 
 
 def test_periodic_fit_of_a_circle_and_occ_convention():
@@ -237,3 +306,34 @@ def test_cli_rebuild(tmp_path):
     for suffix in (".step", "_rebuilt.stl", "_deviation.png"):
         assert (out / f"bone_a{suffix}").is_file()
     assert main(["-q", "rebuild", str(tmp_path / "missing.stl"), "--out", str(out)]) != 0
+
+
+# --- real bones (VHF right foot) --------------------------------------------------------------
+
+#: Real bones checked here: quick ones of the acceptance set (each ~5 s); the whole table is
+#: ``benchmarks/rebuild.py out/vhf_right_seg`` (docs/rebuild.md).
+REAL_BONES = ("metatarsal_1", "metatarsal_2")
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_real_bones_rebuild_acceptance(vhf_dir):
+    from biofoot.imaging import read_ct
+    from biofoot.imaging.segment import segment_ct
+    from biofoot.imaging.surfaces import mask_surface
+
+    vol = read_ct(vhf_dir)
+    seg = segment_ct(vol, side="right")
+    by = {n: k for k, n in seg.names.items()}
+    for name in REAL_BONES:
+        mask = seg.labels == by[name]
+        mesh = mask_surface(mask, seg.affine, target_faces=20_000, name=name)
+        # the surface keeps the label's voxel volume
+        voxel = mask.sum() * abs(np.linalg.det(seg.affine[:3, :3]))
+        assert mesh.volume == pytest.approx(voxel, rel=0.02), name
+        r = rebuild_bone(mesh, 1.0, name=name).report
+        assert r["solid_valid"] and r["tessellation"]["watertight"], name
+        assert abs(r["volume_error_pct"]) <= 0.5, (name, r["volume_error_pct"])
+        for key in ("original_to_rebuilt", "rebuilt_to_original"):
+            assert r[key]["within_0.3mm"] >= 0.97, (name, key, r[key]["within_0.3mm"])
+            assert r[key]["max_abs_mm"] <= 2.5, (name, key, r[key]["max_abs_mm"])

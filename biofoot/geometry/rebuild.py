@@ -1,7 +1,8 @@
 """Rebuild one bone surface as a smooth B-spline solid, with a two-way deviation report.
 
-``rebuild_bone(mesh)`` runs: input checks → long axis → planes every ``spacing`` mm → one loop
-per plane → periodic B-spline per section on a common parametrisation → one B-spline surface
+``rebuild_bone(mesh)`` runs: input checks → long axis → planes every ``spacing`` mm (plus
+half-way planes where consecutive sections jump, :func:`refined_sections`) → one loop per
+plane → periodic B-spline per section on a common parametrisation → one B-spline surface
 through them, closed at the tips → OpenCASCADE solid (checked) → tessellation → two-way
 deviation. ``write_rebuild`` writes the STEP (and checks its re-imported volume), the rebuilt
 STL and the deviation picture.
@@ -21,7 +22,7 @@ from biofoot.geometry import checks, deviation
 from biofoot.geometry import solid as occ
 from biofoot.geometry import surface as loftsurf
 from biofoot.geometry.axes import BoneAxis, long_axis
-from biofoot.geometry.sections import Sections, select_loops, slice_loops
+from biofoot.geometry.sections import Sections, loop_jumps, select_loops, slice_loops
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +33,13 @@ DEFAULT_TOLERANCE_MM = 0.05
 #: Chord tolerance (mm) of the tessellation the deviation is measured on (finer, so its own
 #: error does not show in the figures).
 DEVIATION_TOLERANCE_MM = 0.03
+#: Consecutive sections farther apart than this (mm, :func:`~biofoot.geometry.sections.loop_jumps`)
+#: get an extra plane half-way (the surface there runs nearly parallel to the planes, which a
+#: loft through the regular planes alone turns into a slanted curtain).
+JUMP_MM = 1.5
+#: Extra planes are inserted at most this many times between two regular planes (halving the
+#: gap each time: down to ``spacing / 2**MAX_REFINE_LEVELS``).
+MAX_REFINE_LEVELS = 4
 #: Largest relative volume change (%) accepted for the STEP round trip.
 STEP_ROUNDTRIP_PCT = 0.5
 
@@ -80,6 +88,50 @@ def plane_heights(axis: BoneAxis, spacing: float) -> np.ndarray:
     return axis.t_min + offset + spacing * np.arange(n)
 
 
+def refined_sections(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    axis: BoneAxis,
+    heights: np.ndarray,
+    *,
+    jump: float = JUMP_MM,
+    levels: int = MAX_REFINE_LEVELS,
+) -> tuple[Sections, int]:
+    """Sections on the regular planes ``heights`` (k,) plus extra planes where they jump.
+
+    Where two consecutive kept loops are more than ``jump`` mm apart
+    (:func:`~biofoot.geometry.sections.loop_jumps`: the surface runs nearly parallel to the
+    planes between them, at a ledge, a pit wall, a branch joining the body), a plane is added
+    half-way and the loops are selected again; this is repeated up to ``levels`` times. A loft
+    through the regular planes alone spans such a jump with a slanted curtain that misses the
+    true surface by up to half a spacing; the extra planes put sections where the shape
+    changes. Every section is still an exact cut of the input surface; the threshold is in mm,
+    not relative to the spacing, so the loft never spans more than ``jump`` mm radially unless
+    ``levels`` runs out.
+
+    Returns
+    -------
+    sections : Sections
+    added : int
+        Number of extra planes.
+    """
+    v, f = np.asarray(vertices, float), np.asarray(faces)
+    h = np.asarray(heights, float)
+    sec = select_loops(slice_loops(v, f, axis.origin, axis.axis, h), h, axis.e1, axis.e2)
+    added = 0
+    for _ in range(levels):
+        if len(sec.loops) < 2:
+            break
+        big = np.flatnonzero(loop_jumps(sec.loops, axis.e1, axis.e2) > jump)
+        if not big.size:
+            break
+        new = 0.5 * (sec.heights[big] + sec.heights[big + 1])
+        added += len(new)
+        h = np.sort(np.concatenate([h, new]))
+        sec = select_loops(slice_loops(v, f, axis.origin, axis.axis, h), h, axis.e1, axis.e2)
+    return sec, added
+
+
 def rebuild_bone(
     mesh,
     spacing: float = DEFAULT_SPACING_MM,
@@ -91,6 +143,7 @@ def rebuild_bone(
     repair: bool = True,
     report: bool = True,
     interpolation: str = loftsurf.DEFAULT_INTERPOLATION,
+    refine: bool = True,
 ) -> Rebuild:
     """Rebuild a bone surface as a smooth closed B-spline solid.
 
@@ -112,6 +165,9 @@ def rebuild_bone(
         Compute the two-way deviation (the costliest step).
     interpolation : {"makima", "pchip", "cubic"}
         Interpolation across sections, see :func:`biofoot.geometry.surface.loft`.
+    refine : bool
+        Add planes half-way where consecutive sections jump (:func:`refined_sections`); False
+        keeps only the regular planes.
 
     Returns
     -------
@@ -123,8 +179,13 @@ def rebuild_bone(
     ax = long_axis(original.vertices, original.faces, direction)
     checks.check_spacing(ax.length, spacing, name)
     heights = plane_heights(ax, spacing)
-    raw = slice_loops(original.vertices, original.faces, ax.origin, ax.axis, heights)
-    sec = select_loops(raw, heights, ax.e1, ax.e2)
+    levels = MAX_REFINE_LEVELS if refine else 0
+    sec, n_added = refined_sections(original.vertices, original.faces, ax, heights, levels=levels)
+    if n_added:
+        notes.append(
+            f"{n_added} planes added between the {len(heights)} regular ones where sections "
+            f"jumped > {JUMP_MM:g} mm (down to {spacing / 2**MAX_REFINE_LEVELS:g} mm apart)"
+        )
     if len(sec.loops) < checks.MIN_SECTIONS:
         raise StageError(f"{name or 'bone'}: only {len(sec.loops)} usable sections")
     timing["sections_s"] = time.perf_counter() - t0
@@ -155,6 +216,7 @@ def rebuild_bone(
         "axis": {"origin": ax.origin, "direction": ax.axis, "length_mm": ax.length},
         "sections": len(sec.loops),
         "planes": len(heights),
+        "refined_planes": n_added,
         "multi_loop_planes": len(sec.multi_loop_planes),
         "bridged_loops": sec.bridged,
         "dropped_loop_area_mm2": sec.dropped_area_mm2,

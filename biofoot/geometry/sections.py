@@ -7,8 +7,10 @@ downward edge to the node of its upward edge; following these links gives the lo
 counter-clockwise about the plane normal for an outward-oriented surface (holes run clockwise).
 
 Multi-loop planes (e.g. a plane through two tubercles) are handled by :func:`select_loops`:
-the loop continuing the main body is kept, secondary loops close to it are bridged to it,
-farther ones dropped, holes filled, and all of it is reported.
+the loop continuing the main body is kept, secondary loops close to it (or large branches a
+little farther) are bridged to it, farther ones dropped, holes filled, and all of it is reported.
+:func:`loop_jumps` measures how far consecutive sections lie apart, for the plane refinement of
+:func:`biofoot.geometry.rebuild.refined_sections`.
 """
 
 from __future__ import annotations
@@ -28,6 +30,11 @@ SUSPECT_FRACTION = 0.1
 BRIDGE_WIDTH_MM = 1.0
 #: Secondary loops closer than this (mm) to a plane's main loop are bridged to it, not dropped.
 MERGE_GAP_MM = 2.0
+#: A farther secondary loop is still bridged (up to :data:`BRANCH_GAP_MM` away) when its area
+#: is at least this share of the main loop's: a branch of the bone (a forked end, a process)
+#: rather than a fragment; dropping it would lose its material.
+BRANCH_AREA_RATIO = 0.25
+BRANCH_GAP_MM = 4.0
 
 
 def slice_loops(
@@ -199,6 +206,31 @@ def bridge(main: np.ndarray, other: np.ndarray, width: float = BRIDGE_WIDTH_MM) 
     return np.vstack([main_part, other_part])
 
 
+def loop_jumps(loops: list, e1: np.ndarray, e2: np.ndarray, step: float = 0.25) -> np.ndarray:
+    """How far (mm) each loop lies from the next one, seen along the axis: (k - 1,) float.
+
+    For consecutive loops ``A``, ``B`` the symmetric Hausdorff distance of their projections
+    on the plane ``(e1, e2)`` (both resampled every ``step`` mm): the largest radial step the
+    surface takes between the two planes. Large where the surface runs nearly parallel to the
+    planes (a ledge, a branch joining, a pit wall).
+    """
+    from scipy.spatial import cKDTree
+
+    frame = np.stack([e1, e2], axis=1)
+    flat = []
+    for p in loops:
+        closed = np.vstack([p, p[:1]]) @ frame
+        seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        q = np.arange(0.0, s[-1], step)
+        flat.append(np.stack([np.interp(q, s, closed[:, 0]), np.interp(q, s, closed[:, 1])], 1))
+    trees = [cKDTree(f) for f in flat]
+    out = np.zeros(max(len(loops) - 1, 0))
+    for k in range(len(out)):
+        out[k] = max(trees[k + 1].query(flat[k])[0].max(), trees[k].query(flat[k + 1])[0].max())
+    return out
+
+
 def _gap(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2).min())
 
@@ -211,7 +243,8 @@ def select_loops(
     The plane with the largest loop is the seed; walking outwards from it, each plane keeps the
     outer (counter-clockwise) loop whose centroid is nearest to the loop kept on the previous
     plane. Other outer loops of that plane closer than ``merge_gap`` to it (a ridge or tubercle
-    cut off in this plane) are joined to it by a :func:`bridge`; farther ones are
+    cut off in this plane), or branches of at least :data:`BRANCH_AREA_RATIO` of its area within
+    :data:`BRANCH_GAP_MM` (a forked end), are joined to it by a :func:`bridge`; the others are
     dropped. Inner (clockwise) loops — holes, tunnels — are filled. Planes without a loop at the
     ends are trimmed.
 
@@ -257,8 +290,11 @@ def select_loops(
         others = [i for i in outer[k] if i != keep[k]]
         n_holes += len(raw[k]) - len(outer[k])
         n_multi += bool(others)
-        for i in sorted(others, key=lambda i: _gap(loop, raw[k][i])):
-            if _gap(loop, raw[k][i]) <= merge_gap:
+        gaps = {i: _gap(loop, raw[k][i]) for i in others}
+        for i in sorted(others, key=gaps.get):
+            gap = gaps[i]
+            branch = areas[k][i] >= BRANCH_AREA_RATIO * areas[k][keep[k]] and gap <= BRANCH_GAP_MM
+            if gap <= merge_gap or branch:
                 loop = bridge(loop, raw[k][i])
                 n_bridged += 1
             else:
@@ -270,7 +306,8 @@ def select_loops(
     if n_multi:
         notes.append(
             f"{n_multi} of {len(ks)} planes had several outer loops: {n_bridged} loops within "
-            f"{merge_gap:g} mm bridged to the main loop, {n_dropped} farther ones dropped "
+            f"{merge_gap:g} mm (or branches within {BRANCH_GAP_MM:g} mm) bridged to the main "
+            f"loop, {n_dropped} others dropped "
             f"({dropped:.1f} mm^2)"
         )
     if n_holes:

@@ -47,6 +47,27 @@ def occ_surface(surf: LoftSurface):
     return Geom_BSplineSurface(poles, uk, vk, um, vm, 3, 3, True, False)
 
 
+def _solid_of(face, fix: bool):
+    """A solid bounded by one closed face (ShapeFix_Solid orients it when ``fix``)."""
+    from OCP.BRep import BRep_Builder
+    from OCP.ShapeFix import ShapeFix_Solid
+    from OCP.TopoDS import TopoDS_Shell, TopoDS_Solid
+
+    builder = BRep_Builder()
+    shell = TopoDS_Shell()
+    builder.MakeShell(shell)
+    builder.Add(shell, face)
+    shell.Closed(True)
+    solid = TopoDS_Solid()
+    builder.MakeSolid(solid)
+    builder.Add(solid, shell)
+    if not fix:
+        return solid
+    sf = ShapeFix_Solid(solid)
+    sf.Perform()
+    return sf.Solid()
+
+
 def make_solid(surf: LoftSurface, name: str = ""):
     """A valid closed OCP ``TopoDS_Solid`` bounded by the surface.
 
@@ -55,26 +76,22 @@ def make_solid(surf: LoftSurface, name: str = ""):
     StageError
         If OpenCASCADE cannot make a face, or the solid fails the validity check.
     """
-    from OCP.BRep import BRep_Builder
     from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace
     from OCP.BRepCheck import BRepCheck_Analyzer
-    from OCP.ShapeFix import ShapeFix_Solid
-    from OCP.TopoDS import TopoDS_Shell, TopoDS_Solid
 
     mf = BRepBuilderAPI_MakeFace(occ_surface(surf), DEGENERATE_TOL_MM)
     if not mf.IsDone():
         raise StageError(f"{name or 'bone'}: OpenCASCADE could not make a face of the surface")
-    builder = BRep_Builder()
-    shell = TopoDS_Shell()
-    builder.MakeShell(shell)
-    builder.Add(shell, mf.Face())
-    shell.Closed(True)
-    solid = TopoDS_Solid()
-    builder.MakeSolid(solid)
-    builder.Add(solid, shell)
-    fix = ShapeFix_Solid(solid)
-    fix.Perform()
-    solid = fix.Solid()
+    solid = _solid_of(mf.Face(), fix=True)
+    if volume(solid) < 0 < surf.volume():
+        # ShapeFix orients the shell with a point classifier, which a surface that touches
+        # itself can fool; the B-spline's own (exact) volume says which side is inside, so the
+        # face is taken as built, or reversed (the face, not the solid: STEP keeps it)
+        for face in (mf.Face(), mf.Face().Reversed()):
+            solid = _solid_of(face, fix=False)
+            if volume(solid) > 0:
+                break
+        log.debug("%s: ShapeFix orientation overridden (it disagreed with the surface)", name)
     if not BRepCheck_Analyzer(solid).IsValid():
         raise StageError(f"{name or 'bone'}: the rebuilt solid fails the OpenCASCADE check")
     if volume(solid) <= 0:
