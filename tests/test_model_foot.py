@@ -188,3 +188,18 @@ def test_load_set_selecting_no_facets(model, model_dir):
     d.mkdir()
     with pytest.raises(InputError, match="talar_dome"):
         solve_foot(model_dir, d, LoadCase(talar_patch_mm=0.01), mesh=model.mesh)
+
+
+def test_cut_plane_grazing_a_skin_vertex_leaves_no_micrometre_insole_edges():
+    import trimesh
+
+    skin = trimesh.creation.icosphere(subdivisions=3, radius=40.0)
+    z = np.sort(np.unique(np.round(skin.vertices[:, 2], 9)))
+    depth = 3.0
+    graze = z[2] + 0.001  # the cut plane passes 1 micrometre above a ring of vertices
+    sole = cut_sole(skin, (0.0, 0.0, graze - depth), (0.0, 0.0, 1.0), contact_depth=depth,
+                    thickness=8.0)  # fmt: skip
+    tri = sole.insole_vertices[sole.insole_faces]
+    edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
+    assert edges.min() > 0.05
+    assert np.allclose(skin.vertices[:, 2].min(), -40.0)  # the input skin is not modified

@@ -53,6 +53,9 @@ class SoleCut:
     thickness: float
 
 
+#: Skin vertices closer than this to the cut plane are moved to this distance first (mm).
+CUT_CLEARANCE_MM = 0.3
+
 def cut_sole(
     skin, point, normal, *, contact_depth: float, thickness: float, edge: float | None = None
 ) -> SoleCut:
@@ -93,6 +96,14 @@ def cut_sole(
             f"it, more than the contact depth {contact_depth} mm"
         )
     cut = p0 + contact_depth * n
+    # skin vertices just off the cut plane would leave footprint edges of micrometres (and
+    # insole walls of 8 mm by 0.001 mm: degenerate tets); move them CUT_CLEARANCE_MM off it
+    hv = (v - cut) @ n
+    near = np.abs(hv) < CUT_CLEARANCE_MM
+    if near.any():
+        v = v.copy()
+        side = np.where(hv[near] < 0, -1.0, 1.0)
+        v[near] += np.outer(side * CUT_CLEARANCE_MM - hv[near], n)
     m = mf.Manifold(mf.Mesh64(v, np.asarray(skin.faces, np.uint64)))
     clipped = m.trim_by_plane(tuple(n), float(cut @ n))
     mesh = clipped.to_mesh64()

@@ -24,6 +24,7 @@ import numpy as np
 
 from biofoot.errors import InputError
 from biofoot.model.insole import SoleCut
+from biofoot.model.quality import relocate_slivers
 
 log = logging.getLogger(__name__)
 
@@ -174,6 +175,9 @@ def tet_mesh(
     if len(elem) == 0:
         raise InputError("Gmsh produced no tetrahedra: check that the surfaces are closed")
     elem = _orient(nodes, elem)
+    nodes, moved = relocate_slivers(nodes, elem, region)
+    if moved:
+        log.info("sliver repair: %d interior node move(s)", moved)
     if cartilage_gap_mm > 0:
         region, names = mark_cartilage(nodes, elem, region, names, bones, cartilage_gap_mm)
     return FootMesh(nodes, elem, region, names, {"mesher": "gmsh", "preset": preset.__dict__})

@@ -50,6 +50,68 @@ def scaled_jacobian(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
     return _SJ_SCALE * six_v / np.maximum(worst, 1e-300)
 
 
+def relocate_slivers(
+    nodes: np.ndarray,
+    tets: np.ndarray,
+    region: np.ndarray,
+    min_dihedral_deg: float = 1.0,
+    passes: int = 5,
+) -> tuple[np.ndarray, int]:
+    """Move free nodes of sliver tets to improve the worst element around them.
+
+    Tets (m, 4) with a dihedral angle below ``min_dihedral_deg`` are repaired by relocating
+    their nodes that lie on no boundary (outer surface or region interface, which must stay
+    put) towards the mean of their edge neighbours; a move is kept only when the smallest
+    dihedral angle of the node's star improves and no tet inverts (a guarded Laplacian
+    smoothing, the usual local sliver repair). Nodes in mm.
+
+    Returns
+    -------
+    nodes : (n, 3) float
+        Repaired copy of ``nodes``.
+    moved : int
+        Number of node moves kept.
+    """
+    nodes = np.array(nodes, float)
+    t4 = np.asarray(tets)[:, :4]
+    faces = np.sort(
+        np.concatenate([t4[:, [0, 1, 2]], t4[:, [0, 1, 3]], t4[:, [0, 2, 3]], t4[:, [1, 2, 3]]]),
+        axis=1,
+    )
+    reg4 = np.tile(np.asarray(region), 4)
+    uf, idx, cnt = np.unique(faces, axis=0, return_inverse=True, return_counts=True)
+    idx = idx.ravel()
+    rmin = np.full(len(uf), np.iinfo(np.int64).max)
+    rmax = np.full(len(uf), np.iinfo(np.int64).min)
+    np.minimum.at(rmin, idx, reg4)
+    np.maximum.at(rmax, idx, reg4)
+    fixed = np.zeros(len(nodes), bool)
+    fixed[uf[(cnt == 1) | (rmin != rmax)].ravel()] = True
+    fixed[np.setdiff1d(np.arange(len(nodes)), t4.ravel())] = True
+    moved = 0
+    for _ in range(passes):
+        bad = np.flatnonzero(dihedral_angles(nodes, t4).min(axis=1) < min_dihedral_deg)
+        cand = np.unique(t4[bad])
+        cand = cand[~fixed[cand]]
+        if len(cand) == 0:
+            break
+        for v in cand:
+            star = np.flatnonzero(np.any(t4 == v, axis=1))
+            nb = np.setdiff1d(np.unique(t4[star]), [v])
+            old = nodes[v].copy()
+            q0 = dihedral_angles(nodes, t4[star]).min()
+            best, best_q = None, q0
+            for w in (1.0, 0.5, 0.25):
+                nodes[v] = old + w * (nodes[nb].mean(axis=0) - old)
+                if scaled_jacobian(nodes, t4[star]).min() > 0:
+                    q = dihedral_angles(nodes, t4[star]).min()
+                    if q > best_q:
+                        best, best_q = nodes[v].copy(), q
+            nodes[v] = old if best is None else best
+            moved += best is not None
+    return nodes, moved
+
+
 @dataclass(frozen=True)
 class QualityThresholds:
     """Limits a mesh must meet to be solved (degrees, dimensionless).
