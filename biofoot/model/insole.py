@@ -56,6 +56,7 @@ class SoleCut:
 #: Skin vertices closer than this to the cut plane are moved to this distance first (mm).
 CUT_CLEARANCE_MM = 0.3
 
+
 def cut_sole(
     skin, point, normal, *, contact_depth: float, thickness: float, edge: float | None = None
 ) -> SoleCut:

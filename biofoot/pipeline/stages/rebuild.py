@@ -8,9 +8,12 @@ method : "raw" | "loft"
     rebuilt tessellation, falling back to the raw STL of a bone whose rebuild fails (listed in
     the summary).
 spacing : float
-    Section spacing of the loft (mm).
+    Section spacing of the loft (mm, default 1).
 
-Outputs: ``<bone>.stl``, ``skin.stl``, ``bones.json`` (same layout as stage ``segment``).
+Outputs: ``<bone>.stl``, ``skin.stl``, ``bones.json`` (same layout as stage ``segment``); with
+``loft`` also ``loft/<bone>.step``, ``loft/<bone>_rebuilt.stl``, ``loft/<bone>_deviation.png``
+and ``loft/deviation.json`` (the two-way deviation report per bone; the key figures also go
+into the stage summary).
 """
 
 from __future__ import annotations
@@ -30,13 +33,14 @@ log = logging.getLogger(__name__)
 
 def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     method = opt.string("method", "raw", choices=("raw", "loft"))
-    spacing = opt.number("spacing", 2.0, check=lambda v: 0.2 <= v <= 10, expect="in 0.2..10 mm")
+    spacing = opt.number("spacing", 1.0, check=lambda v: 0.2 <= v <= 10, expect="in 0.2..10 mm")
     src = ctx.upstream.get("segment")
     if src is None:
         raise InputError(f"{opt.where}: stage 'rebuild' needs stage 'segment' before it")
     entries = json.loads((src / "bones.json").read_text())
     shutil.copyfile(src / "skin.stl", ctx.work / "skin.stl")
     failed: list[str] = []
+    reports: dict[str, dict] = {}
     for e in entries:
         stl = src / e["stl"]
         if method == "raw":
@@ -44,17 +48,27 @@ def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
             continue
         import trimesh
 
-        from biofoot.geometry.rebuild import rebuild_bone
+        from biofoot.geometry.rebuild import rebuild_bone, write_rebuild
 
         try:
-            rb = rebuild_bone(trimesh.load_mesh(stl), spacing, name=e["name"], report=False)
+            rb = rebuild_bone(trimesh.load_mesh(stl), spacing, name=e["name"])
+            rep = write_rebuild(rb, ctx.work / "loft")
             rb.mesh.export(ctx.work / e["stl"])
+            reports[e["name"]] = rep
         except BiofootError as exc:
             log.warning("rebuild of %s failed (%s): raw STL kept", e["name"], exc)
             failed.append(e["name"])
             shutil.copyfile(stl, ctx.work / e["stl"])
     write_json(ctx.work / "bones.json", entries)
     out: dict[str, Any] = {"method": method, "bones": [e["name"] for e in entries]}
+    if reports:
+        write_json(ctx.work / "loft" / "deviation.json", {"spacing_mm": spacing, "bones": reports})
+        out["deviation"] = {
+            name: {
+                k: r.get(k) for k in ("within_0.3mm", "max_abs_mm", "rms_mm", "volume_error_pct")
+            }
+            for name, r in reports.items()
+        }
     if failed:
         out["raw_fallback"] = failed
     return out
