@@ -348,34 +348,44 @@ def test_curved_elements_are_integrated_consistently():
     assert det.min() > 0
 
 
+def contrast_box_case(bone_nu: float, load: str) -> str:
+    """Case text for the 10 mm box with a bone inclusion (E 7300 in 0.5 MPa): bottom fixed,
+    ``load`` (the lines of one ``[[load]]`` table) on the top face."""
+    return (
+        textwrap.dedent(
+            f"""
+        [materials.inline.soft]
+        E = 0.5
+        nu = 0.45
+        [materials.inline.bone]
+        E = 7300.0
+        nu = {bone_nu}
+        [regions]
+        matrix = "soft"
+        inclusion = "bone"
+        [sets.bottom]
+        kind = "plane"
+        point = [0.0, 0.0, 0.0]
+        normal = [0.0, 0.0, 1.0]
+        [sets.top]
+        kind = "plane"
+        point = [0.0, 0.0, 10.0]
+        normal = [0.0, 0.0, 1.0]
+        [[bc]]
+        set = "bottom"
+        fix = "all"
+        [[load]]
+        set = "top"
+        """
+        )
+        + load
+        + "\n"
+    )
+
+
 def test_amg_matches_direct_on_contrast_block(tmp_path):
     mesh = box_with_inclusion((10.0, 10.0, 10.0), (6, 6, 6), center=(5, 5, 5), radius=2.5)
-    body = """
-    [materials.inline.soft]
-    E = 0.5
-    nu = 0.45
-    [materials.inline.bone]
-    E = 7300.0
-    nu = 0.3
-    [regions]
-    matrix = "soft"
-    inclusion = "bone"
-    [sets.bottom]
-    kind = "plane"
-    point = [0.0, 0.0, 0.0]
-    normal = [0.0, 0.0, 1.0]
-    [sets.top]
-    kind = "plane"
-    point = [0.0, 0.0, 10.0]
-    normal = [0.0, 0.0, 1.0]
-    [[bc]]
-    set = "bottom"
-    fix = "all"
-    [[load]]
-    kind = "traction"
-    set = "top"
-    traction = [0.001, 0.0, -0.01]
-    """
+    body = contrast_box_case(bone_nu=0.3, load='kind = "traction"\ntraction = [0.001, 0.0, -0.01]')
     _, direct = run(tmp_path, body, mesh, solver="direct")
     scale = np.abs(direct.displacement).max()
     for name in ("amg", "sa"):
@@ -408,32 +418,7 @@ def test_pmg_converges_where_tets_hang_on_the_inclusion_by_an_edge(tmp_path):
     for m, split in ((cells, False), (mesh, True)):
         tagged = np.unique(cell[m.region == 2])
         assert np.any(np.isin(cell[m.region == 1], tagged)) == split
-    body = """
-    [materials.inline.soft]
-    E = 0.5
-    nu = 0.45
-    [materials.inline.bone]
-    E = 7300.0
-    nu = 0.45
-    [regions]
-    matrix = "soft"
-    inclusion = "bone"
-    [sets.bottom]
-    kind = "plane"
-    point = [0.0, 0.0, 0.0]
-    normal = [0.0, 0.0, 1.0]
-    [sets.top]
-    kind = "plane"
-    point = [0.0, 0.0, 10.0]
-    normal = [0.0, 0.0, 1.0]
-    [[bc]]
-    set = "bottom"
-    fix = "all"
-    [[load]]
-    kind = "pressure"
-    set = "top"
-    pressure = 0.01
-    """
+    body = contrast_box_case(bone_nu=0.45, load='kind = "pressure"\npressure = 0.01')
     _, direct = run(tmp_path, body, mesh, solver="direct")
     _, pmg = run(tmp_path, body, mesh, solver="pmg", tol=1e-9)
     scale = np.abs(direct.displacement).max()

@@ -203,3 +203,20 @@ def test_cut_plane_grazing_a_skin_vertex_leaves_no_micrometre_insole_edges():
     edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
     assert edges.min() > 0.05
     assert np.allclose(skin.vertices[:, 2].min(), -40.0)  # the input skin is not modified
+
+
+def test_relocate_slivers_moves_only_free_nodes_and_removes_the_sliver():
+    from biofoot.fem.mesh import box_mesh
+    from biofoot.model.quality import relocate_slivers
+
+    p, t = box_mesh((2.0, 2.0, 2.0), (2, 2, 2))
+    centre = int(np.argmin(np.linalg.norm(p - 1.0, axis=1)))
+    bad = p.copy()
+    bad[centre] = [1.0, 1.0, 0.01]  # the only interior node, pushed almost onto the bottom
+    before = dihedral_angles(bad, t).min()
+    fixed, moved = relocate_slivers(bad, t, np.ones(len(t), int))
+    assert before < 1.0 and moved >= 1
+    assert dihedral_angles(fixed, t).min() > 10.0
+    keep = np.arange(len(p)) != centre
+    assert np.array_equal(fixed[keep], bad[keep])  # boundary nodes never move
+    assert bad[centre, 2] == 0.01  # the input is not modified

@@ -138,10 +138,11 @@ def solve(model: Model, solver: str | None = None) -> Result:
     info = None
     times["setup"] = times["solve"] = 0.0
     n_iter = 0
+    S_supports = sum(sup.sparse(n_dofs) for sup in model.supports) if model.supports else None
     for n_iter in range(1, MAX_ACTIVE_SET_ITER + 1):  # noqa: B007 (used after the loop)
         S = spring_matrix([s for s, a in zip(model.springs, active, strict=True) if a], n_dofs)
-        for sup in model.supports:
-            S = S + sup.sparse(n_dofs)
+        if S_supports is not None:
+            S = S + S_supports
         # without springs K itself is constrained in place (no copy of the largest array)
         extra = model.springs or model.supports
         A = sp.bsr_matrix(K + S.tobsr(blocksize=(3, 3)), blocksize=(3, 3)) if extra else K

@@ -61,10 +61,6 @@ class SolveInfo:
     levels: int = 0
 
 
-#: settings of the smoothed-aggregation solver of the p-multigrid coarse (linear) level
-PMG_COARSE_OPTIONS = {**AMG_OPTIONS}
-
-
 @dataclass(frozen=True)
 class P1Transfer:
     """Linear interpolation from the corner nodes of a TET10 mesh to all its nodes.
@@ -215,12 +211,10 @@ def pmg_hierarchy(A, B, transfer: P1Transfer, fixed=None, nullspace: bool = True
     Ac = sp.bsr_matrix(P.T @ (Af @ P), blocksize=(3, 3))
     Ac.sort_indices()
     cd = (3 * transfer.coarse[:, None] + np.arange(3)).ravel()
-    coarse = pyamg.smoothed_aggregation_solver(
-        Ac, B=B[cd] if nullspace else None, **PMG_COARSE_OPTIONS
-    )
+    coarse = pyamg.smoothed_aggregation_solver(Ac, B=B[cd] if nullspace else None, **AMG_OPTIONS)
     top = MultilevelSolver.Level()
     top.A, top.P, top.R = Af, P, sp.bsr_matrix(P.T, blocksize=(3, 3))
-    ml = MultilevelSolver([top, *coarse.levels], coarse_solver=PMG_COARSE_OPTIONS["coarse_solver"])
+    ml = MultilevelSolver([top, *coarse.levels], coarse_solver=AMG_OPTIONS["coarse_solver"])
     # forward sweep before, backward after: a symmetric V-cycle at half the cost of symmetric
     # sweeps on both sides (measured 36 iterations at 0.36 s vs 27 at 0.73 s, 447k DOFs)
     change_smoothers(

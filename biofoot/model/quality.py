@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from biofoot.errors import InputError
 
@@ -88,6 +89,11 @@ def relocate_slivers(
     fixed = np.zeros(len(nodes), bool)
     fixed[uf[(cnt == 1) | (rmin != rmax)].ravel()] = True
     fixed[np.setdiff1d(np.arange(len(nodes)), t4.ravel())] = True
+    # node -> tets incidence (CSR rows: the star of each node)
+    m = len(t4)
+    star_of = sp.csr_matrix(
+        (np.ones(4 * m, bool), (t4.ravel(), np.repeat(np.arange(m), 4))), shape=(len(nodes), m)
+    )
     moved = 0
     for _ in range(passes):
         bad = np.flatnonzero(dihedral_angles(nodes, t4).min(axis=1) < min_dihedral_deg)
@@ -96,7 +102,7 @@ def relocate_slivers(
         if len(cand) == 0:
             break
         for v in cand:
-            star = np.flatnonzero(np.any(t4 == v, axis=1))
+            star = star_of.indices[star_of.indptr[v] : star_of.indptr[v + 1]]
             nb = np.setdiff1d(np.unique(t4[star]), [v])
             old = nodes[v].copy()
             q0 = dihedral_angles(nodes, t4[star]).min()

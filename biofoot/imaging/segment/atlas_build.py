@@ -15,24 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
+from biofoot.anatomy import BONE_NAMES
 from biofoot.imaging.segment.atlas import Atlas, atlas_from_labels, encode_points
 
 log = logging.getLogger(__name__)
 
 ROOT = Path(__file__).resolve().parents[3]
 #: Bones given a seed in a reference.
-SEEDED = (
-    "tibia",
-    "fibula",
-    "talus",
-    "calcaneus",
-    "navicular",
-    "cuboid",
-    "medial_cuneiform",
-    "intermediate_cuneiform",
-    "lateral_cuneiform",
-    *(f"metatarsal_{k}" for k in range(1, 6)),
-)
+SEEDED = BONE_NAMES
 
 
 def vhf_atlases(ct_dir) -> list[Atlas]:

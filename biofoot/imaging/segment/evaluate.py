@@ -20,24 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from biofoot.anatomy import BONE_NAMES
+
 #: Dice of a correct bone (issue 3).
 DICE_OK = 0.8
 #: Share of a reference bone one label must hold for it not to count as split.
 MAJOR = 0.6
 
 #: The 14 bones of the issue-3 acceptance.
-KEY_BONES = (
-    "tibia",
-    "fibula",
-    "talus",
-    "calcaneus",
-    "navicular",
-    "cuboid",
-    "medial_cuneiform",
-    "intermediate_cuneiform",
-    "lateral_cuneiform",
-    *(f"metatarsal_{k}" for k in range(1, 6)),
-)
+KEY_BONES = BONE_NAMES
 
 
 @dataclass(frozen=True)
