@@ -116,6 +116,38 @@ def test_automatic_default_vs_seeded(vhf, seeded_right, seeded_left, side):
     by = {n: k for k, n in seg.names.items()}
     calc = (seg.labels == by["calcaneus"]).sum() * 1e-3
     assert CALCANEUS_CM3[0] * 0.75 <= calc <= CALCANEUS_CM3[1]
+    _check_bones_one_piece_and_toes(seg)
+
+
+def _check_bones_one_piece_and_toes(seg):
+    """Every label is one 26-connected piece; all five toes have a phalanx group, and each
+    group meets the distal end (tip) of its own metatarsal within 5 mm — on the VHF toes
+    (curled, the 2nd crossing under the 3rd on the right foot) a straight line along the
+    metatarsals put the 2nd toe in group 3."""
+    import numpy as np
+    from scipy import ndimage
+
+    by = {n: k for k, n in seg.names.items()}
+    for name, k in by.items():
+        _, n = ndimage.label(seg.labels == k, np.ones((3, 3, 3), bool))
+        assert n == 1, f"{name}: {n} pieces"
+    assert {f"phalanges_{r}" for r in range(1, 6)} <= set(by)
+
+    def pts(k):
+        return np.argwhere(seg.labels == k) @ seg.affine[:3, :3].T + seg.affine[:3, 3]
+
+    toes = np.vstack([pts(by[f"phalanges_{r}"]) for r in range(1, 6)])
+    for r in range(1, 6):
+        mt = pts(by[f"metatarsal_{r}"])
+        _, _, vt = np.linalg.svd(mt - mt.mean(axis=0), full_matrices=False)
+        a = vt[0] if (toes.mean(axis=0) - mt.mean(axis=0)) @ vt[0] > 0 else -vt[0]
+        s = (mt - mt.mean(axis=0)) @ a
+        tip = mt[s >= np.quantile(s, 0.98)].mean(axis=0)
+        gaps = {
+            q: float(np.linalg.norm(pts(by[f"phalanges_{q}"]) - tip, axis=1).min())
+            for q in range(1, 6)
+        }
+        assert min(gaps, key=gaps.get) == r and gaps[r] <= 5.0, (r, gaps)
 
 
 @pytest.mark.realdata

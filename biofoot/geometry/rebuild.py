@@ -21,7 +21,8 @@ from biofoot.errors import StageError
 from biofoot.geometry import checks, deviation
 from biofoot.geometry import solid as occ
 from biofoot.geometry import surface as loftsurf
-from biofoot.geometry.axes import BoneAxis, long_axis
+from biofoot.geometry.axes import BoneAxis
+from biofoot.geometry.direction import section_direction
 from biofoot.geometry.sections import Sections, loop_jumps, select_loops, slice_loops
 
 log = logging.getLogger(__name__)
@@ -144,6 +145,7 @@ def rebuild_bone(
     report: bool = True,
     interpolation: str = loftsurf.DEFAULT_INTERPOLATION,
     refine: bool = True,
+    search: bool = True,
 ) -> Rebuild:
     """Rebuild a bone surface as a smooth closed B-spline solid.
 
@@ -156,7 +158,9 @@ def rebuild_bone(
     name : str
         Bone name (messages, report, file names).
     direction : (3,) float, optional
-        User long-axis direction; default: smallest-moment principal axis.
+        User section direction; default: the smallest-moment principal axis (long axis), or,
+        when its planes cut secondary loops and ``search`` is on, the direction found by
+        :func:`biofoot.geometry.direction.section_direction`.
     tolerance : float
         Chord tolerance (mm) of the output tessellation ``Rebuild.mesh``.
     units, repair
@@ -168,6 +172,8 @@ def rebuild_bone(
     refine : bool
         Add planes half-way where consecutive sections jump (:func:`refined_sections`); False
         keeps only the regular planes.
+    search : bool
+        Search for a single-loop section direction when the long axis cuts branches.
 
     Returns
     -------
@@ -176,7 +182,15 @@ def rebuild_bone(
     timing: dict[str, float] = {}
     t0, cpu0 = time.perf_counter(), time.process_time()
     original, notes = checks.checked_mesh(mesh, name=name, units=units, repair=repair)
-    ax = long_axis(original.vertices, original.faces, direction)
+    choice = section_direction(original.vertices, original.faces, spacing, direction, search=search)
+    ax = choice.axis
+    if choice.source == "searched":
+        notes.append(
+            f"long axis cut {choice.long_axis_multi_planes} planes in several loops "
+            f"({choice.long_axis_branch_area_mm2:.0f} mm^2 of secondary loops); sections "
+            f"taken along a direction {choice.angle_deg:.0f} deg from it instead "
+            f"({choice.branch_area_mm2:.1f} mm^2)"
+        )
     checks.check_spacing(ax.length, spacing, name)
     heights = plane_heights(ax, spacing)
     levels = MAX_REFINE_LEVELS if refine else 0
@@ -213,7 +227,12 @@ def rebuild_bone(
     rep: dict = {
         "name": name,
         "spacing_mm": float(spacing),
-        "axis": {"origin": ax.origin, "direction": ax.axis, "length_mm": ax.length},
+        "axis": {
+            "origin": ax.origin,
+            "direction": ax.axis,
+            "length_mm": ax.length,
+            **choice.as_dict(),
+        },
         "sections": len(sec.loops),
         "planes": len(heights),
         "refined_planes": n_added,

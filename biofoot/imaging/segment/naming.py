@@ -11,8 +11,12 @@
    by minimum cost (Hungarian), cost = squared normalised distance + squared log volume
    ratio; a region may stay unnamed at cost :data:`UNNAMED_COST`.
 4. **Leftovers**: unnamed regions distal to the metatarsal bases are phalanges, grouped by ray
-   (nearest metatarsal axis) into ``phalanges_1..5``; other unnamed pieces merge into the
-   named bone they share the longest border with.
+   into ``phalanges_1..5`` along the chains of articulations (:func:`toe_rays`); other unnamed
+   pieces merge into the named bone they share the longest border with.
+
+Before all this, every region is split into its connected parts: a part detached from its
+region's main body (a piece of a toe flooded from a metatarsal, a fragment near a joint) is
+named on its own as a leftover instead of making its bone two pieces.
 """
 
 from __future__ import annotations
@@ -58,6 +62,36 @@ SIGMA_POS = 0.06
 SIGMA_LOGV = 0.8
 #: Cost of leaving a region unnamed.
 UNNAMED_COST = 25.0
+#: Share of a metatarsal's points (the most distal along its axis) whose mean is its tip, the
+#: centre of the head's articular end that a proximal phalanx meets end-on.
+TIP_FRACTION = 0.02
+
+
+def split_fragments(labels: np.ndarray) -> np.ndarray:
+    """Regions (same shape, int32) with every detached part of a region made a new region.
+
+    The largest 26-connected part of each region keeps its id; the other parts get new ids
+    above the largest one.
+    """
+    from scipy import ndimage
+
+    out = np.asarray(labels).astype(np.int32, copy=True)
+    nxt = int(out.max()) + 1
+    objs = ndimage.find_objects(out)
+    for k, sl in enumerate(objs, start=1):
+        if sl is None:
+            continue
+        cc, n = ndimage.label(out[sl] == k, np.ones((3, 3, 3), bool))
+        if n < 2:
+            continue
+        sizes = np.bincount(cc.ravel())[1:]
+        keep = int(np.argmax(sizes)) + 1
+        view = out[sl]
+        for j in range(1, n + 1):
+            if j != keep:
+                view[cc == j] = nxt
+                nxt += 1
+    return out
 
 
 def region_features(labels: np.ndarray, affine: np.ndarray, spacing) -> dict[int, dict]:
@@ -162,6 +196,7 @@ def name_regions(
         label -> name, for the labels present.
     side : str
     """
+    labels = split_fragments(labels)
     feat = region_features(labels, affine, spacing)
     if not feat:
         raise InputError("no bone regions to name")
@@ -204,6 +239,13 @@ def name_regions(
     named.update(got)
     out = _leftovers(labels, feat, named, basis)
     lut = np.zeros(int(labels.max()) + 1, np.uint8)
+    dropped = [k for k in feat if k not in out]
+    if dropped:
+        log.info(
+            "%d detached fragments touching no bone dropped (%.0f mm^3)",
+            len(dropped),
+            sum(feat[k]["volume"] for k in dropped),
+        )
     for k, n in out.items():
         lut[k] = ALL_NAMES.index(n) + 1
     final = lut[labels]
@@ -211,6 +253,54 @@ def name_regions(
     names = {ALL_NAMES.index(n) + 1: n for n in present}
     log.info("named %d bones (%s foot): %s", len(names), side, ", ".join(present))
     return final, names, side
+
+
+def toe_rays(pieces: dict[int, np.ndarray], mts: dict[int, tuple]) -> dict[int, int]:
+    """Ray (1..5) of each phalanx piece, following the chains of articulations.
+
+    A graph whose nodes are the metatarsal tips (mean of the distal :data:`TIP_FRACTION` of
+    each metatarsal's points along its axis) and the pieces, with edges weighted by the gap
+    (mm): tip to the nearest point of a piece, piece to piece between their point sets. Each
+    piece joins the ray of the tip nearest to it along the graph (shortest path, summed gaps).
+    So a proximal phalanx joins the metatarsal it meets end-on (a phalanx lying beside the
+    neighbouring head is as close to that head's surface, but not to its tip), the middle and
+    distal ones the phalanx before them — robust to curled or deviated toes, where a straight
+    line along the metatarsal misses them, and to a toe touching its neighbour's tip (a detour
+    costs the gaps of the whole chain).
+
+    Parameters
+    ----------
+    pieces : dict
+        piece id -> (n, 3) points (mm).
+    mts : dict
+        ray -> ((m, 3) points of the metatarsal (mm), (3,) unit axis pointing distally).
+
+    Returns
+    -------
+    dict
+        piece id -> ray.
+    """
+    from scipy.sparse.csgraph import dijkstra
+    from scipy.spatial import cKDTree
+
+    if not pieces or not mts:
+        return {}
+    rays = list(mts)
+    tips = []
+    for ray in rays:
+        p, a = mts[ray]
+        s = (p - p.mean(axis=0)) @ a
+        tips.append(p[s >= np.quantile(s, 1.0 - TIP_FRACTION)].mean(axis=0, keepdims=True))
+    ids = list(pieces)
+    sets = tips + [pieces[k] for k in ids]
+    trees = [cKDTree(q) for q in sets]
+    n, r = len(sets), len(rays)
+    w = np.zeros((n, n))
+    for i in range(n):
+        for j in range(max(i + 1, r), n):  # no head-to-head edges
+            w[i, j] = w[j, i] = max(float(trees[j].query(sets[i])[0].min()), 1e-3)
+    _, _, src = dijkstra(w, indices=np.arange(r), min_only=True, return_predecessors=True)
+    return {k: rays[int(src[r + i])] for i, k in enumerate(ids)}
 
 
 def _leftovers(labels, feat, named, basis) -> dict[int, str]:
@@ -224,19 +314,10 @@ def _leftovers(labels, feat, named, basis) -> dict[int, str]:
         axes = {}
         for n, k in mts.items():
             p = feat[k]["points"]
-            c = p.mean(axis=0)
-            _, _, vt = np.linalg.svd(p - c, full_matrices=False)
-            a = vt[0] if vt[0] @ fwd > 0 else -vt[0]
-            axes[n] = (c, a)
-        for k in left:
-            c = feat[k]["centroid"]
-            if c @ fwd <= base:
-                continue
-            dist = {}
-            for n, (c0, a) in axes.items():
-                r = c - c0
-                dist[n] = np.linalg.norm(r - (r @ a) * a)
-            ray = min(dist, key=dist.get).split("_")[1]
+            _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
+            axes[int(n.split("_")[1])] = (p, vt[0] if vt[0] @ fwd > 0 else -vt[0])
+        toes = {k: feat[k]["points"] for k in left if feat[k]["centroid"] @ fwd > base}
+        for k, ray in toe_rays(toes, axes).items():
             out[k] = f"phalanges_{ray}"
     rest = [k for k in feat if k not in out]
     if rest:
