@@ -241,8 +241,11 @@ def select_loops(
     """One outer loop per plane, continuing the main body of the bone.
 
     The plane with the largest loop is the seed; walking outwards from it, each plane keeps the
-    outer (counter-clockwise) loop whose centroid is nearest to the loop kept on the previous
-    plane. Other outer loops of that plane closer than ``merge_gap`` to it (a ridge or tubercle
+    outer (counter-clockwise) loop that best continues the main loop of the previous plane:
+    the largest ``area / (1 + (d / r)^2)``, with ``d`` its centroid's distance from that loop's
+    and ``r`` that loop's equivalent radius (nearest-centroid alone follows a small lobe where
+    a loop splits, since the main part's centroid moves away when the lobe leaves it).
+    Other outer loops of that plane closer than ``merge_gap`` to it (a ridge or tubercle
     cut off in this plane), or branches of at least :data:`BRANCH_AREA_RATIO` of its area within
     :data:`BRANCH_GAP_MM` (a forked end), are joined to it by a :func:`bridge`; the others are
     dropped. Inner (clockwise) loops — holes, tunnels — are filled. Planes without a loop at the
@@ -275,9 +278,12 @@ def select_loops(
         k = seed + step
         while 0 <= k < len(raw) and outer[k]:
             c_prev = raw[prev][keep[prev]].mean(axis=0)
-            keep[k] = min(
+            r2 = max(areas[prev][keep[prev]], 1e-9) / np.pi
+            keep[k] = max(
                 outer[k],
-                key=lambda i, k=k: (np.linalg.norm(raw[k][i].mean(axis=0) - c_prev), -areas[k][i]),
+                key=lambda i, k=k: (
+                    areas[k][i] / (1.0 + np.sum((raw[k][i].mean(axis=0) - c_prev) ** 2) / r2)
+                ),
             )
             prev = k
             k += step
