@@ -4,7 +4,9 @@ Run: ``.venv/bin/python benchmarks/rebuild.py [BONES_DIR] [--spacing 1] [--out D
 [--bones talus calcaneus ...] [--capsules] [--no-refine]``. Without ``BONES_DIR`` the phantom's
 bones are used. Prints, per bone, the share of surface within ±0.3 mm and max |d| both ways,
 RMS, the volume error, the sections (regular planes + added half-way planes), the multi-loop
-planes, the self-intersecting triangles of the rebuilt tessellation, the STEP round trip (with
+planes, the self-intersecting triangles of the loft's own tessellation and, for the fold-free
+mesher surface, its self-intersecting triangles and rms / 99th-percentile distance (mm) to the
+solid, the STEP round trip (with
 ``--out``) and the time (section + fit + solid + tessellation + report);
 targets: >= 97 %, <= 2.5 mm, <= 0.5 %, <= 10 s per bone on 2 cores.
 """
@@ -53,11 +55,19 @@ def main() -> None:
     from biofoot.geometry import make_capsules, rebuild_bone, write_rebuild
 
     bones = folder_bones(Path(args.bones_dir)) if args.bones_dir else phantom_bones()
+    # warm-up on a small ellipsoid: loads the compiled libraries (OpenCASCADE, VTK, MeshFix)
+    # once, outside the per-bone times
+    import trimesh
+
+    warm = trimesh.creation.icosphere(subdivisions=3, radius=6.0)
+    warm.apply_scale((2.0, 1.0, 1.0))
+    rebuild_bone(warm, args.spacing, name="warm-up")
     if args.bones:
         bones = {k: v for k, v in bones.items() if k in args.bones}
     print(
         f"{'bone':24s} {'o→r ±0.3':>9s} {'r→o ±0.3':>9s} {'max o→r':>7s} {'max r→o':>7s} "
-        f"{'rms':>6s} {'dV %':>7s} {'planes':>7s} {'multi':>5s} {'self-x':>6s} {'step %':>7s} "
+        f"{'rms':>6s} {'dV %':>7s} {'planes':>7s} {'multi':>5s} {'self-x':>6s} {'mesher':>14s} "
+        f"{'step %':>7s} "
         f"{'time s':>6s} {'cpu s':>5s}  accept"
     )
     rows, rebuilt = {}, {}
@@ -79,12 +89,15 @@ def main() -> None:
         )
         flag = ("PASS" if ok else "FAIL") if name in ACCEPT else ("ok" if ok else "-")
         step = r.get("step_roundtrip", {}).get("error_pct", float("nan"))
+        ms = r["mesher_surface"]
         planes = f"{r['planes']}+{r['refined_planes']}"
         print(
             f"{name:24s} {100 * a['within_0.3mm']:8.2f}% {100 * b['within_0.3mm']:8.2f}% "
             f"{a['max_abs_mm']:7.2f} {b['max_abs_mm']:7.2f} {r['rms_mm']:6.3f} "
             f"{r['volume_error_pct']:+7.3f} {planes:>7s} {r['multi_loop_planes']:5d} "
-            f"{r['tessellation']['self_intersecting_triangles']:6d} {step:+7.3f} {dt:6.1f} "
+            f"{r['tessellation']['self_intersecting_triangles']:6d} "
+            f"{ms['self_intersecting_triangles']:3d} {ms['distance_to_solid_rms_mm']:.3f}/"
+            f"{ms['distance_to_solid_p99_mm']:.2f} {step:+7.3f} {dt:6.1f} "
             f"{r['timing']['cpu_s']:5.1f}  {flag}"
         )
         rows[name] = {k: v for k, v in r.items() if k not in ("axis",)} | {"wall_s": dt}

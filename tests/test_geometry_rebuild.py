@@ -196,9 +196,79 @@ def test_ellipsoid_rebuild_meets_acceptance(ell_rebuild):
 
 def test_tips_are_kept(ell_rebuild):
     """The rebuilt solid reaches the tips (no flat caps cutting them off)."""
-    t = ell_rebuild.axis.to_local(ell_rebuild.mesh.vertices)[:, 2]
+    t = ell_rebuild.axis.to_local(ell_rebuild.loft_mesh.vertices)[:, 2]
     assert t.min() == pytest.approx(ell_rebuild.axis.t_min, abs=1e-6)
     assert t.max() == pytest.approx(ell_rebuild.axis.t_max, abs=1e-6)
+
+
+def test_mesher_surface_is_fold_free_and_close_to_the_solid(ell_rebuild):
+    ms = ell_rebuild.report["mesher_surface"]
+    assert ms["watertight"] and ms["self_intersecting_triangles"] == 0
+    assert ms["distance_to_solid_rms_mm"] < 0.05
+    assert ms["distance_to_solid_max_mm"] < 0.3
+    # the tessellations are inscribed polyhedra: ~0.4 % below the exact solid here
+    assert ms["volume_mm3"] == pytest.approx(ell_rebuild.report["volume_rebuilt_mm3"], rel=6e-3)
+    tess = ell_rebuild.report["tessellation"]["volume_mm3"]
+    assert ms["volume_mm3"] == pytest.approx(tess, rel=2e-3)
+    assert ell_rebuild.mesh.is_watertight and ell_rebuild.mesh.volume > 0
+
+
+def test_fold_free_surface_removes_a_fold():
+    """A vertex pushed through the sphere makes a self-intersecting spike; the re-derived
+    surface has none and keeps the volume."""
+    from biofoot.geometry.checks import self_intersections
+    from biofoot.geometry.remesh import fold_free_surface
+
+    m = trimesh.creation.icosphere(subdivisions=4, radius=10.0)
+    v = m.vertices.copy()
+    v[0] *= -1.3  # through the centre and out of the far side
+    folded = trimesh.Trimesh(v, m.faces, process=False)
+    assert self_intersections(folded.vertices, folded.faces) > 0
+    ax = long_axis(m.vertices, m.faces, direction=(0, 0, 1.0))
+    out = fold_free_surface(folded, ax, 0.3)
+    assert out.is_watertight
+    assert self_intersections(out.vertices, out.faces) == 0
+    assert out.volume == pytest.approx(m.volume, rel=0.01)
+
+
+def test_even_odd_fill_holes_and_double_cover():
+    from biofoot.geometry.remesh import even_odd_fill
+
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    circle = np.stack([50 + 30 * np.cos(t), 50 + 30 * np.sin(t)], 1)
+    hole = np.stack([50 + 10 * np.cos(t), 50 + 10 * np.sin(t)], 1)[::-1]
+    got = even_odd_fill([[circle], [circle, hole], [circle, circle]], (3, 101, 101))
+    assert got[0].sum() == pytest.approx(np.pi * 30**2, rel=0.01)
+    assert got[1].sum() == pytest.approx(np.pi * (30**2 - 10**2), rel=0.01)
+    assert not got[1, 50, 50] and got[1, 50, 65]
+    assert not got[2].any()  # covered twice: outside
+
+
+def test_section_direction_avoids_branches():
+    """A tuning fork: planes across its long axis cut both prongs; the search finds a
+    direction whose planes cut one loop each."""
+    import manifold3d as mf
+
+    from biofoot.geometry.direction import branch_area, section_direction
+
+    def box(size, at):
+        m = trimesh.creation.box(extents=size)
+        m.apply_translation(at)
+        return mf.Manifold(mf.Mesh64(m.vertices, m.faces.astype(np.uint64)))
+
+    fork = box((40, 8, 8), (20, 0, 0)) + box((40, 8, 8), (20, 20, 0)) + box((8, 28, 8), (-4, 10, 0))
+    out = fork.to_mesh64()
+    m = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
+    m = m.subdivide_to_size(2.0)
+    ax0 = long_axis(m.vertices, m.faces)
+    assert abs(ax0.axis[0]) > 0.9
+    a0, multi0 = branch_area(m.vertices, m.faces, ax0, 1.0)
+    assert multi0 > 30 and a0 > 1000
+    choice = section_direction(m.vertices, m.faces, 1.0)
+    assert choice.source == "searched"
+    assert choice.branch_area_mm2 < 1.0
+    assert branch_area(m.vertices, m.faces, choice.axis, 1.0)[1] == 0
+    assert choice.long_axis_multi_planes == multi0
 
 
 def test_tessellation_tolerance(ell_rebuild):

@@ -23,12 +23,12 @@ from biofoot.geometry.sections import loop_area, slice_loops
 log = logging.getLogger(__name__)
 
 #: Directions tried by the search (a Fibonacci lattice on the half sphere).
-N_DIRECTIONS = 160
+N_DIRECTIONS = 120
 #: Directions of a second, finer search around the best one: count and cone half-angle (deg).
 N_LOCAL, LOCAL_DEG = 40, 12.0
 #: The search cuts a copy of the surface decimated to this many triangles (the chosen
 #: direction's figures are then measured on the full surface).
-SEARCH_FACES = 5000
+SEARCH_FACES = 4000
 #: Branch area (mm^2 summed over planes) below which a direction counts as single-loop; also
 #: the tolerance within which the search prefers the direction nearest the long axis.
 AREA_TOL_MM2 = 1.0

@@ -23,6 +23,7 @@ from biofoot.geometry import solid as occ
 from biofoot.geometry import surface as loftsurf
 from biofoot.geometry.axes import BoneAxis
 from biofoot.geometry.direction import section_direction
+from biofoot.geometry.remesh import DEFAULT_VOXEL_MM, fold_free_surface
 from biofoot.geometry.sections import Sections, loop_jumps, select_loops, slice_loops
 
 log = logging.getLogger(__name__)
@@ -64,11 +65,16 @@ class Rebuild:
     solid : OCP.TopoDS.TopoDS_Solid
         The valid closed solid.
     mesh : trimesh.Trimesh
-        Watertight tessellation at the requested tolerance (for the tet mesher).
+        The surface for the tet mesher: watertight and free of self-intersections
+        (:func:`biofoot.geometry.remesh.fold_free_surface` of the tessellation), within the
+        distances to the solid given in ``report["mesher_surface"]``.
     report : dict
         Deviation figures (both ways), volumes, section and timing information.
     d_vertices : (n,) float
         Deviation (mm) at each vertex of ``original`` (for the colour plot).
+    loft_mesh : trimesh.Trimesh
+        The tessellation of the B-spline surface itself at the requested chord tolerance
+        (watertight; it may fold over itself by hundredths of a mm at ledges).
     """
 
     name: str
@@ -80,6 +86,7 @@ class Rebuild:
     mesh: object
     report: dict
     d_vertices: np.ndarray = field(repr=False)
+    loft_mesh: object = field(default=None, repr=False)
 
 
 def plane_heights(axis: BoneAxis, spacing: float) -> np.ndarray:
@@ -146,6 +153,7 @@ def rebuild_bone(
     interpolation: str = loftsurf.DEFAULT_INTERPOLATION,
     refine: bool = True,
     search: bool = True,
+    voxel: float = DEFAULT_VOXEL_MM,
 ) -> Rebuild:
     """Rebuild a bone surface as a smooth closed B-spline solid.
 
@@ -162,7 +170,9 @@ def rebuild_bone(
         when its planes cut secondary loops and ``search`` is on, the direction found by
         :func:`biofoot.geometry.direction.section_direction`.
     tolerance : float
-        Chord tolerance (mm) of the output tessellation ``Rebuild.mesh``.
+        Chord tolerance (mm) of the tessellation of the B-spline surface ``Rebuild.loft_mesh``.
+    voxel : float
+        Grid spacing (mm) of the fold-free mesher surface ``Rebuild.mesh``.
     units, repair
         See :func:`biofoot.geometry.checks.checked_mesh`.
     report : bool
@@ -217,11 +227,13 @@ def rebuild_bone(
     fine = out_mesh
     if report and out_mesh.metadata["chord_error_mm"] > DEVIATION_TOLERANCE_MM:
         fine = loftsurf.tessellate(surf, DEVIATION_TOLERANCE_MM)
-    timing["tessellation_s"] = time.perf_counter() - t
     chord = out_mesh.metadata["chord_error_mm"]
     if chord > tolerance:
         notes.append(f"tessellation within {chord:.3f} mm, not the {tolerance:g} mm asked")
-        log.warning("%s: %s", name or "bone", notes[-1])
+        log.info("%s: %s", name or "bone", notes[-1])
+    mesher = fold_free_surface(fine, ax, voxel, name)
+    timing["tessellation_s"] = time.perf_counter() - t
+    d_mesher = np.abs(deviation.signed_distance(fine.vertices, fine.faces, mesher.vertices))
     v_orig = float(original.volume)
     v_solid = surf.volume()
     rep: dict = {
@@ -254,6 +266,16 @@ def rebuild_bone(
             ),
             "volume_mm3": float(out_mesh.volume),
         },
+        "mesher_surface": {
+            "voxel_mm": float(voxel),
+            "triangles": len(mesher.faces),
+            "watertight": bool(mesher.is_watertight),
+            "self_intersecting_triangles": checks.self_intersections(mesher.vertices, mesher.faces),
+            "volume_mm3": float(mesher.volume),
+            "distance_to_solid_rms_mm": float(np.sqrt(np.mean(d_mesher**2))),
+            "distance_to_solid_p99_mm": float(np.percentile(d_mesher, 99)),
+            "distance_to_solid_max_mm": float(d_mesher.max()),
+        },
         "solid_valid": occ.is_valid_closed(solid),
         "notes": notes + sec.notes,
     }
@@ -275,7 +297,7 @@ def rebuild_bone(
         100 * rep.get(f"within_{deviation.WITHIN_MM}mm", float("nan")),
         timing["total_s"],
     )
-    return Rebuild(name, original, ax, sec, surf, solid, out_mesh, rep, d_vert)
+    return Rebuild(name, original, ax, sec, surf, solid, mesher, rep, d_vert, out_mesh)
 
 
 def write_rebuild(rb: Rebuild, out_dir: str | Path, *, png: bool = True) -> dict:

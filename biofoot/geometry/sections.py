@@ -117,27 +117,53 @@ def slice_loops(
 
 
 def _chain(nodes: np.ndarray, nxt: np.ndarray, plane: np.ndarray, n_planes: int):
-    """Follow successor links into loops, grouped by plane."""
+    """Follow successor links into loops, grouped by plane (vectorised list ranking).
+
+    Each closed chain starts at its smallest node index; loops of a plane come in the order of
+    their start nodes. Open chains (only on a non-closed surface) and loops of fewer than 3
+    points are dropped.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     out: list[list[np.ndarray]] = [[] for _ in range(n_planes)]
-    seen = np.zeros(len(nodes), bool)
-    nxt_l = nxt.tolist()
-    for start in range(len(nodes)):
-        if seen[start] or nxt_l[start] < 0:
+    n = len(nodes)
+    if n == 0:
+        return out
+    valid = nxt >= 0
+    src = np.flatnonzero(valid)
+    pred = np.full(n, -1, np.int64)
+    pred[nxt[src]] = src
+    g = coo_matrix((np.ones(len(src)), (src, nxt[src])), shape=(n, n))
+    n_comp, comp = connected_components(g, directed=False)
+    bad = np.bincount(comp, weights=(~valid | (pred < 0)).astype(float), minlength=n_comp)
+    closed = bad == 0
+    root = np.full(n_comp, n, np.int64)
+    np.minimum.at(root, comp, np.arange(n))
+    is_root = np.zeros(n, bool)
+    is_root[root[closed]] = True
+    keep = closed[comp]
+    # cut every closed loop before its root; rank = steps to the cut
+    jump = np.where(keep & valid, nxt, -1)
+    jump[keep & valid & is_root[np.maximum(nxt, 0)]] = -1
+    dist = (jump >= 0).astype(np.int64)
+    for _ in range(int(np.ceil(np.log2(n + 1))) + 1):
+        has = np.flatnonzero(jump >= 0)
+        if has.size == 0:
+            break
+        dist[has] += dist[jump[has]]
+        jump[has] = jump[jump[has]]
+    idx = np.flatnonzero(keep)
+    idx = idx[np.lexsort((-dist[idx], root[comp[idx]]))]
+    cuts = np.flatnonzero(np.diff(comp[idx])) + 1
+    for loop in np.split(idx, cuts):
+        if len(loop) < 3:
             continue
-        loop = [start]
-        seen[start] = True
-        k = nxt_l[start]
-        while k >= 0 and not seen[k]:
-            seen[k] = True
-            loop.append(k)
-            k = nxt_l[k]
-        if k != start or len(loop) < 3:
-            continue  # open chain (only on a non-closed surface) or degenerate
         pts = nodes[loop]
         step = np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)
         pts = pts[step > MERGE_MM]
         if len(pts) >= 3:
-            out[plane[start]].append(pts)
+            out[plane[loop[0]]].append(pts)
     return out
 
 

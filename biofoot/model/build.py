@@ -136,6 +136,10 @@ def build_foot_model(bones: dict, skin, opts: MeshOptions | None = None) -> Foot
 TOP_MARGIN_MM = 4.0
 
 
+#: Vertices this close (mm) to a bone's trim plane are moved onto it before the cut.
+TRIM_SNAP_MM = 0.2
+
+
 def trim_top(bones: dict, skin, margin: float = TOP_MARGIN_MM) -> dict:
     """Trim bones (tibia, fibula) that reach the top of the scan below the skin's top cut.
 
@@ -152,7 +156,11 @@ def trim_top(bones: dict, skin, margin: float = TOP_MARGIN_MM) -> dict:
         if m.bounds[1][2] <= z_cut:
             out[n] = m
             continue
-        man = mf.Manifold(mf.Mesh64(np.asarray(m.vertices, float), np.asarray(m.faces, np.uint64)))
+        # a plane grazing a row of vertices (marching-cubes rows are often level) leaves
+        # near-zero edges on the cap: vertices within TRIM_SNAP_MM of it are moved onto it
+        v = np.array(m.vertices, float)
+        v[np.abs(v[:, 2] - z_cut) < TRIM_SNAP_MM, 2] = z_cut
+        man = mf.Manifold(mf.Mesh64(v, np.asarray(m.faces, np.uint64)))
         cut = man.trim_by_plane((0.0, 0.0, -1.0), -z_cut).to_mesh64()
         out[n] = trimesh.Trimesh(np.asarray(cut.vert_properties)[:, :3], np.asarray(cut.tri_verts))
         log.info("bone %s trimmed at z = %.1f mm (top of the scan)", n, z_cut)

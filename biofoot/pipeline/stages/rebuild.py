@@ -5,8 +5,9 @@ Options (``[stages.rebuild]``)
 method : "raw" | "loft"
     ``raw`` (default) copies the segmented STLs unchanged (fast; the mesher resamples them
     anyway); ``loft`` runs :func:`biofoot.geometry.rebuild.rebuild_bone` per bone and keeps the
-    rebuilt tessellation, falling back to the raw STL of a bone whose rebuild fails (listed in
-    the summary).
+    fold-free rebuilt surface for the mesher, falling back to the raw STL of a bone whose
+    rebuild fails (listed in the summary); a label of several separate bodies (a phalanx
+    group: several bones of one toe) keeps its raw STL too (``raw_several_bodies``).
 spacing : float
     Section spacing of the loft (mm, default 1).
 
@@ -40,6 +41,7 @@ def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     entries = json.loads((src / "bones.json").read_text())
     shutil.copyfile(src / "skin.stl", ctx.work / "skin.stl")
     failed: list[str] = []
+    several: list[str] = []
     reports: dict[str, dict] = {}
     for e in entries:
         stl = src / e["stl"]
@@ -50,8 +52,14 @@ def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
 
         from biofoot.geometry.rebuild import rebuild_bone, write_rebuild
 
+        mesh = trimesh.load_mesh(stl)
+        if mesh.body_count > 1:  # a phalanx group: several bones in one label
+            log.info("%s: %d separate bodies, raw STL kept", e["name"], mesh.body_count)
+            several.append(e["name"])
+            shutil.copyfile(stl, ctx.work / e["stl"])
+            continue
         try:
-            rb = rebuild_bone(trimesh.load_mesh(stl), spacing, name=e["name"])
+            rb = rebuild_bone(mesh, spacing, name=e["name"])
             rep = write_rebuild(rb, ctx.work / "loft")
             rb.mesh.export(ctx.work / e["stl"])
             reports[e["name"]] = rep
@@ -71,4 +79,6 @@ def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
         }
     if failed:
         out["raw_fallback"] = failed
+    if several:
+        out["raw_several_bodies"] = several
     return out
