@@ -407,3 +407,49 @@ def test_real_bones_rebuild_acceptance(vhf_dir):
         for key in ("original_to_rebuilt", "rebuilt_to_original"):
             assert r[key]["within_0.3mm"] >= 0.97, (name, key, r[key]["within_0.3mm"])
             assert r[key]["max_abs_mm"] <= 2.5, (name, key, r[key]["max_abs_mm"])
+
+
+def test_rebuild_stage_lofts_bones_and_keeps_several_body_labels_raw(tmp_path):
+    """Stage ``rebuild`` with ``method = "loft"``: a one-body bone gets the fold-free mesher
+    surface and a deviation report; a label of two bodies (a phalanx group) keeps its STL."""
+    from biofoot.config import Table
+    from biofoot.pipeline.runner import StageContext
+    from biofoot.pipeline.stages.rebuild import rebuild_stage
+
+    seg = tmp_path / "segment"
+    seg.mkdir()
+    ellipsoid().export(seg / "talus.stl")
+    toes = trimesh.util.concatenate(
+        [
+            trimesh.creation.icosphere(3, 4.0),
+            trimesh.creation.icosphere(3, 4.0).apply_translation((12, 0, 0)),
+        ]
+    )
+    toes.export(seg / "phalanges_2.stl")
+    trimesh.creation.icosphere(3, 60.0).export(seg / "skin.stl")
+    bones = [
+        {"name": "talus", "stl": "talus.stl"},
+        {"name": "phalanges_2", "stl": "phalanges_2.stl"},
+    ]
+    (seg / "bones.json").write_text(json.dumps(bones))
+    work = tmp_path / "work"
+    work.mkdir()
+    ctx = StageContext("rebuild", tmp_path / "case.toml", tmp_path, work, {"segment": seg})
+    out = rebuild_stage(ctx, Table({"method": "loft"}, where="[stages.rebuild]"))
+    assert out["raw_several_bodies"] == ["phalanges_2"]
+    assert out["deviation"]["talus"]["within_0.3mm"] > 0.99
+    assert (work / "phalanges_2.stl").read_bytes() == (seg / "phalanges_2.stl").read_bytes()
+    talus = trimesh.load(work / "talus.stl")
+    assert talus.is_watertight and talus.volume == pytest.approx(ellipsoid().volume, rel=0.01)
+    assert (work / "loft" / "talus.step").is_file()
+
+
+def test_detached_fragment_is_dropped_and_noted():
+    """A 4 mm^3 speck beside a bone (a segmentation fragment) is dropped with a note; kept,
+    it would count as surface missed by the rebuild."""
+    speck = trimesh.creation.icosphere(2, 1.0).apply_translation((0, 14.0, 0))
+    both = trimesh.util.concatenate([ellipsoid(), speck])
+    rb = rebuild_bone(both, 1.0, name="specked")
+    assert any("detached fragment" in n for n in rb.report["notes"])
+    assert rb.report["original_to_rebuilt"]["within_0.3mm"] > 0.999
+    assert abs(rb.report["volume_error_pct"]) < 0.05

@@ -45,6 +45,11 @@ def self_intersections(vertices: np.ndarray, faces: np.ndarray) -> int:
     return len(np.asarray(t.select_intersecting_triangles(justproper=True)))
 
 
+#: Detached bodies adding up to at most this share of a surface's volume are fragments
+#: (dropped, noted); larger ones are kept and show in the section report.
+FRAGMENT_SHARE = 0.01
+
+
 def checked_mesh(
     mesh, *, name: str = "", units: str = "auto", repair: bool = True, intersections: bool = True
 ):
@@ -109,6 +114,17 @@ def checked_mesh(
     if out.volume < 0:
         out.invert()
         notes.append("inverted inward-facing normals")
+    if out.body_count > 1:
+        parts = sorted(out.split(only_watertight=False), key=lambda m: -abs(m.volume))
+        small = sum(abs(m.volume) for m in parts[1:])
+        share = small / (small + abs(parts[0].volume))
+        if share <= FRAGMENT_SHARE:
+            out = parts[0]
+            notes.append(
+                f"{len(parts) - 1} detached fragment(s) dropped ({small:.1f} mm^3, "
+                f"{100 * share:.2f} % of the volume)"
+            )
+            log.info("%s: %s", label, notes[-1])
     return out, notes
 
 

@@ -7,7 +7,8 @@ method : "raw" | "loft"
     anyway); ``loft`` runs :func:`biofoot.geometry.rebuild.rebuild_bone` per bone and keeps the
     fold-free rebuilt surface for the mesher, falling back to the raw STL of a bone whose
     rebuild fails (listed in the summary); a label of several separate bodies (a phalanx
-    group: several bones of one toe) keeps its raw STL too (``raw_several_bodies``).
+    group: several bones of one toe; detached bodies over 1 % of the volume) keeps its raw STL
+    too (``raw_several_bodies``); smaller fragments are dropped by the rebuild (noted).
 spacing : float
     Section spacing of the loft (mm, default 1).
 
@@ -26,6 +27,7 @@ from typing import Any
 
 from biofoot.config import Table
 from biofoot.errors import BiofootError, InputError
+from biofoot.geometry.checks import FRAGMENT_SHARE
 from biofoot.io.atomic import write_json
 from biofoot.pipeline.runner import StageContext
 
@@ -53,8 +55,10 @@ def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
         from biofoot.geometry.rebuild import rebuild_bone, write_rebuild
 
         mesh = trimesh.load_mesh(stl)
-        if mesh.body_count > 1:  # a phalanx group: several bones in one label
-            log.info("%s: %d separate bodies, raw STL kept", e["name"], mesh.body_count)
+        parts = mesh.split(only_watertight=False) if mesh.body_count > 1 else [mesh]
+        vol = sorted((abs(m.volume) for m in parts), reverse=True)
+        if sum(vol[1:]) > FRAGMENT_SHARE * sum(vol):  # a phalanx group: several bones
+            log.info("%s: %d separate bodies, raw STL kept", e["name"], len(parts))
             several.append(e["name"])
             shutil.copyfile(stl, ctx.work / e["stl"])
             continue
