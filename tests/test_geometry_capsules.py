@@ -59,6 +59,24 @@ def test_far_bones_have_no_capsule():
     assert capsule_between(a, b, name="x", bones=("a", "b"), max_gap=3.0, pitch=0.5) is None
 
 
+def test_wide_main_joint_is_filled_beyond_its_closest_approach():
+    """Two 'bones' of a main joint 5 mm apart (wider than max_gap = 3): the capsule is filled
+    to 3 mm beyond their 5 mm closest approach and still overlaps neither; a non-main pair
+    that far apart gets none, and one farther than WIDE_GAP_MM neither."""
+    from biofoot.geometry.capsules import WIDE_GAP_MM
+
+    a, b = two_spheres()
+    b5 = b.copy().apply_translation((3.0, 0, 0))  # 5 mm gap
+    caps = make_capsules({"lateral_cuneiform": a, "metatarsal_3": b5}, max_gap=3.0, pitch=0.4)
+    cap = caps["tarsometatarsal_3"]
+    assert cap.max_gap_mm == pytest.approx(5.0 + 3.0, abs=0.05)
+    assert cap.thickness_mm["min"] == pytest.approx(5.0, abs=0.2)
+    assert abs(cap.overlap_mm3) < 1e-6 and cap.mesh.is_watertight
+    assert make_capsules({"x": a, "y": b5}, joints="all", max_gap=3.0, pitch=0.4) == {}
+    far = b.copy().apply_translation((WIDE_GAP_MM, 0, 0))
+    assert make_capsules({"lateral_cuneiform": a, "metatarsal_3": far}, max_gap=3.0) == {}
+
+
 def test_inside_grid_of_a_sphere():
     s = trimesh.creation.icosphere(subdivisions=4, radius=5.0)
     ax = np.arange(-6, 6.01, 0.5)

@@ -28,6 +28,9 @@ log = logging.getLogger(__name__)
 DEFAULT_MAX_GAP_MM = 3.0
 #: Grid pitch (mm) of the capsule level set.
 DEFAULT_PITCH_MM = 0.3
+#: A main joint whose bones come no closer than this (mm) gets no capsule; between
+#: ``max_gap`` and this, its capsule is filled to ``max_gap`` beyond their closest approach.
+WIDE_GAP_MM = 8.0
 #: Half-width (voxels) of the band around the level set where distances are made exact.
 BAND_VOXELS = 1.5
 #: Pieces of a capsule smaller than this fraction of its volume are dropped (grid debris).
@@ -70,6 +73,9 @@ class Capsule:
         Capsule area lying on each bone.
     overlap_mm3 : float
         Volume of capsule ∩ (A ∪ B), a check (~0).
+    max_gap_mm : float
+        Joint-space width it was filled to (wider than asked for a main joint whose bones stay
+        farther apart, see :func:`make_capsules`).
     """
 
     name: str
@@ -79,11 +85,13 @@ class Capsule:
     thickness_mm: dict
     contact_area_mm2: dict
     overlap_mm3: float
+    max_gap_mm: float = DEFAULT_MAX_GAP_MM
 
     def summary(self) -> dict:
         """JSON-ready figures."""
         return {
             "bones": list(self.bones),
+            "max_gap_mm": self.max_gap_mm,
             "volume_mm3": self.volume_mm3,
             "thickness_mm": self.thickness_mm,
             "contact_area_mm2": self.contact_area_mm2,
@@ -219,10 +227,10 @@ def capsule_between(a, b, *, name: str, bones: tuple, max_gap: float, pitch: flo
     overlap = float(
         (body ^ _manifold(a)).volume() + (body ^ _manifold(b)).volume()
     )  # ^ is the intersection in manifold3d
-    return _measure(mesh, a, b, name=name, bones=bones, overlap=overlap)
+    return _measure(mesh, a, b, name=name, bones=bones, overlap=overlap, max_gap=max_gap)
 
 
-def _measure(mesh, a, b, *, name, bones, overlap) -> Capsule:
+def _measure(mesh, a, b, *, name, bones, overlap, max_gap) -> Capsule:
     centres = np.asarray(mesh.triangles_center, float)
     area = np.asarray(mesh.area_faces, float)
     da = np.abs(signed_distance(a.vertices, a.faces, centres))
@@ -243,6 +251,7 @@ def _measure(mesh, a, b, *, name, bones, overlap) -> Capsule:
         thickness_mm=thick,
         contact_area_mm2={bones[0]: float(area[on_a].sum()), bones[1]: float(area[on_b].sum())},
         overlap_mm3=overlap,
+        max_gap_mm=float(max_gap),
     )
 
 
@@ -271,6 +280,9 @@ def make_capsules(
     -------
     dict
         Joint name -> :class:`Capsule` (pairs that are not close are left out, with a log line).
+        A main joint whose bones come no closer than ``max_gap`` but within
+        :data:`WIDE_GAP_MM` is filled to ``max_gap`` beyond their closest approach (a warning;
+        ``Capsule.max_gap_mm`` says so): the FE model needs that joint connected.
     """
     if joints not in ("main", "all"):
         raise InputError(f"joints must be 'main' or 'all', got {joints!r}")
@@ -292,6 +304,27 @@ def make_capsules(
         cap = capsule_between(
             bones[a], bones[b], name=name, bones=(a, b), max_gap=max_gap, pitch=pitch
         )
+        if cap is None and joints == "main":
+            # a main joint whose bones stay farther apart than max_gap (a wide joint space,
+            # or a label ending short of it): fill up to max_gap beyond their closest approach
+            from scipy.spatial import cKDTree
+
+            closest = float(cKDTree(bones[b].vertices).query(bones[a].vertices)[0].min())
+            if closest <= WIDE_GAP_MM:
+                wide = closest + max_gap
+                cap = capsule_between(
+                    bones[a], bones[b], name=name, bones=(a, b), max_gap=wide, pitch=pitch
+                )
+                if cap is not None:
+                    log.warning(
+                        "%s (%s-%s): bones %.1f mm apart at their closest; capsule filled to "
+                        "%.1f mm",
+                        name,
+                        a,
+                        b,
+                        closest,
+                        wide,
+                    )
         if cap is None:
             log.info(
                 "%s (%s-%s): surfaces not closer than %.1f mm, no capsule", name, a, b, max_gap
