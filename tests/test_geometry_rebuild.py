@@ -232,7 +232,7 @@ def test_fold_free_surface_removes_a_fold():
 
 
 def test_even_odd_fill_holes_and_double_cover():
-    from biofoot.geometry.remesh import even_odd_fill
+    from biofoot.geometry.sections import even_odd_fill
 
     t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
     circle = np.stack([50 + 30 * np.cos(t), 50 + 30 * np.sin(t)], 1)

@@ -60,7 +60,7 @@ def _sign_fixed(v: np.ndarray) -> np.ndarray:
     return v if v[np.argmax(np.abs(v))] >= 0 else -v
 
 
-def _frame(axis: np.ndarray, hint: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+def perpendicular_frame(axis: np.ndarray, hint: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Unit ``e1, e2`` perpendicular to ``axis``; ``e1`` follows ``hint`` when given."""
     if hint is None or np.linalg.norm(np.cross(hint, axis)) < 1e-6:
         hint = np.eye(3)[np.argmin(np.abs(axis))]
@@ -94,15 +94,22 @@ def long_axis(vertices: np.ndarray, faces: np.ndarray, direction=None) -> BoneAx
     w, vec = np.linalg.eigh(inertia)
     if direction is None:
         axis = _sign_fixed(vec[:, 0])
-        e1, _ = _frame(axis, _sign_fixed(vec[:, 1]))
+        e1, _ = perpendicular_frame(axis, _sign_fixed(vec[:, 1]))
         moments = w
     else:
         axis = np.asarray(direction, float).reshape(-1)
         if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) == 0:
             raise InputError(f"axis direction must be a non-zero 3-vector, got {direction!r}")
         axis = axis / np.linalg.norm(axis)
-        e1, _ = _frame(axis, _sign_fixed(vec[:, 1]))
+        e1, _ = perpendicular_frame(axis, _sign_fixed(vec[:, 1]))
         moments = np.zeros(3)
     e2 = np.cross(axis, e1)
     t = (mesh.vertices - origin) @ axis
     return BoneAxis(origin, axis, e1, e2, float(t.min()), float(t.max()), moments)
+
+
+def plane_heights(axis: BoneAxis, spacing: float) -> np.ndarray:
+    """Plane heights (k,) along the axis: ``spacing`` apart, centred on the bone's extent."""
+    n = max(1, int(np.ceil(axis.length / spacing - 1.0)))
+    offset = 0.5 * (axis.length - (n - 1) * spacing)
+    return axis.t_min + offset + spacing * np.arange(n)

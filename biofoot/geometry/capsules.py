@@ -20,7 +20,7 @@ import numpy as np
 
 from biofoot.errors import InputError
 from biofoot.geometry.deviation import signed_distance
-from biofoot.geometry.sections import slice_loops
+from biofoot.geometry.sections import even_odd_fill, slice_loops
 
 log = logging.getLogger(__name__)
 
@@ -136,20 +136,13 @@ def inside_grid(mesh, axes: list[np.ndarray]) -> np.ndarray:
     -------
     (nx, ny, nz) bool
     """
-    from skimage.draw import polygon
-
     x0, y0 = axes[0][0], axes[1][0]
     pitch = axes[0][1] - axes[0][0]
-    shape = (len(axes[0]), len(axes[1]))
     raw = slice_loops(mesh.vertices, mesh.faces, np.zeros(3), np.array([0.0, 0, 1]), axes[2])
-    out = np.zeros((*shape, len(axes[2])), bool)
-    for k, loops in enumerate(raw):
-        plane = np.zeros(shape, bool)
-        for loop in loops:
-            rr, cc = polygon((loop[:, 0] - x0) / pitch, (loop[:, 1] - y0) / pitch, shape)
-            plane[rr, cc] ^= True
-        out[:, :, k] = plane
-    return out
+    # polygons as (column = y, row = x) in voxel units: planes (z, x, y)
+    planes = [[(loop[:, [1, 0]] - (y0, x0)) / pitch for loop in loops] for loops in raw]
+    filled = even_odd_fill(planes, (len(axes[2]), len(axes[0]), len(axes[1])))
+    return np.moveaxis(filled, 0, -1)
 
 
 def _near(a, b, gap: float) -> np.ndarray:

@@ -50,6 +50,15 @@ def self_intersections(vertices: np.ndarray, faces: np.ndarray) -> int:
 FRAGMENT_SHARE = 0.01
 
 
+def bodies(mesh) -> tuple[list, float]:
+    """The separate bodies of a surface, largest volume first, and the share (0..1) of the
+    total volume outside the largest one."""
+    parts = mesh.split(only_watertight=False) if mesh.body_count > 1 else [mesh]
+    parts = sorted(parts, key=lambda m: -abs(m.volume))
+    vol = [abs(m.volume) for m in parts]
+    return parts, float(sum(vol[1:]) / sum(vol)) if sum(vol) > 0 else 0.0
+
+
 def checked_mesh(
     mesh, *, name: str = "", units: str = "auto", repair: bool = True, intersections: bool = True
 ):
@@ -114,10 +123,9 @@ def checked_mesh(
     if out.volume < 0:
         out.invert()
         notes.append("inverted inward-facing normals")
-    if out.body_count > 1:
-        parts = sorted(out.split(only_watertight=False), key=lambda m: -abs(m.volume))
+    parts, share = bodies(out)
+    if len(parts) > 1:
         small = sum(abs(m.volume) for m in parts[1:])
-        share = small / (small + abs(parts[0].volume))
         if share <= FRAGMENT_SHARE:
             out = parts[0]
             notes.append(

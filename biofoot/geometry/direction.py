@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from biofoot.geometry.axes import BoneAxis, _frame, long_axis
+from biofoot.geometry.axes import BoneAxis, long_axis, perpendicular_frame, plane_heights
 from biofoot.geometry.sections import loop_area, slice_loops
 
 log = logging.getLogger(__name__)
@@ -80,7 +80,8 @@ def branch_area(
 ) -> tuple[float, int]:
     """Area (mm^2, summed over the planes) a one-loop-per-plane loft cannot follow.
 
-    Planes ``spacing`` mm apart along ``axis``; per plane, the area of every outer loop but the
+    Planes ``spacing`` mm apart along ``axis`` (:func:`~biofoot.geometry.axes.plane_heights`);
+    per plane, the area of every outer loop but the
     largest one (branches, processes cut off the body) plus the area of the holes.
 
     Returns
@@ -90,8 +91,7 @@ def branch_area(
     multi : int
         Number of planes with more than one loop.
     """
-    n = max(1, int(np.ceil(axis.length / spacing - 1.0)))
-    h = axis.t_min + 0.5 * (axis.length - (n - 1) * spacing) + spacing * np.arange(n)
+    h = plane_heights(axis, spacing)
     raw = slice_loops(vertices, faces, axis.origin, axis.axis, h)
     total, multi = 0.0, 0
     for loops in raw:
@@ -107,7 +107,7 @@ def branch_area(
 def _along(base: BoneAxis, d: np.ndarray, vertices: np.ndarray) -> BoneAxis:
     """The frame of ``base`` (same origin) turned to the unit direction ``d``."""
     d = d / np.linalg.norm(d)
-    e1, e2 = _frame(d, base.e1)
+    e1, e2 = perpendicular_frame(d, base.e1)
     t = (vertices - base.origin) @ d
     return BoneAxis(base.origin, d, e1, e2, float(t.min()), float(t.max()), np.zeros(3))
 

@@ -21,7 +21,7 @@ from biofoot.errors import StageError
 from biofoot.geometry import checks, deviation
 from biofoot.geometry import solid as occ
 from biofoot.geometry import surface as loftsurf
-from biofoot.geometry.axes import BoneAxis
+from biofoot.geometry.axes import BoneAxis, plane_heights
 from biofoot.geometry.direction import section_direction
 from biofoot.geometry.remesh import DEFAULT_VOXEL_MM, fold_free_surface
 from biofoot.geometry.sections import Sections, loop_jumps, select_loops, slice_loops
@@ -87,13 +87,6 @@ class Rebuild:
     report: dict
     d_vertices: np.ndarray = field(repr=False)
     loft_mesh: object = field(default=None, repr=False)
-
-
-def plane_heights(axis: BoneAxis, spacing: float) -> np.ndarray:
-    """Plane heights (k,) along the axis: ``spacing`` apart, centred on the bone's extent."""
-    n = max(1, int(np.ceil(axis.length / spacing - 1.0)))
-    offset = 0.5 * (axis.length - (n - 1) * spacing)
-    return axis.t_min + offset + spacing * np.arange(n)
 
 
 def refined_sections(

@@ -167,6 +167,55 @@ def _chain(nodes: np.ndarray, nxt: np.ndarray, plane: np.ndarray, n_planes: int)
     return out
 
 
+def even_odd_fill(planes: list, shape: tuple) -> np.ndarray:
+    """Voxels inside closed polygons by the even-odd rule, one scanline pass for all planes.
+
+    Parameters
+    ----------
+    planes : list of list of (p, 2) float
+        Per plane, its polygons as (column, row) coordinates in voxel units (voxel centres
+        at integer coordinates).
+    shape : (planes, rows, cols)
+
+    Returns
+    -------
+    (planes, rows, cols) bool
+        True where a voxel centre lies inside an odd number of polygons (holes and a fold's
+        double cover come out empty).
+    """
+    k_all, a_all, b_all = [], [], []
+    for k, polys in enumerate(planes):
+        for p in polys:
+            a_all.append(p)
+            b_all.append(np.roll(p, -1, axis=0))
+            k_all.append(np.full(len(p), k))
+    out = np.zeros(shape, bool)
+    if not a_all:
+        return out
+    a, b, kk = np.vstack(a_all), np.vstack(b_all), np.concatenate(k_all)
+    y0, y1 = a[:, 1], b[:, 1]
+    r0 = np.ceil(np.minimum(y0, y1)).astype(np.int64)  # rows with min <= r < max
+    r1 = np.ceil(np.maximum(y0, y1)).astype(np.int64)
+    cnt = np.maximum(r1 - r0, 0)
+    e = np.repeat(np.arange(len(a)), cnt)
+    r = r0[e] + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    t = (r - y0[e]) / (y1[e] - y0[e])
+    x = a[e, 0] + t * (b[e, 0] - a[e, 0])
+    plane = kk[e]
+    order = np.lexsort((x, r, plane))
+    x, r, plane = x[order], r[order], plane[order]
+    # every closed polygon crosses a scanline an even number of times: pair them up in order
+    xs, xe = x[0::2], x[1::2]
+    rr, pp = r[0::2], plane[0::2]
+    c0 = np.clip(np.ceil(xs).astype(np.int64), 0, shape[2])
+    c1 = np.clip(np.ceil(xe).astype(np.int64), 0, shape[2])
+    ok = (rr >= 0) & (rr < shape[1]) & (c1 > c0)
+    diff = np.zeros((shape[0], shape[1], shape[2] + 1), np.int32)
+    np.add.at(diff, (pp[ok], rr[ok], c0[ok]), 1)
+    np.add.at(diff, (pp[ok], rr[ok], c1[ok]), -1)
+    return np.cumsum(diff, axis=2)[..., :-1] > 0
+
+
 def loop_area(points: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> float:
     """Signed area (mm^2) of a planar loop projected on ``(e1, e2)``; > 0 counter-clockwise."""
     x, y = points @ e1, points @ e2

@@ -27,7 +27,7 @@ from typing import Any
 
 from biofoot.config import Table
 from biofoot.errors import BiofootError, InputError
-from biofoot.geometry.checks import FRAGMENT_SHARE
+from biofoot.geometry.checks import FRAGMENT_SHARE, bodies
 from biofoot.io.atomic import write_json
 from biofoot.pipeline.runner import StageContext
 
@@ -55,9 +55,8 @@ def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
         from biofoot.geometry.rebuild import rebuild_bone, write_rebuild
 
         mesh = trimesh.load_mesh(stl)
-        parts = mesh.split(only_watertight=False) if mesh.body_count > 1 else [mesh]
-        vol = sorted((abs(m.volume) for m in parts), reverse=True)
-        if sum(vol[1:]) > FRAGMENT_SHARE * sum(vol):  # a phalanx group: several bones
+        parts, share = bodies(mesh)
+        if share > FRAGMENT_SHARE:  # a phalanx group: several bones
             log.info("%s: %d separate bodies, raw STL kept", e["name"], len(parts))
             several.append(e["name"])
             shutil.copyfile(stl, ctx.work / e["stl"])
