@@ -53,6 +53,7 @@ def main() -> None:
     args = ap.parse_args()
     from biofoot.errors import BiofootError
     from biofoot.geometry import make_capsules, rebuild_bone, write_rebuild
+    from biofoot.geometry.checks import self_intersections
 
     bones = folder_bones(Path(args.bones_dir)) if args.bones_dir else phantom_bones()
     # warm-up on a small ellipsoid: loads the compiled libraries (OpenCASCADE, VTK, MeshFix)
@@ -77,6 +78,9 @@ def main() -> None:
             rb = rebuild_bone(mesh, args.spacing, name=name, refine=not args.no_refine)
             dt = time.perf_counter() - t0
             r = write_rebuild(rb, args.out) if args.out else rb.report
+            # the loft's own tessellation folds at ledges: counted here, outside the timing (the
+            # mesher gets the fold-free surface, whose count is in the report)
+            loft_x = self_intersections(rb.loft_mesh.vertices, rb.loft_mesh.faces)
         except BiofootError as exc:
             print(f"{name:24s} failed: {exc}")
             continue
@@ -95,12 +99,15 @@ def main() -> None:
             f"{name:24s} {100 * a['within_0.3mm']:8.2f}% {100 * b['within_0.3mm']:8.2f}% "
             f"{a['max_abs_mm']:7.2f} {b['max_abs_mm']:7.2f} {r['rms_mm']:6.3f} "
             f"{r['volume_error_pct']:+7.3f} {planes:>7s} {r['multi_loop_planes']:5d} "
-            f"{r['tessellation']['self_intersecting_triangles']:6d} "
+            f"{loft_x:6d} "
             f"{ms['self_intersecting_triangles']:3d} {ms['distance_to_solid_rms_mm']:.3f}/"
             f"{ms['distance_to_solid_p99_mm']:.2f} {step:+7.3f} {dt:6.1f} "
             f"{r['timing']['cpu_s']:5.1f}  {flag}"
         )
-        rows[name] = {k: v for k, v in r.items() if k not in ("axis",)} | {"wall_s": dt}
+        rows[name] = {k: v for k, v in r.items() if k not in ("axis",)} | {
+            "wall_s": dt,
+            "loft_self_intersecting_triangles": loft_x,
+        }
     if args.out:
         from biofoot.io.atomic import write_json
 

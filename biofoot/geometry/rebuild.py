@@ -218,8 +218,9 @@ def rebuild_bone(
     t = time.perf_counter()
     out_mesh = loftsurf.tessellate(surf, tolerance)
     fine = out_mesh
-    if report and out_mesh.metadata["chord_error_mm"] > DEVIATION_TOLERANCE_MM:
-        fine = loftsurf.tessellate(surf, DEVIATION_TOLERANCE_MM)
+    meta = out_mesh.metadata
+    if report and meta["chord_error_mm"] > DEVIATION_TOLERANCE_MM and not meta["grid_capped"]:
+        fine = loftsurf.tessellate(surf, DEVIATION_TOLERANCE_MM)  # (a capped grid cannot grow)
     chord = out_mesh.metadata["chord_error_mm"]
     if chord > tolerance:
         notes.append(f"tessellation within {chord:.3f} mm, not the {tolerance:g} mm asked")
@@ -254,9 +255,6 @@ def rebuild_bone(
             "chord_error_mm": out_mesh.metadata["chord_error_mm"],
             "triangles": len(out_mesh.faces),
             "watertight": bool(out_mesh.is_watertight),
-            "self_intersecting_triangles": checks.self_intersections(
-                out_mesh.vertices, out_mesh.faces
-            ),
             "volume_mm3": float(out_mesh.volume),
         },
         "mesher_surface": {

@@ -244,7 +244,8 @@ def tessellate(surf: LoftSurface, tolerance: float = 0.05):
     The grid is refined in ``u`` and ``v`` until the surface is within ``tolerance`` of the
     midpoints of the grid edges and of the cell centres, or the grid reaches
     :data:`MAX_GRID_POINTS`; the tip rows become single vertices. The chord error reached is
-    ``mesh.metadata["chord_error_mm"]``.
+    ``mesh.metadata["chord_error_mm"]``; ``["grid_capped"]`` says whether the point cap or the
+    refinement count stopped it.
 
     Returns
     -------
@@ -254,6 +255,7 @@ def tessellate(surf: LoftSurface, tolerance: float = 0.05):
 
     v0, v1 = surf.v_range
     n_u, n_v = surf.nu, len(np.unique(surf.v_knots))
+    capped = False
     for _ in range(MAX_REFINE):
         u = np.arange(n_u) * surf.nu / n_u
         v = np.linspace(v0, v1, n_v)
@@ -271,13 +273,17 @@ def tessellate(surf: LoftSurface, tolerance: float = 0.05):
         new_u, new_v = n_u * (2 if grow_u else 1), (2 * n_v - 1) if grow_v else n_v
         if new_u * new_v > MAX_GRID_POINTS:
             log.debug("tessellation stopped at %d x %d points (cap)", n_u, n_v)
+            capped = True
             break
         n_u, n_v = new_u, new_v
+    else:
+        capped = True  # out of refinements
     verts, faces = _grid_mesh(g)
     mesh = trimesh.Trimesh(verts, faces, process=False)
     if mesh.volume < 0:
         mesh.invert()
     mesh.metadata["chord_error_mm"] = float(max(e_u, e_v, e_c))
+    mesh.metadata["grid_capped"] = capped
     return mesh
 
 
