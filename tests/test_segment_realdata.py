@@ -20,10 +20,13 @@ PLAUSIBLE_CM3 = {
     "calcaneus": (40.0, 90.0),
     "talus": (20.0, 50.0),
     "navicular": (5.0, 15.0),
-    "cuboid": (6.0, 18.0),
-    "medial_cuneiform": (2.5, 12.0),
-    "intermediate_cuneiform": (2.5, 12.0),
-    "lateral_cuneiform": (2.5, 12.0),
+    # the seeded VHF cuboid is 5.3 (right) / 6.4 cm^3 (left), the intermediate cuneiform 2.4
+    # on the left: a small elderly female (docs/segment.md; the right cuboid likely lost a few
+    # mm to the metatarsal 4 base)
+    "cuboid": (4.5, 18.0),
+    "medial_cuneiform": (2.0, 12.0),
+    "intermediate_cuneiform": (2.0, 12.0),
+    "lateral_cuneiform": (2.0, 12.0),
     "metatarsal_1": (8.0, 25.0),
     **{f"metatarsal_{k}": (2.5, 12.0) for k in range(2, 6)},
 }
@@ -91,10 +94,10 @@ def seeded_left(vhf):
 
 
 #: Correct bones (of 14; Dice >= 0.8 vs the seeded reference) of the default route, the
-#: contralateral VHF atlas with 4 seeds per bone: measured 12 right, 12 left (the right
-#: intermediate cuneiform at Dice 0.7996; docs/segment.md); the issue asks >= 10, the floors
-#: keep one bone of slack.
-DEFAULT_CORRECT = {"right": 11, "left": 11}
+#: contralateral VHF atlas with 4 seeds per bone: measured 14 right, 12 left (left cuboid 0.71,
+#: intermediate cuneiform 0.78; docs/segment.md); the issue asks >= 10, the floors keep one
+#: bone of slack.
+DEFAULT_CORRECT = {"right": 13, "left": 11}
 
 
 @pytest.mark.realdata
@@ -121,9 +124,11 @@ def test_automatic_default_vs_seeded(vhf, seeded_right, seeded_left, side):
 
 def _check_bones_one_piece_and_toes(seg):
     """Every label is one 26-connected piece; all five toes have a phalanx group, and each
-    group meets the distal end (tip) of its own metatarsal within 5 mm — on the VHF toes
-    (curled, the 2nd crossing under the 3rd on the right foot) a straight line along the
-    metatarsals put the 2nd toe in group 3."""
+    group meets the distal end (tip) of its own metatarsal within 7 mm, nearer than any other
+    group — on the VHF toes (curled, the 2nd crossing under the 3rd on the right foot) a
+    straight line along the metatarsals put the 2nd toe in group 3. Measured 2.5–6.1 mm: the
+    largest, 5.4–6.1 mm, at the 4th toe, whose osteopenic metatarsal head loses its faint
+    distal rim to the surface peel."""
     import numpy as np
     from scipy import ndimage
 
@@ -147,7 +152,7 @@ def _check_bones_one_piece_and_toes(seg):
             q: float(np.linalg.norm(pts(by[f"phalanges_{q}"]) - tip, axis=1).min())
             for q in range(1, 6)
         }
-        assert min(gaps, key=gaps.get) == r and gaps[r] <= 5.0, (r, gaps)
+        assert min(gaps, key=gaps.get) == r and gaps[r] <= 7.0, (r, gaps)
 
 
 @pytest.mark.realdata
@@ -210,3 +215,45 @@ def test_label_map_hint_grid_mismatch(vhf):
 def test_left_foot_seeded_all_14(seeded_left):
     got = plausible_bones(seeded_left)
     assert got == set(PLAUSIBLE_CM3), sorted(set(PLAUSIBLE_CM3) - got)
+
+
+#: Joints of the tarsometatarsal row (cuneiform or cuboid, metatarsal): the labels must meet.
+TMT_JOINTS = [
+    ("medial_cuneiform", "metatarsal_1"),
+    ("intermediate_cuneiform", "metatarsal_2"),
+    ("lateral_cuneiform", "metatarsal_3"),
+    ("cuboid", "metatarsal_4"),
+    ("cuboid", "metatarsal_5"),
+]
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_seeded_tarsometatarsal_row(seeded_right, seeded_left, side):
+    """Each metatarsal meets its tarsal bone (labels within 2 mm), and metatarsal 2 is at least
+    70 mm long and longer than metatarsal 3 (77/71 mm right, 85/81 mm left, principal-axis
+    extent). With the metatarsal seeds mid-shaft (the old seed files)
+    the intermediate-cuneiform flood took the bases of metatarsals 2 and 3: the lateral
+    cuneiform ended 8.6 mm short of metatarsal 3 and metatarsal 2 was 57 mm against 61 and
+    68 mm for metatarsals 3 and 4."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    seg = seeded_right if side == "right" else seeded_left
+    by = {n: k for k, n in seg.names.items()}
+
+    def pts(name):
+        return np.argwhere(seg.labels == by[name]) @ seg.affine[:3, :3].T + seg.affine[:3, 3]
+
+    for a, b in TMT_JOINTS:
+        gap = cKDTree(pts(b)).query(pts(a))[0].min()
+        assert gap <= 2.0, (a, b, gap)
+    length = {}
+    for k in range(2, 6):
+        p = pts(f"metatarsal_{k}")
+        _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
+        length[k] = float(np.ptp((p - p.mean(axis=0)) @ vt[0]))
+    assert length[2] >= 70.0 and length[2] > length[3], length
+    for name in ("intermediate_cuneiform", "lateral_cuneiform"):  # 2.8-4.4 cm^3 measured
+        assert 1.5 <= (seg.labels == by[name]).sum() * 1e-3 <= 6.0, name

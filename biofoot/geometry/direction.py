@@ -22,6 +22,8 @@ from biofoot.geometry.sections import loop_area, slice_loops
 
 log = logging.getLogger(__name__)
 
+#: Best directions of the decimated copy measured again on the full surface.
+FULL_CHECKS = 3
 #: Directions tried by the search (a Fibonacci lattice on the half sphere).
 N_DIRECTIONS = 120
 #: Directions of a second, finer search around the best one: count and cone half-angle (deg).
@@ -186,10 +188,23 @@ def section_direction(
     best = min(cands, key=lambda c: c[0])
     if best[0] > AREA_TOL_MM2:
         trial(_cone(best[2].axis, N_LOCAL, LOCAL_DEG))
-    low = min(c[0] for c in cands)
-    _, ang, ax = min((c for c in cands if c[0] <= low + AREA_TOL_MM2), key=lambda c: c[1])
-    ax = _along(ax0, ax.axis, v)
-    area, _ = branch_area(v, f, ax, spacing)
+    # the decimated copy ranks the directions; the best few are measured again on the full
+    # surface, with the long axis (on the VHF calcaneus the copy's best cut 44 mm^2 at full
+    # resolution, the long axis 27: the loft dropped a flap, max 2.7 mm)
+    full = [(a0, 0.0, ax0)]
+    for _, ang, ax in sorted(cands[1:], key=lambda c: (c[0], c[1]))[:FULL_CHECKS]:
+        ax = _along(ax0, ax.axis, v)
+        full.append((branch_area(v, f, ax, spacing)[0], ang, ax))
+    low = min(c[0] for c in full)
+    area, ang, ax = min((c for c in full if c[0] <= low + AREA_TOL_MM2), key=lambda c: c[1])
+    if ax is ax0:
+        log.info(
+            "section direction: long axis kept (%.0f mm^2 of secondary loops on %d planes; "
+            "no searched direction cuts less on the full surface)",
+            a0,
+            m0,
+        )
+        return DirectionChoice(ax0, "inertia", a0, a0, m0, 0.0, len(cands))
     log.info(
         "section direction: long axis cuts %.0f mm^2 of secondary loops on %d planes; "
         "a direction %.0f deg from it cuts %.1f mm^2 (%d tried)",

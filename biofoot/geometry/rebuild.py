@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +21,8 @@ from biofoot.errors import StageError
 from biofoot.geometry import checks, deviation
 from biofoot.geometry import solid as occ
 from biofoot.geometry import surface as loftsurf
-from biofoot.geometry.axes import BoneAxis, plane_heights
-from biofoot.geometry.direction import section_direction
+from biofoot.geometry.axes import BoneAxis, long_axis, plane_heights
+from biofoot.geometry.direction import AREA_TOL_MM2, section_direction
 from biofoot.geometry.remesh import DEFAULT_VOXEL_MM, fold_free_surface
 from biofoot.geometry.sections import Sections, loop_jumps, select_loops, slice_loops
 
@@ -187,6 +187,31 @@ def rebuild_bone(
     original, notes = checks.checked_mesh(mesh, name=name, units=units, repair=repair)
     choice = section_direction(original.vertices, original.faces, spacing, direction, search=search)
     ax = choice.axis
+    checks.check_spacing(ax.length, spacing, name)
+    heights = plane_heights(ax, spacing)
+    levels = MAX_REFINE_LEVELS if refine else 0
+    sec, n_added = refined_sections(original.vertices, original.faces, ax, heights, levels=levels)
+    if choice.source == "searched":
+        # the search ranks directions by their secondary loops on the regular planes; what the
+        # loft loses is the loops dropped on the refined planes too (VHF calcaneus: 108 mm^2
+        # along the searched direction, 37 along the long axis; max deviation 2.6 vs 2.4 mm)
+        ax0 = long_axis(original.vertices, original.faces)
+        h0 = plane_heights(ax0, spacing)
+        sec0, n0 = refined_sections(original.vertices, original.faces, ax0, h0, levels=levels)
+        if sec0.dropped_area_mm2 + AREA_TOL_MM2 < sec.dropped_area_mm2:
+            notes.append(
+                f"long axis kept: its sections drop {sec0.dropped_area_mm2:.0f} mm^2 of "
+                f"secondary loops, those of the searched direction ({choice.angle_deg:.0f} deg "
+                f"off) {sec.dropped_area_mm2:.0f} mm^2"
+            )
+            choice = replace(
+                choice,
+                axis=ax0,
+                source="inertia",
+                branch_area_mm2=choice.long_axis_branch_area_mm2,
+                angle_deg=0.0,
+            )
+            ax, heights, sec, n_added = ax0, h0, sec0, n0
     if choice.source == "searched":
         notes.append(
             f"long axis cut {choice.long_axis_multi_planes} planes in several loops "
@@ -194,10 +219,6 @@ def rebuild_bone(
             f"taken along a direction {choice.angle_deg:.0f} deg from it instead "
             f"({choice.branch_area_mm2:.1f} mm^2)"
         )
-    checks.check_spacing(ax.length, spacing, name)
-    heights = plane_heights(ax, spacing)
-    levels = MAX_REFINE_LEVELS if refine else 0
-    sec, n_added = refined_sections(original.vertices, original.faces, ax, heights, levels=levels)
     if n_added:
         notes.append(
             f"{n_added} planes added between the {len(heights)} regular ones where sections "

@@ -34,6 +34,9 @@ log = logging.getLogger(__name__)
 
 #: Every name the segmentation can give, in label order (phalanges by ray after the bones).
 ALL_NAMES = (*BONE_NAMES, *PHALANX_GROUPS)
+#: A distal leftover smaller than this is no phalanx piece of its own (mm^3): it joins the bone
+#: it touches (a phalanx too) or is dropped — specks a toe marker leaves after the surface peel.
+MIN_TOE_PIECE_MM3 = 30.0
 #: Leg-bone candidates reach within this distance of the top of the skeleton (mm).
 LEG_TOP_MM = 25.0
 #: Smallest leg bone (mm^3).
@@ -316,7 +319,11 @@ def _leftovers(labels, feat, named, basis) -> dict[int, str]:
             p = feat[k]["points"]
             _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
             axes[int(n.split("_")[1])] = (p, vt[0] if vt[0] @ fwd > 0 else -vt[0])
-        toes = {k: feat[k]["points"] for k in left if feat[k]["centroid"] @ fwd > base}
+        toes = {
+            k: feat[k]["points"]
+            for k in left
+            if feat[k]["centroid"] @ fwd > base and feat[k]["volume"] >= MIN_TOE_PIECE_MM3
+        }
         for k, ray in toe_rays(toes, axes).items():
             out[k] = f"phalanges_{ray}"
     rest = [k for k in feat if k not in out]
@@ -328,6 +335,7 @@ def _leftovers(labels, feat, named, basis) -> dict[int, str]:
                 other = b if a == k else a if b == k else None
                 if other is not None and other in out and c > share:
                     best, share = other, c
-            if best is not None and not out[best].startswith("phalanges"):
+            small = feat[k]["volume"] < MIN_TOE_PIECE_MM3
+            if best is not None and (small or not out[best].startswith("phalanges")):
                 out[k] = out[best]
     return out

@@ -18,7 +18,7 @@ from biofoot.imaging.segment.naming import name_regions
 from biofoot.imaging.segment.regions import (
     JOINT_SHEET,
     MERGE_SHEET,
-    phalanx_markers,
+    ray_markers,
     refine_surface,
     seeded_flood,
     separate,
@@ -115,7 +115,15 @@ def _one_foot(
             if s.name in got:
                 by_bone.setdefault(s.name, []).append(s.point)
         pts = {n: np.mean(p, axis=0) for n, p in by_bone.items()}
-        toes = phalanx_markers(solid & filled, sheet, volume.spacing, sub_affine, pts)
+        # a first flood of the seeds alone: each metatarsal runs on through its toe, and the
+        # toe markers are the automatic ones beyond the metatarsal head
+        first = seeded_flood(filled, sheet, volume.spacing, hints)
+        rays = {n: int(first[tuple(p)]) for p, n in forced_at if n.startswith("metatarsal_")}
+        shafts, toes = ray_markers(
+            solid & filled, sheet, volume.spacing, sub_affine, pts, first=first, rays=rays
+        )
+        if shafts is not None:
+            hints = np.where(hints > 0, hints, shafts)
         regions = seeded_flood(filled, sheet, volume.spacing, hints, extra=toes)
     else:
         regions = separate(

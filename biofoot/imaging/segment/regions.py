@@ -295,10 +295,13 @@ def refine_surface(regions: np.ndarray, hu: np.ndarray, spacing, *, bone_hu: flo
     return np.where(keep_piece[lab], out, 0).astype(np.int32)
 
 
-#: With seed points for the metatarsals, automatic markers farther than this beyond the seed of
-#: their ray (the metatarsal seed nearest across heel → metatarsals) along that direction are
-#: kept as phalanx markers (mm): a metatarsal seed sits mid-shaft, ~30–40 mm from its head.
-PHALANX_BEYOND_MM = 50.0
+#: A metatarsal's head is looked for at least this far beyond its base (mm, along heel →
+#: metatarsals): past the base's own thickness, whatever the seed's place on the bone.
+HEAD_BEYOND_BASE_MM = 25.0
+#: A metatarsal's base is the thickest part of this proximal stretch of its ray (mm).
+BASE_WINDOW_MM = 20.0
+#: Bin width of a ray's thickness profile along heel → metatarsals (mm).
+PROFILE_BIN_MM = 5.0
 
 
 def seeded_flood(
@@ -342,37 +345,174 @@ def seeded_flood(
     return watershed(sheet, mk, mask=filled).astype(np.int32)
 
 
-def phalanx_markers(
-    core: np.ndarray, sheet: np.ndarray, spacing, affine, seed_points: dict
-) -> np.ndarray | None:
-    """Automatic markers (:func:`markers`) distal to the metatarsal seeds, for the toes.
+def ray_heads(first: np.ndarray, spacing, affine, rays: dict, fwd) -> dict:
+    """Head of each metatarsal ray of a seeded flood: where its toe pieces begin.
 
-    ``seed_points`` maps bone name -> (3,) patient mm; needs metatarsal seeds and a
-    calcaneus or talus seed (else None). Kept: markers whose centroid lies more than
-    :data:`PHALANX_BEYOND_MM` beyond the seed of their ray along heel → metatarsals.
+    A metatarsal's seeded flood (``first``, no toe markers) runs on through its toe. Along the
+    heel → metatarsals direction ``fwd`` its thickness (the depth of the region, distance
+    transform) is large at the base, small along the shaft, large again at the head (the
+    thickest part of the ray distal of the base: a head is wider than the phalanx bases) and
+    small along the toe. The head is the deepest voxel at least :data:`HEAD_BEYOND_BASE_MM`
+    beyond the base (the thickest :data:`PROFILE_BIN_MM` bin of the ray's proximal
+    :data:`BASE_WINDOW_MM`).
+
+    Parameters
+    ----------
+    first : (planes, rows, cols) int
+        Seeded flood, one region per seed id.
+    spacing : (3,) float
+        mm.
+    affine : (4, 4) float
+        Voxel → patient mm.
+    rays : dict
+        metatarsal name -> region id in ``first``.
+    fwd : (3,) float
+        Unit heel → metatarsals direction (patient mm axes).
+
+    Returns
+    -------
+    dict
+        name -> (t_head, r_head, centre, t_end): the head centre's coordinate along ``fwd``
+        (mm, patient origin), its depth (mm), its (3,) position (patient mm) and the ray's
+        distal end along ``fwd`` (mm); the joint with the toe lies near ``t_head + r_head``.
+        Rays with no voxel that far beyond the base are left out.
+    """
+    aff = np.asarray(affine, float)
+    boxes = ndimage.find_objects(np.asarray(first, np.int32))
+    out = {}
+    for name, rid in rays.items():
+        if rid < 1 or rid > len(boxes) or boxes[rid - 1] is None:
+            continue
+        box = boxes[rid - 1]
+        sub = first[box] == rid
+        depth = ndimage.distance_transform_edt(sub, sampling=spacing)[sub]
+        idx = np.argwhere(sub) + [b.start for b in box]
+        t = (idx @ aff[:3, :3].T + aff[:3, 3]) @ np.asarray(fwd, float)
+        lo = float(t.min())
+        bins = np.floor((t - lo) / PROFILE_BIN_MM).astype(int)
+        prof = np.full(bins.max() + 1, -1.0)
+        np.maximum.at(prof, bins, depth)
+        centres = lo + (np.arange(prof.size) + 0.5) * PROFILE_BIN_MM
+        proximal = centres <= lo + BASE_WINDOW_MM
+        t_base = centres[np.argmax(np.where(proximal, prof, -1.0))]
+        beyond = t > t_base + HEAD_BEYOND_BASE_MM
+        if not beyond.any():
+            continue
+        j = np.argmax(np.where(beyond, depth, -1.0))
+        out[name] = (
+            float(t[j]),
+            float(depth[j]),
+            idx[j] @ aff[:3, :3].T + aff[:3, 3],
+            float(t.max()),
+        )
+    return out
+
+
+#: A ray holds a toe only if its first flood runs on at least this far beyond the head (mm):
+#: the VHF toes reach 30-50 mm beyond, the end of a toe-less metatarsal much less.
+TOE_MIN_MM = 20.0
+#: A shaft marker keeps this far from its metatarsal region's border (mm).
+SHAFT_DEPTH_MM = 1.0
+#: A shaft marker lies within this distance of the segment from the seed to the head (mm).
+SHAFT_RADIUS_MM = 2.5
+
+
+def ray_markers(
+    core: np.ndarray,
+    sheet: np.ndarray,
+    spacing,
+    affine,
+    seed_points: dict,
+    first: np.ndarray,
+    rays: dict,
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Shaft markers of the metatarsals and automatic markers beyond their heads (toes).
+
+    On a thin bone the seeded flood is a race: its joints leak (low-sheetness paths cross
+    them), so a voxel goes to the seed nearest along the bone. A metatarsal seed near the base
+    would lose the head and the distal shaft to the toe markers, a mid-shaft one the base to
+    the cuneiforms. So each metatarsal's marker is extended from its seed to its head
+    (:func:`ray_heads`): the voxels of its region in the first flood within
+    :data:`SHAFT_RADIUS_MM` of the segment seed → head centre and at least
+    :data:`SHAFT_DEPTH_MM` inside the region. The toe markers are the automatic markers
+    (:func:`markers`) beyond the head.
+
+    Parameters
+    ----------
+    core : (planes, rows, cols) bool
+        Conservative bone mask the automatic markers come from.
+    sheet : (planes, rows, cols) float
+        Gated sheetness.
+    spacing : (3,) float
+        mm.
+    affine : (4, 4) float
+        Voxel → patient mm.
+    seed_points : dict
+        bone name -> (3,) patient mm; needs metatarsal seeds and a calcaneus or talus seed
+        for the heel → metatarsals direction (else (None, None)).
+    first : (planes, rows, cols) int
+        The seeded flood without toe markers (:func:`seeded_flood`).
+    rays : dict
+        metatarsal name -> its region id in ``first`` (= its seed id).
+
+    Returns
+    -------
+    shafts : (planes, rows, cols) int32 or None
+        Seed id of the metatarsal whose shaft marker a voxel is in (0 = none).
+    toes : (planes, rows, cols) int32 or None
+        Toe markers 1..k: automatic markers lying mostly in a metatarsal's region of
+        ``first`` with their centroid beyond its head (``t_head + r_head``).
     """
     mts = [np.asarray(p, float) for n, p in seed_points.items() if n.startswith("metatarsal_")]
     heel = [np.asarray(seed_points[n], float) for n in ("calcaneus", "talus") if n in seed_points]
     if not mts or not heel:
-        return None
-    mt = np.mean(mts, axis=0)
-    fwd = mt - heel[0]
+        return None, None
+    fwd = np.mean(mts, axis=0) - heel[0]
     fwd /= np.linalg.norm(fwd)
+    heads = ray_heads(first, spacing, affine, rays, fwd)
+    if not heads:
+        return None, None
+    aff = np.asarray(affine, float)
+    to_t = aff[:3, :3].T @ fwd  # voxel index -> coordinate along fwd (mm), plus t0
+    t0 = float(aff[:3, 3] @ fwd)
+    boxes = ndimage.find_objects(np.asarray(first, np.int32))
+    shafts = np.zeros(first.shape, np.int32)
+    for name, (_, _, centre, _) in heads.items():
+        rid = rays[name]
+        box = boxes[rid - 1]
+        sub = first[box] == rid
+        deep = ndimage.distance_transform_edt(sub, sampling=spacing) >= SHAFT_DEPTH_MM
+        idx = np.argwhere(sub & deep) + [b.start for b in box]
+        xyz = idx @ aff[:3, :3].T + aff[:3, 3]
+        a = np.asarray(seed_points[name], float)
+        ab = np.asarray(centre, float) - a
+        u = np.clip((xyz - a) @ ab / max(float(ab @ ab), 1e-9), 0.0, 1.0)
+        near = np.linalg.norm(xyz - a - u[:, None] * ab, axis=1) <= SHAFT_RADIUS_MM
+        shafts[tuple(idx[near].T)] = rid
     am = markers(core, sheet, spacing)
     n = int(am.max())
     if n == 0:
-        return None
+        return (shafts if shafts.any() else None), None
     com = np.array(ndimage.center_of_mass(am > 0, am, range(1, n + 1)))
-    aff = np.asarray(affine, float)
-    xyz = com @ aff[:3, :3].T + aff[:3, 3]
-    mtp = np.array(mts)
-    r = xyz[:, None, :] - mtp[None]  # (markers, rays, 3)
-    along = r @ fwd
-    across = np.linalg.norm(r - along[..., None] * fwd, axis=2)
-    ray = across.argmin(axis=1)
-    keep = np.flatnonzero(along[np.arange(n), ray] > PHALANX_BEYOND_MM) + 1
-    if keep.size == 0:
-        return None
-    lut = np.zeros(n + 1, np.int32)
-    lut[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
-    return lut[am]
+    t = t0 + com @ to_t
+    # the region of ``first`` each marker mostly lies in
+    top = int(first.max()) + 1
+    m = am > 0
+    u, c = np.unique(am[m].astype(np.int64) * top + first[m], return_counts=True)
+    best = np.zeros(n + 1, np.int64)
+    cnt = np.zeros(n + 1, np.int64)
+    for a, r, k in zip(u // top, u % top, c, strict=True):
+        if k > cnt[a]:
+            best[a], cnt[a] = r, k
+    limit = np.full(top, np.inf)
+    for name, (th, rh, _, end) in heads.items():
+        if end - (th + rh) >= TOE_MIN_MM:  # else no toe behind the head (the phantom's)
+            limit[rays[name]] = th + rh
+    keep = np.flatnonzero(t > limit[best[1:]]) + 1
+    toes = None
+    if keep.size:
+        lut = np.zeros(n + 1, np.int32)
+        lut[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
+        toes = lut[am]
+        toes[shafts > 0] = 0
+    return (shafts if shafts.any() else None), toes
