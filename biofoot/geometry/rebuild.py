@@ -334,7 +334,15 @@ def write_rebuild(rb: Rebuild, out_dir: str | Path, *, png: bool = True) -> dict
     v = occ.volume(rb.solid)
     err = 100.0 * (v_back - v) / v
     if abs(err) > STEP_ROUNDTRIP_PCT:
-        raise StageError(f"{step}: re-imported volume {v_back:.1f} mm^3 differs by {err:.3f} %")
+        why = ""
+        if abs(v_back + v) <= 1e-3 * abs(v):
+            # same magnitude, opposite sign: the reader oriented the shell the other way (its
+            # shape healing classifies points; VHF toe group 3, whose B-spline volume is 5 %
+            # off the solid's, does this)
+            why = " (read back inside out)"
+        raise StageError(
+            f"{step}: re-imported volume {v_back:.1f} mm^3 differs by {err:.3f} % from {v:.1f}{why}"
+        )
     with atomic_path(out / f"{name}_rebuilt.stl") as tmp:
         rb.mesh.export(tmp)
     rep = dict(rb.report)
