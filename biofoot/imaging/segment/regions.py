@@ -377,6 +377,12 @@ def ray_heads(first: np.ndarray, spacing, affine, rays: dict, fwd) -> dict:
         distal end along ``fwd`` (mm); the joint with the toe lies near ``t_head + r_head``.
         Rays with no voxel that far beyond the base are left out.
     """
+    return _heads(_ray_regions(first, spacing, affine, rays), fwd)
+
+
+def _ray_regions(first: np.ndarray, spacing, affine, rays: dict) -> dict:
+    """name -> (voxel indices (n, 3), positions (n, 3) mm, depths (n,) mm) of each ray's
+    region in ``first``; depth = distance transform of the region."""
     aff = np.asarray(affine, float)
     boxes = ndimage.find_objects(np.asarray(first, np.int32))
     out = {}
@@ -387,7 +393,15 @@ def ray_heads(first: np.ndarray, spacing, affine, rays: dict, fwd) -> dict:
         sub = first[box] == rid
         depth = ndimage.distance_transform_edt(sub, sampling=spacing)[sub]
         idx = np.argwhere(sub) + [b.start for b in box]
-        t = (idx @ aff[:3, :3].T + aff[:3, 3]) @ np.asarray(fwd, float)
+        out[name] = (idx, idx @ aff[:3, :3].T + aff[:3, 3], depth)
+    return out
+
+
+def _heads(regions: dict, fwd) -> dict:
+    """:func:`ray_heads` of the regions of :func:`_ray_regions`."""
+    out = {}
+    for name, (_, xyz, depth) in regions.items():
+        t = xyz @ np.asarray(fwd, float)
         lo = float(t.min())
         bins = np.floor((t - lo) / PROFILE_BIN_MM).astype(int)
         prof = np.full(bins.max() + 1, -1.0)
@@ -399,12 +413,7 @@ def ray_heads(first: np.ndarray, spacing, affine, rays: dict, fwd) -> dict:
         if not beyond.any():
             continue
         j = np.argmax(np.where(beyond, depth, -1.0))
-        out[name] = (
-            float(t[j]),
-            float(depth[j]),
-            idx[j] @ aff[:3, :3].T + aff[:3, 3],
-            float(t.max()),
-        )
+        out[name] = (float(t[j]), float(depth[j]), xyz[j], float(t.max()))
     return out
 
 
@@ -469,32 +478,27 @@ def ray_markers(
         return None, None
     fwd = np.mean(mts, axis=0) - heel[0]
     fwd /= np.linalg.norm(fwd)
-    heads = ray_heads(first, spacing, affine, rays, fwd)
+    regions = _ray_regions(first, spacing, affine, rays)
+    heads = _heads(regions, fwd)
     if not heads:
         return None, None
     aff = np.asarray(affine, float)
-    to_t = aff[:3, :3].T @ fwd  # voxel index -> coordinate along fwd (mm), plus t0
-    t0 = float(aff[:3, 3] @ fwd)
-    boxes = ndimage.find_objects(np.asarray(first, np.int32))
     shafts = np.zeros(first.shape, np.int32)
     for name, (_, _, centre, _) in heads.items():
-        rid = rays[name]
-        box = boxes[rid - 1]
-        sub = first[box] == rid
-        deep = ndimage.distance_transform_edt(sub, sampling=spacing) >= SHAFT_DEPTH_MM
-        idx = np.argwhere(sub & deep) + [b.start for b in box]
-        xyz = idx @ aff[:3, :3].T + aff[:3, 3]
+        idx, xyz, depth = regions[name]
+        deep = depth >= SHAFT_DEPTH_MM
+        idx, xyz = idx[deep], xyz[deep]
         a = np.asarray(seed_points[name], float)
         ab = np.asarray(centre, float) - a
         u = np.clip((xyz - a) @ ab / max(float(ab @ ab), 1e-9), 0.0, 1.0)
         near = np.linalg.norm(xyz - a - u[:, None] * ab, axis=1) <= SHAFT_RADIUS_MM
-        shafts[tuple(idx[near].T)] = rid
+        shafts[tuple(idx[near].T)] = rays[name]
     am = markers(core, sheet, spacing)
     n = int(am.max())
     if n == 0:
         return (shafts if shafts.any() else None), None
     com = np.array(ndimage.center_of_mass(am > 0, am, range(1, n + 1)))
-    t = t0 + com @ to_t
+    t = (com @ aff[:3, :3].T + aff[:3, 3]) @ fwd
     # the region of ``first`` each marker mostly lies in
     top = int(first.max()) + 1
     m = am > 0
