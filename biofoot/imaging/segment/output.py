@@ -46,6 +46,10 @@ def _sub_affine(affine: np.ndarray, box) -> np.ndarray:
 MIN_PIECE_VOX = 27
 
 
+#: A piece whose surface falls short of its voxel volume by more than this is meshed again with
+#: the blur :data:`THIN_SIGMA_VOX` (voxels).
+THIN_LOSS = 0.02
+THIN_SIGMA_VOX = 0.5
 #: Largest normal offset :func:`_match_volume` applies (mm).
 MAX_OFFSET_MM = 0.3
 
@@ -81,8 +85,18 @@ def _pieces_surface(mask: np.ndarray, affine: np.ndarray, faces: int, name: str)
         if sizes[k] < MIN_PIECE_VOX:
             continue
         share = max(int(faces * sizes[k] / total), 500)
-        mesh = mask_surface(lab == k, affine, target_faces=share, name=f"{name}#{k}")
-        meshes.append(_match_volume(mesh, sizes[k] * abs(np.linalg.det(affine[:3, :3]))))
+        want = sizes[k] * abs(np.linalg.det(affine[:3, :3]))
+        part = f"{name}#{k}"
+        mesh = _match_volume(mask_surface(lab == k, affine, target_faces=share, name=part), want)
+        if mesh.volume < (1.0 - THIN_LOSS) * want:
+            # a piece thin enough (1-2 voxels) that the blurred indicator breaks at its necks:
+            # the surface keeps only the largest body (VHF left toe 5: 681 of 879 mm^3), so
+            # it is meshed again with the lighter blur
+            thin = mask_surface(
+                lab == k, affine, target_faces=share, name=part, sigma=THIN_SIGMA_VOX
+            )
+            mesh = max(mesh, _match_volume(thin, want), key=lambda m: m.volume)
+        meshes.append(mesh)
     if not meshes:
         raise InputError(f"{name}: no piece of >= {MIN_PIECE_VOX} voxels to mesh")
     mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
