@@ -1,0 +1,182 @@
+"""Landmarks and standard dimensions of an aligned foot or last (ISO 7250-1 / ISO 19407 style).
+
+All in the standard frame (:mod:`biofoot.fit.align`): x from the pternion along the foot axis,
+y medial, z up from the sole, mm. Landmarks (each found automatically, each can be overridden
+from a JSON file ``{"mt1": [x, y, z], ...}``):
+
+- ``pternion``: most posterior heel point (x = 0); ``toe_tip``: apex of the longest toe;
+- ``mt1`` / ``mt5``: medial / lateral ball points (metatarsal 1 / 5 heads): the widest points
+  of the forefoot (:data:`~biofoot.fit.align.BALL_POINTS` of the length, low on the foot);
+- ``heel_medial`` / ``heel_lateral``: widest heel points (first :data:`HEEL_BREADTH_WINDOW`
+  of the length, below :data:`HEEL_BREADTH_MAX_Z`);
+- ``instep``: highest point at :data:`INSTEP_AT` of the length;
+- ``toe1_top`` / ``toe5_top``: highest points of the hallux and the lateral toes.
+
+Dimensions: foot length (pternion → toe tip along x), ball-of-foot length (pternion → mt1
+along x), foot breadth (mt1 → mt5 across y), heel breadth, **ball girth** (the section by the
+vertical plane through mt1 and mt5 — oblique, not transverse), instep girth (transverse
+section through the instep point), short heel girth (the tape girth of the plane through the
+instep point and the heel's back-bottom point, across y), ankle girth (the smallest horizontal girth of the leg,
+where the model has one), arch height (dorsum height at 50 % of the length: Williams and
+McClay 2000's dorsal arch height), toe heights. Girths are tape (convex-hull) girths unless
+named ``*_closed``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.errors import InputError
+from biofoot.fit import align as al
+from biofoot.fit.sections import Section, border_edges, sections
+
+log = logging.getLogger(__name__)
+
+HEEL_BREADTH_WINDOW = (0.0, 0.25)
+HEEL_BREADTH_MAX_Z = 40.0
+#: The instep point is the highest point of the section at this share of the length.
+INSTEP_AT = 0.5
+#: Dorsal arch height: the dorsum height at this share of the length (Williams & McClay 2000);
+#: it is the instep point's height.
+ARCH_AT = INSTEP_AT
+#: Hallux region (share of the length) and lateral toe region for the toe heights.
+TOE1_WINDOW = (0.88, 1.0)
+TOE5_WINDOW = (0.80, 0.93)
+#: Ankle girth: smallest horizontal girth between these shares of the length above the sole
+#: and at least :data:`ANKLE_TOP_MARGIN` mm below the model's top (ANSUR II: the minimum girth
+#: above the malleoli).
+ANKLE_MIN_Z = 0.3
+ANKLE_MAX_Z = 0.5
+ANKLE_TOP_MARGIN = 10.0
+ANKLE_MIN_SPAN = 15.0
+LANDMARK_NAMES = (
+    "pternion",
+    "toe_tip",
+    "mt1",
+    "mt5",
+    "heel_medial",
+    "heel_lateral",
+    "instep",
+    "toe1_top",
+    "toe5_top",
+)
+
+
+def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]:
+    """Automatic landmarks (name → (3,) mm) of aligned points ``p`` (n, 3) with areas ``w``."""
+    length = frame.length
+    x = p[:, 0] / length
+    out = {"pternion": np.asarray(frame.fits["pternion"], float),
+           "toe_tip": np.asarray(frame.fits["toe_tip"], float)}
+    ball = (x >= al.BALL_POINTS[0]) & (x <= al.BALL_POINTS[1]) & (p[:, 2] < al.BALL_MAX_Z * length)
+    out["mt1"] = al.robust_extreme(p[ball], w[ball], 1, 1.0)
+    out["mt5"] = al.robust_extreme(p[ball], w[ball], 1, -1.0)
+    heel = (x >= HEEL_BREADTH_WINDOW[0]) & (x <= HEEL_BREADTH_WINDOW[1]) & (
+        p[:, 2] < HEEL_BREADTH_MAX_Z
+    )
+    out["heel_medial"] = al.robust_extreme(p[heel], w[heel], 1, 1.0)
+    out["heel_lateral"] = al.robust_extreme(p[heel], w[heel], 1, -1.0)
+    ins = np.abs(p[:, 0] - INSTEP_AT * length) < 3.0
+    out["instep"] = al.robust_extreme(p[ins], w[ins], 2, 1.0)
+    t1 = (x >= TOE1_WINDOW[0]) & (x <= TOE1_WINDOW[1]) & (p[:, 1] >= 0)
+    out["toe1_top"] = al.robust_extreme(p[t1], w[t1], 2, 1.0)
+    t5 = (x >= TOE5_WINDOW[0]) & (x <= TOE5_WINDOW[1]) & (p[:, 1] <= out["mt5"][1] + 20.0)
+    out["toe5_top"] = al.robust_extreme(p[t5], w[t5], 2, 1.0)
+    return out
+
+
+def read_landmarks(path: str | Path) -> dict[str, np.ndarray]:
+    """Landmark overrides from a JSON file ``{"name": [x, y, z], ...}`` (frame mm)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: cannot read landmarks JSON: {exc}") from exc
+    if isinstance(data, dict) and "landmarks" in data:
+        data = data["landmarks"]
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: expected an object of landmark name -> [x, y, z]")
+    out = {}
+    for k, val in data.items():
+        if k not in LANDMARK_NAMES:
+            raise InputError(f"{path}: unknown landmark {k!r}; known: {', '.join(LANDMARK_NAMES)}")
+        a = np.asarray(val, float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)):
+            raise InputError(f"{path}: landmark {k!r} must be [x, y, z] in mm, got {val!r}")
+        out[k] = a
+    return out
+
+
+def _tape(sec: Section) -> float:
+    return sec.hull_girth
+
+
+def oblique_girth(v, f, a, b, borders=None) -> Section:
+    """Section by the vertical plane through points ``a`` and ``b`` (3,) (the ball girth)."""
+    d = np.asarray(b, float) - np.asarray(a, float)
+    d[2] = 0.0
+    if np.linalg.norm(d) < 1e-6:
+        raise InputError("ball girth: mt1 and mt5 coincide in plan view")
+    n = np.cross(d, [0.0, 0.0, 1.0])
+    n /= np.linalg.norm(n)
+    return sections(v, f, a, n, np.array([0.0]), e1=d, borders=borders)[0]
+
+
+def short_heel_girth(v, f, instep: np.ndarray, borders=None) -> tuple[float, float]:
+    """Tape girth around the back of the heel and over the instep point.
+
+    The plane contains the y axis, the instep point and the heel's back-bottom point
+    ``(0, 0, 0)`` (the pternion's foot on the sole). Returns (girth mm, tilt from vertical
+    degrees).
+    """
+    d = np.asarray(instep, float) * [1.0, 0.0, 1.0]
+    n = np.cross([0.0, 1.0, 0.0], d)
+    n /= np.linalg.norm(n)
+    s = sections(v, f, instep, n, np.array([0.0]), e1=(0.0, 1.0, 0.0), borders=borders)[0]
+    tilt = float(np.degrees(np.arctan2(d[0], d[2])))
+    return (s.hull_girth if s.loops else None), tilt
+
+
+def ankle_girth(v, f, length: float, borders=None) -> float | None:
+    """Smallest horizontal tape girth of the leg (mm), or None when the model has no leg."""
+    z0 = ANKLE_MIN_Z * length
+    z1 = min(float(v[:, 2].max()) - ANKLE_TOP_MARGIN, ANKLE_MAX_Z * length)
+    if z1 - z0 < ANKLE_MIN_SPAN:
+        return None
+    zs = np.arange(z0, z1, 2.0)
+    secs = sections(v, f, np.zeros(3), (0.0, 0.0, 1.0), zs, e1=(1.0, 0.0, 0.0), borders=borders)
+    vals = [s.hull_girth for s in secs if s.loops and not s.gap]
+    return float(min(vals)) if vals else None
+
+
+def dimensions(v, f, lm: dict, length: float, borders=None) -> dict:
+    """The standard dimensions (mm) from aligned vertices/faces and landmarks (see module)."""
+    if borders is None:
+        borders = border_edges(f)
+    out: dict[str, float | None | bool] = {
+        "foot_length": float(lm["toe_tip"][0] - lm["pternion"][0]),
+        "ball_of_foot_length": float(lm["mt1"][0] - lm["pternion"][0]),
+        "foot_breadth": float(lm["mt1"][1] - lm["mt5"][1]),
+        "ball_width_oblique": float(np.linalg.norm((lm["mt1"] - lm["mt5"])[:2])),
+        "heel_breadth": float(lm["heel_medial"][1] - lm["heel_lateral"][1]),
+    }
+    ball = oblique_girth(v, f, lm["mt1"], lm["mt5"], borders)
+    if not ball.loops:
+        raise InputError("ball girth: the plane through mt1 and mt5 has no closed section")
+    out["ball_girth"] = ball.hull_girth
+    out["ball_girth_closed"] = ball.girth
+    out["ball_girth_gap"] = ball.gap
+    ins = sections(v, f, np.zeros(3), (1.0, 0.0, 0.0), np.array([lm["instep"][0]]),
+                   e1=(0.0, 1.0, 0.0), borders=borders)[0]
+    out["instep_girth"] = ins.hull_girth if ins.loops else None
+    out["short_heel_girth"], out["short_heel_tilt_deg"] = short_heel_girth(v, f, lm["instep"],
+                                                                           borders)
+    out["ankle_girth"] = ankle_girth(v, f, length, borders)
+    out["arch_height"] = float(lm["instep"][2])  # the instep point lies at ARCH_AT
+    out["toe1_height"] = float(lm["toe1_top"][2])
+    out["toe5_height"] = float(lm["toe5_top"][2])
+    return out
