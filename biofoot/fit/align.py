@@ -145,8 +145,9 @@ def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def _quad_design(u: np.ndarray) -> np.ndarray:
-    return np.column_stack([np.ones(len(u)), u[:, 0], u[:, 1], u[:, 0] ** 2, u[:, 0] * u[:, 1],
-                            u[:, 1] ** 2])
+    return np.column_stack(
+        [np.ones(len(u)), u[:, 0], u[:, 1], u[:, 0] ** 2, u[:, 0] * u[:, 1], u[:, 1] ** 2]
+    )
 
 
 def robust_extreme(p: np.ndarray, w: np.ndarray, axis: int, sign: float, band=EXTREME_BAND_MM):
@@ -340,7 +341,9 @@ def _section_moments(p: np.ndarray, faces: np.ndarray, xs: np.ndarray) -> np.nda
     if a <= 0:
         return None
     cy, cz = sy / a, sz / a
-    return np.array([[iyy / a - cy * cy, iyz / a - cy * cz], [iyz / a - cy * cz, izz / a - cz * cz]])
+    return np.array(
+        [[iyy / a - cy * cy, iyz / a - cy * cz], [iyz / a - cy * cz, izz / a - cz * cz]]
+    )
 
 
 def _fine_step(p: np.ndarray, w: np.ndarray, faces: np.ndarray, heel_height: float) -> _Fine:
@@ -379,8 +382,13 @@ def _fine_step(p: np.ndarray, w: np.ndarray, faces: np.ndarray, heel_height: flo
     tm2 = p[:, 0] > p[:, 0].max() - 2 * TOE_BAND_MM
     toe = quadric_apex(p[tm2], w[tm2], 0, 1.0, TOE_BAND_MM)
     yaw = -np.arctan2(toe[1] - centre[1], toe[0] - centre[0])
-    fits = {"heel_centre": centre, "heel_radius": radius, "toe_tip": toe, "heel_low": heel,
-            "tread_low": tread}
+    fits = {
+        "heel_centre": centre,
+        "heel_radius": radius,
+        "toe_tip": toe,
+        "heel_low": heel,
+        "tread_low": tread,
+    }
     return _Fine(roll, pitch, yaw, fits)
 
 
@@ -458,16 +466,20 @@ def align(
     fine = _fine_step(p, w, f, heel_height)
     # translations: pternion x = 0, axis y = 0, sole (last: tread) z = 0
     ty = -fine.fits["heel_centre"][1]
-    tz = -(fine.fits["tread_low"][2] if kind == "last" else min(fine.fits["heel_low"][2],
-                                                                 fine.fits["tread_low"][2]))
+    tz = -(
+        fine.fits["tread_low"][2]
+        if kind == "last"
+        else min(fine.fits["heel_low"][2], fine.fits["tread_low"][2])
+    )
     q = p + np.array([0.0, ty, tz])
     heel = q[:, 2] < PTERNION_MAX_Z
     back = heel & (q[:, 0] < q[heel, 0].min() + 2 * EXTREME_BAND_MM)
     ptern = robust_extreme(q[back], w[back], 0, -1.0)
     shift = np.array([-ptern[0], ty, tz])
     q = q + np.array([-ptern[0], 0.0, 0.0])
-    fits = {k: (np.asarray(val) + shift if np.ndim(val) == 1 else val)
-            for k, val in fine.fits.items()}
+    fits = {
+        k: (np.asarray(val) + shift if np.ndim(val) == 1 else val) for k, val in fine.fits.items()
+    }
     fits["pternion"] = ptern + np.array([-ptern[0], 0.0, 0.0])
     length = float(fits["toe_tip"][0])
     notes = []
@@ -483,8 +495,10 @@ def align(
     mirror = np.diag([1.0, -1.0 if side_out == "left" else 1.0, 1.0])
     if side_out == "left":
         notes.append("left model mirrored into the right-foot frame (y -> -y)")
-        fits = {k: (np.asarray(val) * [1, -1, 1] if np.ndim(val) == 1 else val)
-                for k, val in fits.items()}
+        fits = {
+            k: (np.asarray(val) * [1, -1, 1] if np.ndim(val) == 1 else val)
+            for k, val in fits.items()
+        }
     r_full = mirror @ rot
     matrix = np.eye(4)
     matrix[:3, :3] = r_full

@@ -20,8 +20,12 @@ import numpy as np
 from biofoot.errors import ConfigError
 
 DEFAULT_TOML = Path(__file__).resolve().parents[2] / "models" / "fit_comfort.toml"
-DIMENSION_KEYS = {"length": "foot_length", "ball_girth": "ball_girth",
-                  "foot_breadth": "foot_breadth", "heel_breadth": "heel_breadth"}
+DIMENSION_KEYS = {
+    "length": "foot_length",
+    "ball_girth": "ball_girth",
+    "foot_breadth": "foot_breadth",
+    "heel_breadth": "heel_breadth",
+}
 SECTION_KEYS = {"girth": "hull_girth", "width": "width", "height": "height"}
 
 
@@ -61,8 +65,9 @@ def load_params(path: str | Path | None = None) -> dict:
     dims = {}
     for k, tab in raw.get("dimensions", {}).items():
         if k not in DIMENSION_KEYS:
-            raise ConfigError(f"{path} [dimensions.{k}]: unknown dimension; "
-                              f"known: {', '.join(DIMENSION_KEYS)}")
+            raise ConfigError(
+                f"{path} [dimensions.{k}]: unknown dimension; known: {', '.join(DIMENSION_KEYS)}"
+            )
         dims[k] = (_band(tab, f"{path} [dimensions.{k}]"), float(tab.get("weight", 1.0)))
     zones = {}
     for k, tab in raw.get("zones", {}).items():
@@ -93,9 +98,13 @@ def comfort(foot, last, params: dict | None = None) -> dict:
     for k, (band, wgt) in params["dimensions"].items():
         key = DIMENSION_KEYS[k]
         d = float(last.dimensions[key] - foot.dimensions[key])
-        terms[k] = {"difference_mm": round(d, 3), "band_mm": [band.lo, band.hi],
-                    "tolerance_mm": band.tolerance, "score": float(band.score(d)),
-                    "weight": wgt}
+        terms[k] = {
+            "difference_mm": round(d, 3),
+            "band_mm": [band.lo, band.hi],
+            "tolerance_mm": band.tolerance,
+            "score": float(band.score(d)),
+            "weight": wgt,
+        }
     ft, lt = foot.table, last.table
     x = ft.x
     prof = {q: lt.at(x, col) - getattr(ft, col) for q, col in SECTION_KEYS.items()}
@@ -106,11 +115,12 @@ def comfort(foot, last, params: dict | None = None) -> dict:
         for q, band in bands.items():
             d = prof[q][sel]
             d = d[np.isfinite(d)]
-            parts[q] = {"mean_difference_mm": round(float(d.mean()), 3) if d.size else None,
-                        "score": float(band.score(d).mean()) if d.size else 0.0}
+            parts[q] = {
+                "mean_difference_mm": round(float(d.mean()), 3) if d.size else None,
+                "score": float(band.score(d).mean()) if d.size else 0.0,
+            }
         score = float(np.mean([p["score"] for p in parts.values()])) if parts else 0.0
-        terms[f"zone_{k}"] = {"range": list(rng), "parts": parts, "score": score,
-                              "weight": wgt}
+        terms[f"zone_{k}"] = {"range": list(rng), "parts": parts, "score": score, "weight": wgt}
     wsum = sum(t["weight"] for t in terms.values())
     index = 100.0 * sum(t["weight"] * t["score"] for t in terms.values()) / wsum
     return {

@@ -301,11 +301,14 @@ def from_arrays(vertices, faces, *, name: str = "", units: str = "auto", label: 
     f = np.array(faces, np.int64)
     label = label or name or "model"
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-        raise InputError(f"{label}: vertices must be (n, 3) and faces (m, 3), got {v.shape}, {f.shape}")
+        raise InputError(
+            f"{label}: vertices must be (n, 3) and faces (m, 3), got {v.shape}, {f.shape}"
+        )
     if len(f) < 4 or not np.all(np.isfinite(v)):
         raise InputError(f"{label}: needs >= 4 triangles with finite vertices, got {len(f)}")
     scale, note = check_units(v, f, units, label)
     if note:
         log.warning("%s: %s", label, note)
-    return Model(v * scale, f, name=name, source="", sha256=array_hash(v, f),
-                 notes=[note] if note else [])
+    return Model(
+        v * scale, f, name=name, source="", sha256=array_hash(v, f), notes=[note] if note else []
+    )

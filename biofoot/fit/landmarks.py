@@ -16,8 +16,8 @@ Dimensions: foot length (pternion → toe tip along x), ball-of-foot length (pte
 along x), foot breadth (mt1 → mt5 across y), heel breadth, **ball girth** (the section by the
 vertical plane through mt1 and mt5 — oblique, not transverse), instep girth (transverse
 section through the instep point), short heel girth (the tape girth of the plane through the
-instep point and the heel's back-bottom point, across y), ankle girth (the smallest horizontal girth of the leg,
-where the model has one), arch height (dorsum height at 50 % of the length: Williams and
+instep point and the heel's back-bottom point, across y), ankle girth (the smallest
+horizontal girth of the leg, where the model has one), arch height (dorsum height at 50 % of the length: Williams and
 McClay 2000's dorsal arch height), toe heights. Girths are tape (convex-hull) girths unless
 named ``*_closed``.
 """
@@ -70,13 +70,17 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]
     """Automatic landmarks (name → (3,) mm) of aligned points ``p`` (n, 3) with areas ``w``."""
     length = frame.length
     x = p[:, 0] / length
-    out = {"pternion": np.asarray(frame.fits["pternion"], float),
-           "toe_tip": np.asarray(frame.fits["toe_tip"], float)}
+    out = {
+        "pternion": np.asarray(frame.fits["pternion"], float),
+        "toe_tip": np.asarray(frame.fits["toe_tip"], float),
+    }
     ball = (x >= al.BALL_POINTS[0]) & (x <= al.BALL_POINTS[1]) & (p[:, 2] < al.BALL_MAX_Z * length)
     out["mt1"] = al.robust_extreme(p[ball], w[ball], 1, 1.0)
     out["mt5"] = al.robust_extreme(p[ball], w[ball], 1, -1.0)
-    heel = (x >= HEEL_BREADTH_WINDOW[0]) & (x <= HEEL_BREADTH_WINDOW[1]) & (
-        p[:, 2] < HEEL_BREADTH_MAX_Z
+    heel = (
+        (x >= HEEL_BREADTH_WINDOW[0])
+        & (x <= HEEL_BREADTH_WINDOW[1])
+        & (p[:, 2] < HEEL_BREADTH_MAX_Z)
     )
     out["heel_medial"] = al.robust_extreme(p[heel], w[heel], 1, 1.0)
     out["heel_lateral"] = al.robust_extreme(p[heel], w[heel], 1, -1.0)
@@ -157,7 +161,7 @@ def dimensions(v, f, lm: dict, length: float, borders=None) -> dict:
     """The standard dimensions (mm) from aligned vertices/faces and landmarks (see module)."""
     if borders is None:
         borders = border_edges(f)
-    out: dict[str, float | None | bool] = {
+    out: dict[str, float | bool | None] = {
         "foot_length": float(lm["toe_tip"][0] - lm["pternion"][0]),
         "ball_of_foot_length": float(lm["mt1"][0] - lm["pternion"][0]),
         "foot_breadth": float(lm["mt1"][1] - lm["mt5"][1]),
@@ -170,11 +174,19 @@ def dimensions(v, f, lm: dict, length: float, borders=None) -> dict:
     out["ball_girth"] = ball.hull_girth
     out["ball_girth_closed"] = ball.girth
     out["ball_girth_gap"] = ball.gap
-    ins = sections(v, f, np.zeros(3), (1.0, 0.0, 0.0), np.array([lm["instep"][0]]),
-                   e1=(0.0, 1.0, 0.0), borders=borders)[0]
+    ins = sections(
+        v,
+        f,
+        np.zeros(3),
+        (1.0, 0.0, 0.0),
+        np.array([lm["instep"][0]]),
+        e1=(0.0, 1.0, 0.0),
+        borders=borders,
+    )[0]
     out["instep_girth"] = ins.hull_girth if ins.loops else None
-    out["short_heel_girth"], out["short_heel_tilt_deg"] = short_heel_girth(v, f, lm["instep"],
-                                                                           borders)
+    out["short_heel_girth"], out["short_heel_tilt_deg"] = short_heel_girth(
+        v, f, lm["instep"], borders
+    )
     out["ankle_girth"] = ankle_girth(v, f, length, borders)
     out["arch_height"] = float(lm["instep"][2])  # the instep point lies at ARCH_AT
     out["toe1_height"] = float(lm["toe1_top"][2])

@@ -84,16 +84,19 @@ class Measurement:
             "landmark_source": dict(self.landmark_source),
             "frame": self.frame.to_dict(),
             "open_border_edges": self.open_borders,
-            "sections": {"step_mm": float(self.table.x[1] - self.table.x[0])
-                         if len(self.table.x) > 1 else None,
-                         "count": len(self.table.x),
-                         "with_gap": int(self.table.gap.sum())},
+            "sections": {
+                "step_mm": float(self.table.x[1] - self.table.x[0])
+                if len(self.table.x) > 1
+                else None,
+                "count": len(self.table.x),
+                "with_gap": int(self.table.gap.sum()),
+            },
             "notes": list(self.notes),
         }
 
 
 def shape_kind(v: np.ndarray, length: float) -> tuple[str, str]:
-    """"foot" or "last" from the aligned shape, and why (see :data:`LAST_MAX_HEIGHT`)."""
+    """ "foot" or "last" from the aligned shape, and why (see :data:`LAST_MAX_HEIGHT`)."""
     ratio = float(v[:, 2].max()) / length
     if ratio < LAST_MAX_HEIGHT:
         return "last", f"height/length {ratio:.2f} < {LAST_MAX_HEIGHT} (no ankle)"
@@ -133,8 +136,9 @@ def measure(
     Measurement
     """
     label = model.source or model.name or "model"
-    frame = al.align(model.vertices, model.faces, kind=kind, side=side,
-                     heel_height=heel_height, name=label)
+    frame = al.align(
+        model.vertices, model.faces, kind=kind, side=side, heel_height=heel_height, name=label
+    )
     v = frame.apply(model.vertices)
     f = np.asarray(model.faces, np.int64)
     if frame.mirrored:
@@ -156,11 +160,15 @@ def measure(
     table = transverse(v, f, frame.length, step)
     closed = [s for s in table.sections if s.loops]
     if not closed:
-        raise InputError(f"{label}: no closed section along its length (an open or broken "
-                         "surface: close the scan or mesh it first)")
+        raise InputError(
+            f"{label}: no closed section along its length (an open or broken "
+            "surface: close the scan or mesh it first)"
+        )
     if table.gap.any():
-        notes.append(f"{int(table.gap.sum())} of {len(table.x)} sections cross an open border: "
-                     "their closed girth is flagged (gap), the tape girth bridges the gap")
+        notes.append(
+            f"{int(table.gap.sum())} of {len(table.x)} sections cross an open border: "
+            "their closed girth is flagged (gap), the tape girth bridges the gap"
+        )
     dims = dimensions(v, f, lm, frame.length, borders)
     return Measurement(
         name=model.name,

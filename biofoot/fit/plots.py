@@ -41,9 +41,12 @@ def measurement_png(m, path: str | Path) -> Path:
         x_in = m.landmarks["instep"][0]
         ax.axvline(x_in, color="g", lw=0.8)
         ax.set_aspect("equal")
-        ax.set_title(f"{m.name} ({m.kind}, {m.frame.side}"
-                     f"{', mirrored' if m.frame.mirrored else ''}): {title}; "
-                     "blue: ball girth, green: instep girth", fontsize=8)
+        ax.set_title(
+            f"{m.name} ({m.kind}, {m.frame.side}"
+            f"{', mirrored' if m.frame.mirrored else ''}): {title}; "
+            "blue: ball girth, green: instep girth",
+            fontsize=8,
+        )
         ax.set_xlabel("mm")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -56,13 +59,15 @@ def overlay_png(foot, last, path: str | Path, stations=(0.2, 0.4, 0.55, 0.7, 0.8
     from biofoot.fit.sections import sections
 
     plt = _plt()
-    fig, axes = plt.subplots(1, len(stations), figsize=(3 * len(stations), 3.2),
-                             constrained_layout=True)
+    fig, axes = plt.subplots(
+        1, len(stations), figsize=(3 * len(stations), 3.2), constrained_layout=True
+    )
     for ax, s in zip(axes, stations, strict=True):
         x = s * foot.frame.length
         for mm, col in ((foot, "0.4"), (last, "r")):
-            sec = sections(mm.vertices, mm.faces, np.zeros(3), (1.0, 0, 0), np.array([x]),
-                           e1=(0, 1.0, 0))[0]
+            sec = sections(
+                mm.vertices, mm.faces, np.zeros(3), (1.0, 0, 0), np.array([x]), e1=(0, 1.0, 0)
+            )[0]
             for lp in sec.loops:
                 ring = np.vstack([lp, lp[:1]])
                 ax.plot(ring[:, 0], ring[:, 1], color=col, lw=1)

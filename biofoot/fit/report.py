@@ -9,8 +9,9 @@ import numpy as np
 from biofoot.fit.comfort import comfort
 
 
-def fit_report(foot, lasts: list, out_dir: str | Path, params: dict | None = None,
-               png: bool = True) -> dict:
+def fit_report(
+    foot, lasts: list, out_dir: str | Path, params: dict | None = None, png: bool = True
+) -> dict:
     """Score every last for the foot, rank them and write the outputs.
 
     Writes ``fit.json`` (per last: index, per-zone terms, differences; the ranking),
@@ -33,18 +34,26 @@ def fit_report(foot, lasts: list, out_dir: str | Path, params: dict | None = Non
             from biofoot.fit.plots import overlay_png, profiles_png
 
             overlay_png(foot, last, out / f"overlay_{last.name}.png")
-            profiles_png(prof["x_mm"], {k: prof[f"{k}_mm"] for k in ("girth", "width", "height")},
-                         out / f"profiles_{last.name}.png",
-                         title=f"{last.name} - {foot.name}: index {r['index']:.1f}")
+            profiles_png(
+                prof["x_mm"],
+                {k: prof[f"{k}_mm"] for k in ("girth", "width", "height")},
+                out / f"profiles_{last.name}.png",
+                title=f"{last.name} - {foot.name}: index {r['index']:.1f}",
+            )
     order = sorted(range(len(results)), key=lambda i: -results[i]["index"])
     data = {
         "biofoot_version": __version__,
-        "foot": {"name": foot.name, "source": foot.source, "side": foot.frame.side,
-                 "mirrored": foot.frame.mirrored,
-                 "dimensions_mm": {k: v for k, v in foot.dimensions.items()
-                                   if isinstance(v, float)}},
-        "ranking": [{"rank": k + 1, "name": results[i]["name"], "index": results[i]["index"]}
-                    for k, i in enumerate(order)],
+        "foot": {
+            "name": foot.name,
+            "source": foot.source,
+            "side": foot.frame.side,
+            "mirrored": foot.frame.mirrored,
+            "dimensions_mm": {k: v for k, v in foot.dimensions.items() if isinstance(v, float)},
+        },
+        "ranking": [
+            {"rank": k + 1, "name": results[i]["name"], "index": results[i]["index"]}
+            for k, i in enumerate(order)
+        ],
         "lasts": results,
     }
     write_json(out / "fit.json", data)

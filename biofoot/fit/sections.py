@@ -211,7 +211,7 @@ class SectionTable:
 
 
 def transverse(vertices, faces, length: float, step: float = 5.0) -> SectionTable:
-    """Sections perpendicular to x every ``step`` mm from x = ``step`` to ``length`` (aligned frame).
+    """Sections perpendicular to x every ``step`` mm, x = ``step`` ... ``length`` (aligned).
 
     Parameters
     ----------

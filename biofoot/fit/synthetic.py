@@ -1,7 +1,7 @@
 """Synthetic feet, lasts and solids with known geometry, for tests, benchmarks and examples.
 
-- :func:`phantom_skin`: the skin of biofoot's phantom foot (:func:`biofoot.imaging.phantom.skin_sdf`)
-  as a watertight mesh (marching cubes on the exact signed distance, narrow band);
+- :func:`phantom_skin`: the skin of biofoot's phantom foot
+  (:func:`biofoot.imaging.phantom.skin_sdf`) as a watertight mesh (marching cubes on the exact signed distance, narrow band);
 - :func:`offset_last`: a "last" made from a foot with a known toe allowance and girth change
   (an offset surface plus a smooth forward stretch of the toe box);
 - :func:`repose`: the same surface rotated, translated, remeshed and noised.
@@ -131,11 +131,21 @@ def relaxed(vertices: np.ndarray, faces: np.ndarray, iterations: int = RELAX_ITE
     return v
 
 
-def repose(mesh, rot: np.ndarray, shift: np.ndarray, *, noise: float, seed: int, remesh=True):
+def repose(
+    mesh,
+    rot: np.ndarray,
+    shift: np.ndarray,
+    *,
+    noise: float,
+    seed: int,
+    remesh=True,
+    subdivide=True,
+):
     """``mesh`` rotated by ``rot``, shifted by ``shift`` (mm), remeshed and noised.
 
-    Remeshing: one midpoint subdivision (4 times the faces), then :func:`relaxed`, so no vertex
-    stays where it was and the triangles differ; the surface stays closed. Noise: Gaussian,
+    Remeshing: one midpoint subdivision (4 times the faces; skipped with
+    ``subdivide=False``), then :func:`relaxed`, so no vertex stays where it was and the
+    triangles differ; the surface stays closed. Noise: Gaussian,
     ``noise`` mm along each vertex normal.
     """
     import trimesh
@@ -143,7 +153,8 @@ def repose(mesh, rot: np.ndarray, shift: np.ndarray, *, noise: float, seed: int,
     v = np.asarray(mesh.vertices, float)
     f = np.asarray(mesh.faces)
     if remesh:
-        v, f = trimesh.remesh.subdivide(v, f)
+        if subdivide:
+            v, f = trimesh.remesh.subdivide(v, f)
         v = relaxed(v, f)
     out = trimesh.Trimesh(v, f, process=False)
     rng = np.random.default_rng(seed)

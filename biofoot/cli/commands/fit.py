@@ -28,18 +28,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.epilog = __doc__.split("::", 1)[1]
     p.add_argument("items", nargs="+", metavar="ARG", help="an action and its files (below)")
     p.add_argument("--out", default=None, help="output folder (CSV/PNG file for export/history)")
-    p.add_argument("--kind", choices=("foot", "last"), default=None,
-                   help="what `measure` reads (default foot)")
-    p.add_argument("--side", choices=("right", "left"), default=None,
-                   help="override the detected side (a left model is mirrored)")
-    p.add_argument("--units", choices=("auto", "mm", "m", "cm", "in"), default="auto",
-                   help="model units: auto converts metres/inches with a warning; mm refuses them")
-    p.add_argument("--heel-height", type=float, default=0.0,
-                   help="a last's heel-seat height above the tread (mm)")
+    p.add_argument(
+        "--kind", choices=("foot", "last"), default=None, help="what `measure` reads (default foot)"
+    )
+    p.add_argument(
+        "--side",
+        choices=("right", "left"),
+        default=None,
+        help="override the detected side (a left model is mirrored)",
+    )
+    p.add_argument(
+        "--units",
+        choices=("auto", "mm", "m", "cm", "in"),
+        default="auto",
+        help="model units: auto converts metres/inches with a warning; mm refuses them",
+    )
+    p.add_argument(
+        "--heel-height",
+        type=float,
+        default=0.0,
+        help="a last's heel-seat height above the tread (mm)",
+    )
     p.add_argument("--landmarks", default=None, help="JSON of landmark overrides (frame mm)")
     p.add_argument("--step", type=float, default=5.0, help="section spacing (mm, default 5)")
-    p.add_argument("--no-shape-check", action="store_true",
-                   help="accept a model whose shape looks like the other kind")
+    p.add_argument(
+        "--no-shape-check",
+        action="store_true",
+        help="accept a model whose shape looks like the other kind",
+    )
     p.add_argument("--comfort", default=None, help="comfort TOML (default models/fit_comfort.toml)")
     p.add_argument("--db", default="biofoot_fit.sqlite", help="database file or SQLAlchemy URL")
     p.add_argument("--subject", default=None)
@@ -57,9 +73,15 @@ def _measure(args, path, kind):
     from biofoot.fit.measure import measure
 
     lm = read_landmarks(args.landmarks) if args.landmarks else None
-    return measure(read_model(path, units=args.units), kind=kind, side=args.side,
-                   heel_height=args.heel_height if kind == "last" else 0.0, landmarks=lm,
-                   step=args.step, check_kind=not args.no_shape_check)
+    return measure(
+        read_model(path, units=args.units),
+        kind=kind,
+        side=args.side,
+        heel_height=args.heel_height if kind == "last" else 0.0,
+        landmarks=lm,
+        step=args.step,
+        check_kind=not args.no_shape_check,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,8 +106,15 @@ def run(args: argparse.Namespace) -> int:
         if len(rest) != 2 or rest[0] not in ("foot", "last"):
             raise InputError("fit add: give foot|last FILE")
         m = _measure(args, rest[1], rest[0])
-        sid, added = fdb.add(fdb.open_db(args.db), m, subject=args.subject, sex=args.sex,
-                             group=args.group, visit=args.visit, size=args.size)
+        sid, added = fdb.add(
+            fdb.open_db(args.db),
+            m,
+            subject=args.subject,
+            sex=args.sex,
+            group=args.group,
+            visit=args.visit,
+            size=args.size,
+        )
         out.write(f"{'added' if added else 'already stored'}: scan {sid} ({m.name})\n")
         return 0
     if action == "list":
@@ -115,8 +144,10 @@ def run(args: argparse.Namespace) -> int:
             history_png([r[0] for r in rows], [r[1] for r in rows], args.out, args.dimension)
         return 0
     if not rest:
-        raise InputError(f"fit: unknown action {action!r}; use one of {', '.join(ACTIONS)} "
-                         "or give FOOT LAST [LAST...]")
+        raise InputError(
+            f"fit: unknown action {action!r}; use one of {', '.join(ACTIONS)} "
+            "or give FOOT LAST [LAST...]"
+        )
     from biofoot.fit.comfort import load_params
     from biofoot.fit.report import fit_report
 

@@ -1,0 +1,315 @@
+"""biofoot.fit: sections on analytic solids, alignment re-pose robustness, synthetic lasts,
+comfort ranking, CLI outputs, database and bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import warnings
+
+import numpy as np
+import pytest
+import trimesh
+from scipy import integrate
+from scipy.special import ellipe
+
+from biofoot.errors import InputError
+from biofoot.fit import database as fdb
+from biofoot.fit.comfort import comfort, load_params
+from biofoot.fit.io import UnitsWarning, from_arrays, read_model
+from biofoot.fit.landmarks import oblique_girth
+from biofoot.fit.measure import measure
+from biofoot.fit.sections import sections
+from biofoot.fit.synthetic import offset_last, phantom_skin, random_pose, repose
+
+DIMS = (
+    "foot_length",
+    "ball_of_foot_length",
+    "foot_breadth",
+    "heel_breadth",
+    "ball_girth",
+    "instep_girth",
+    "short_heel_girth",
+)
+
+
+def ellipse_perimeter(a: float, b: float) -> float:
+    a, b = max(a, b), min(a, b)
+    return 4 * a * ellipe(1 - (b / a) ** 2)
+
+
+def elliptic_cylinder(a: float, b: float, length: float = 200.0, n: int = 720):
+    """Along x, semi-axes a (y) and b (z)."""
+    m = trimesh.creation.cylinder(radius=1.0, height=length, sections=n)
+    m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    m.apply_scale([1.0, a, b])
+    return m
+
+
+@pytest.fixture(scope="module")
+def skin():
+    return phantom_skin(3.0)
+
+
+@pytest.fixture(scope="module")
+def foot(skin):
+    return measure(from_arrays(skin.vertices, skin.faces, name="phantom"), side="right")
+
+
+@pytest.mark.parametrize("a,b", [(40.0, 25.0), (30.0, 30.0)])
+def test_sections_elliptic_cylinder(a, b):
+    m = elliptic_cylinder(a, b)
+    secs = sections(
+        m.vertices, m.faces, np.zeros(3), (1, 0, 0), np.linspace(-80, 80, 5), e1=(0, 1, 0)
+    )
+    for s in secs:
+        assert s.area == pytest.approx(np.pi * a * b, rel=5e-3)
+        assert s.girth == pytest.approx(ellipse_perimeter(a, b), rel=5e-3)
+        assert s.hull_girth == pytest.approx(s.girth, rel=1e-9)
+        assert (s.width, s.height) == pytest.approx((2 * a, 2 * b), rel=5e-3)
+        assert not s.gap
+
+
+def test_sections_cone():
+    r0, h = 40.0, 120.0
+    m = trimesh.creation.cone(radius=r0, height=h, sections=720)  # apex at z = h
+    m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))  # z -> x
+    xs = np.array([20.0, 60.0, 100.0])
+    for s, x in zip(sections(m.vertices, m.faces, np.zeros(3), (1, 0, 0), xs), xs, strict=True):
+        r = r0 * (1 - x / h)
+        assert s.area == pytest.approx(np.pi * r * r, rel=5e-3)
+        assert s.girth == pytest.approx(2 * np.pi * r, rel=5e-3)
+
+
+def _torus_truth(big: float, small: float, c: float) -> tuple[float, float]:
+    """Area and perimeter of one loop of the torus section x = c (axis z), by quadrature."""
+
+    def y(phi):
+        return np.sqrt((big + small * np.cos(phi)) ** 2 - c * c)
+
+    def dy(phi):
+        return -(big + small * np.cos(phi)) * small * np.sin(phi) / y(phi)
+
+    area = integrate.quad(lambda p: y(p) * small * np.cos(p), 0, 2 * np.pi, epsabs=1e-10)[0]
+    per = integrate.quad(lambda p: np.hypot(dy(p), small * np.cos(p)), 0, 2 * np.pi, epsabs=1e-10)[
+        0
+    ]
+    return abs(area), per
+
+
+@pytest.mark.parametrize("c", [0.0, 45.0, -70.0])
+def test_sections_torus(c):
+    big, small = 100.0, 20.0
+    m = trimesh.creation.torus(
+        major_radius=big, minor_radius=small, major_sections=240, minor_sections=120
+    )
+    s = sections(m.vertices, m.faces, np.zeros(3), (1, 0, 0), [c], e1=(0, 1, 0))[0]
+    area, per = _torus_truth(big, small, c)
+    assert len(s.loops) == 2
+    assert s.area == pytest.approx(2 * area, rel=5e-3)
+    assert s.girth == pytest.approx(2 * per, rel=5e-3)
+
+
+def test_oblique_ball_girth_known():
+    a, b = 45.0, 30.0
+    m = elliptic_cylinder(a, b, n=1440)
+    p1, p5 = np.array([15.0, 40.0, 5.0]), np.array([-5.0, -40.0, 2.0])
+    theta = np.arctan2(20.0, 80.0)  # the plane's angle to the y axis in plan view
+    s = oblique_girth(m.vertices, m.faces, p1, p5)
+    assert s.girth == pytest.approx(ellipse_perimeter(a / np.cos(theta), b), rel=5e-3)
+    transverse = ellipse_perimeter(a, b)
+    assert s.girth > transverse * 1.01  # oblique, not a transverse section
+
+
+def _frame_error(ref, other, rot, shift):
+    ra = ref.frame.matrix[:3, :3]
+    rb = other.frame.matrix[:3, :3] @ rot
+    ang = np.degrees(np.arccos(np.clip((np.trace(ra.T @ rb) - 1) / 2, -1, 1)))
+    oa = np.linalg.inv(ref.frame.matrix)[:3, 3]
+    return ang, float(np.linalg.norm(other.frame.apply((oa @ rot.T + shift)[None])[0]))
+
+
+def _check_repose(mesh, side, seeds, subdivide=True):
+    """Frame within 0.5 deg / 0.5 mm (asserted); returns the dimensions off by > 0.5 mm."""
+    bad: dict = {}
+    ref = measure(from_arrays(mesh.vertices, mesh.faces), side=side)
+    for seed in seeds:
+        rot, shift = random_pose(np.random.default_rng(seed))
+        r = repose(mesh, rot, shift, noise=0.2, seed=seed, subdivide=subdivide)
+        other = measure(from_arrays(r.vertices, r.faces), side=side)
+        ang, off = _frame_error(ref, other, rot, shift)
+        errs = {k: round(abs(other.dimensions[k] - ref.dimensions[k]), 3) for k in DIMS}
+        print(f"seed {seed}: {ang:.3f} deg, origin {off:.3f} mm, dimension errors {errs}")
+        assert ang < 0.5 and off < 0.5, (seed, ang, off)
+        bad.update({k: v for k, v in errs.items() if v > 0.5})
+    return bad
+
+
+def test_repose_phantom(skin):
+    bad = _check_repose(skin, "right", (1,))
+    # lengths and breadths hold 0.5 mm; girths of a 0.2 mm-noise surface read 1-2.5 mm long
+    # (the perimeter of a jagged outline; docs/fit.md, open point)
+    assert set(bad) <= {"ball_girth", "instep_girth", "short_heel_girth"}, bad
+
+
+@pytest.mark.realdata
+def test_repose_find(shared_data):
+    m = trimesh.load(shared_data / "surfaces/find-template/template.obj", force="mesh")
+    m.apply_scale(1000.0)  # the template is in metres
+    _check_repose(m, "right", (3,))  # frame only: the 2,000-face template's dimensions move
+    # by up to 4 mm (heel breadth) when remeshed (docs/fit.md, open point)
+
+
+def test_synthetic_lasts_recovered_and_ranked(foot, skin):
+    aligned = trimesh.Trimesh(foot.vertices, foot.faces)
+    ball_x = foot.landmarks["mt1"][0]
+    params = load_params()
+    cases = {
+        "ideal": (16.0, -0.7),
+        "loose6": (16.0, 6.0),
+        "loose12": (16.0, 12.0),
+        "long30": (30.0, -0.7),
+    }
+    idx = {}
+    for name, (toe, girth) in cases.items():
+        last = offset_last(aligned, toe_allowance=toe, girth_change=girth, ball_x=ball_x)
+        lm = measure(
+            from_arrays(last.vertices, last.faces, name=name),
+            kind="last",
+            side="right",
+            check_kind=False,
+        )
+        dl = lm.dimensions["foot_length"] - foot.dimensions["foot_length"]
+        dg = lm.dimensions["ball_girth"] - foot.dimensions["ball_girth"]
+        assert dl == pytest.approx(toe, abs=0.5), name
+        assert dg == pytest.approx(girth, abs=0.5), name
+        idx[name] = comfort(foot, lm, params)["index"]
+    assert idx["ideal"] > idx["loose6"] > idx["loose12"]
+    assert idx["ideal"] > idx["long30"]
+    assert 0 <= min(idx.values()) and max(idx.values()) <= 100
+
+
+def test_cli_measure_outputs(skin, tmp_path):
+    from biofoot.cli.main import main
+
+    src = tmp_path / "phantom_foot.stl"
+    skin.export(src)
+    before = src.read_bytes()
+    out = tmp_path / "m"
+    assert main(["fit", "measure", str(src), "--out", str(out), "--side", "right", "-q"]) == 0
+    data = json.loads((out / "measures.json").read_text())
+    assert data["units"] == "mm" and data["side"] == "right"
+    assert 240 < data["dimensions_mm"]["foot_length"] < 255
+    assert set(data["landmarks_mm"]) >= {"pternion", "toe_tip", "mt1", "mt5", "instep"}
+    rows = list(csv.DictReader((out / "sections.csv").open()))
+    assert list(rows[0])[:6] == [
+        "section",
+        "distance_mm",
+        "area_mm2",
+        "girth_mm",
+        "hull_girth_mm",
+        "width_mm",
+    ]
+    assert float(rows[1]["distance_mm"]) - float(rows[0]["distance_mm"]) == pytest.approx(5.0)
+    assert (out / "measures.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert src.read_bytes() == before
+
+
+def test_left_foot_mirrored(skin):
+    mirrored = skin.vertices * [1.0, -1.0, 1.0]
+    m = measure(from_arrays(mirrored, skin.faces[:, ::-1]), side="left")
+    assert m.frame.mirrored and np.linalg.det(m.frame.matrix[:3, :3]) < 0
+    assert any("mirrored" in n for n in m.notes)
+
+
+def test_rhino_3dm_round_trip(skin, tmp_path):
+    rhino3dm = pytest.importorskip("rhino3dm")
+    f3 = rhino3dm.File3dm()
+    f3.Settings.ModelUnitSystem = rhino3dm.UnitSystem.Meters
+    mesh = rhino3dm.Mesh()
+    for p in skin.vertices / 1000.0:
+        mesh.Vertices.Add(*p)
+    for a, b, c in skin.faces:
+        mesh.Faces.AddFace(int(a), int(b), int(c))
+    f3.Objects.AddMesh(mesh)
+    path = tmp_path / "foot.3dm"
+    assert f3.Write(str(path), 7)
+    m = read_model(path)
+    assert np.abs(m.vertices - skin.vertices).max() < 1e-3
+    assert any("Meters" in n for n in m.notes)
+
+
+def test_units_converted_or_refused(skin):
+    with pytest.warns(UnitsWarning, match="suggests m"):
+        m = from_arrays(skin.vertices / 1000.0, skin.faces)
+    assert np.ptp(m.vertices[:, 0]) == pytest.approx(np.ptp(skin.vertices[:, 0]))
+    with pytest.raises(InputError, match="not a foot or last in mm"):
+        from_arrays(skin.vertices / 25.4, skin.faces, units="mm")
+
+
+def test_mixed_units_refused(skin):
+    v = np.vstack([skin.vertices, skin.vertices / 1000.0 + 400.0])
+    f = np.vstack([skin.faces, skin.faces + len(skin.vertices)])
+    with pytest.raises(InputError, match="mixed units"):
+        from_arrays(v, f)
+
+
+def test_last_given_as_foot_refused(skin):
+    low = skin.vertices * [1.0, 1.0, 0.6]  # a last-like block: no ankle above the instep
+    with pytest.raises(InputError, match="shape is a last"):
+        measure(from_arrays(low, skin.faces), side="right")
+
+
+def test_no_closed_section_refused(skin):
+    c = skin.triangles_center
+    keep = np.abs(c[:, 1] - 1.0) > 2.5  # a slit all round the median plane: every section open
+    with pytest.raises(InputError, match="no closed section"):
+        measure(from_arrays(skin.vertices, skin.faces[keep]), side="right")
+
+
+def test_not_a_biofoot_database(tmp_path):
+    import sqlite3
+
+    text = tmp_path / "notes.sqlite"
+    text.write_text("hello")
+    with pytest.raises(InputError, match="not a biofoot database"):
+        fdb.open_db(text)
+    other = tmp_path / "other.sqlite"
+    with sqlite3.connect(other) as c:
+        c.execute("create table patients (id integer)")
+    with pytest.raises(InputError, match="not a biofoot database"):
+        fdb.open_db(other)
+
+
+def test_database_queries(foot, skin, tmp_path):
+    db = fdb.open_db(tmp_path / "fit.sqlite")
+    _, added = fdb.add(db, foot, subject="s1", sex="female", group="clinic", visit="2025-01-01")
+    assert added
+    assert fdb.add(db, foot, subject="s1")[1] is False  # same hash: not stored twice
+    later = measure(
+        from_arrays(skin.vertices * [1.01, 1.02, 1.0], skin.faces, name="visit2"), side="right"
+    )
+    fdb.add(db, later, subject="s1", visit="2025-06-01")
+    aligned = trimesh.Trimesh(foot.vertices, foot.faces)
+    for name, toe in (("good", 16.0), ("long", 40.0)):
+        lv = offset_last(
+            aligned, toe_allowance=toe, girth_change=-0.7, ball_x=foot.landmarks["mt1"][0]
+        )
+        lm = measure(
+            from_arrays(lv.vertices, lv.faces, name=name),
+            kind="last",
+            side="right",
+            check_kind=False,
+        )
+        fdb.add(db, lm, size=name)
+    assert [r["name"] for r in fdb.closest_lasts(db, foot.dimensions)] == ["good", "long"]
+    assert len(fdb.list_scans(db)) == 4
+    hist = fdb.history(db, "s1", "right", "foot_breadth")
+    assert [h[0] for h in hist] == ["2025-01-01", "2025-06-01"]
+    assert hist[1][1] - hist[0][1] == pytest.approx(0.02 * foot.dimensions["foot_breadth"], abs=0.5)
+    assert len(fdb.group_dimensions(db, "clinic")) == 2
+    out = fdb.export_csv(db, tmp_path / "all.csv")
+    assert len(out.read_text().splitlines()) == 5
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fdb.open_db(tmp_path / "fit.sqlite")  # reopens cleanly
