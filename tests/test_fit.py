@@ -146,18 +146,17 @@ def _check_repose(mesh, side, seeds, subdivide=True):
 
 
 def test_repose_phantom(skin):
-    bad = _check_repose(skin, "right", (1,))
-    # lengths and breadths hold 0.5 mm; girths of a 0.2 mm-noise surface read 1-2.5 mm long
-    # (the perimeter of a jagged outline; docs/fit.md, open point)
-    assert set(bad) <= {"ball_girth", "instep_girth", "short_heel_girth"}, bad
+    assert not _check_repose(skin, "right", (1,))
 
 
 @pytest.mark.realdata
 def test_repose_find(shared_data):
     m = trimesh.load(shared_data / "surfaces/find-template/template.obj", force="mesh")
     m.apply_scale(1000.0)  # the template is in metres
-    _check_repose(m, "right", (3,))  # frame only: the 2,000-face template's dimensions move
-    # by up to 4 mm (heel breadth) when remeshed (docs/fit.md, open point)
+    # the 2,000-face template is a coarse polyhedron: remeshing it changes its shape by more
+    # than 0.5 mm, so it is made smooth first (two loop subdivisions, 32,000 faces)
+    v, f = trimesh.remesh.subdivide_loop(m.vertices, m.faces, iterations=2)
+    assert not _check_repose(trimesh.Trimesh(v, f), "right", (3,), subdivide=False)
 
 
 def test_synthetic_lasts_recovered_and_ranked(foot, skin):

@@ -17,9 +17,9 @@ along x), foot breadth (mt1 → mt5 across y), heel breadth, **ball girth** (the
 vertical plane through mt1 and mt5 — oblique, not transverse), instep girth (transverse
 section through the instep point), short heel girth (the tape girth of the plane through the
 instep point and the heel's back-bottom point, across y), ankle girth (the smallest
-horizontal girth of the leg, where the model has one), arch height (dorsum height at 50 % of the length: Williams and
-McClay 2000's dorsal arch height), toe heights. Girths are tape (convex-hull) girths unless
-named ``*_closed``.
+horizontal girth of the leg, where the model has one), arch height (dorsum height at 50 %
+of the length: Williams and McClay 2000's dorsal arch height), toe heights. Girths are tape
+(convex-hull) girths unless named ``*_closed``.
 """
 
 from __future__ import annotations
@@ -86,6 +86,7 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]
     out["heel_lateral"] = al.robust_extreme(p[heel], w[heel], 1, -1.0)
     ins = np.abs(p[:, 0] - INSTEP_AT * length) < 3.0
     out["instep"] = al.robust_extreme(p[ins], w[ins], 2, 1.0)
+    out["instep"][0] = INSTEP_AT * length  # on the station itself, not where the fit peaked
     t1 = (x >= TOE1_WINDOW[0]) & (x <= TOE1_WINDOW[1]) & (p[:, 1] >= 0)
     out["toe1_top"] = al.robust_extreme(p[t1], w[t1], 2, 1.0)
     t5 = (x >= TOE5_WINDOW[0]) & (x <= TOE5_WINDOW[1]) & (p[:, 1] <= out["mt5"][1] + 20.0)

@@ -16,6 +16,16 @@ import numpy as np
 
 from biofoot.geometry.sections import slice_loops
 
+#: Arc-length resampling step (mm) of section loops before their perimeter is measured.
+RESAMPLE_MM = 0.5
+#: Gaussian smoothing (mm of arc) of section loops: removes the 1-6 mm ripple that 0.2 mm
+#: scanner noise puts in an outline (it would lengthen a 240 mm girth by 1-2.5 mm) and shortens
+#: a 20 mm-radius curve by only sigma^2 / (2 r^2) = 0.28 %.
+SMOOTH_MM = 1.5
+#: ... and at most this share of the loop's equivalent radius (perimeter / 2 pi), so a small
+#: loop (a toe, a cone near its apex) shrinks by at most 0.32 %.
+SMOOTH_RADIUS_SHARE = 0.08
+
 
 @dataclass(frozen=True)
 class Section:
@@ -97,16 +107,40 @@ def signed_area(loop: np.ndarray) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
+def smoothed(loop: np.ndarray, sigma: float = SMOOTH_MM) -> np.ndarray:
+    """A closed loop (p, d) resampled every :data:`RESAMPLE_MM` of arc and Gaussian-smoothed
+    along its arc length (``sigma`` mm, at most :data:`SMOOTH_RADIUS_SHARE` of its equivalent
+    radius), so scanner noise does not lengthen its perimeter."""
+    from scipy.ndimage import gaussian_filter1d
+
+    seg = np.linalg.norm(np.roll(loop, -1, axis=0) - loop, axis=1)
+    total = float(seg.sum())
+    n = max(16, int(np.ceil(total / RESAMPLE_MM)))
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    t = np.arange(n) * total / n
+    ring = np.vstack([loop, loop[:1]])
+    pts = np.column_stack([np.interp(t, s, ring[:, k]) for k in range(loop.shape[1])])
+    sigma = min(sigma, SMOOTH_RADIUS_SHARE * total / (2 * np.pi))
+    if sigma <= 0:
+        return pts
+    return gaussian_filter1d(pts, sigma * n / total, axis=0, mode="wrap")
+
+
 def section_of(loops2d: list, distance: float, gap: bool) -> Section:
-    """A :class:`Section` from a plane's closed loops (2-D, in-plane coordinates)."""
+    """A :class:`Section` from a plane's closed loops (2-D, in-plane coordinates).
+
+    The area is the polygons' own; perimeters, the hull girth, width and height come from the
+    :func:`smoothed` loops.
+    """
     if not loops2d:
         return Section(distance, 0.0, 0.0, 0.0, 0.0, 0.0, [], gap)
-    pts = np.vstack(loops2d)
+    smooth = [smoothed(lp) for lp in loops2d]
+    pts = np.vstack(smooth)
     ext = np.ptp(pts, axis=0)
     return Section(
         distance=float(distance),
         area=float(sum(signed_area(lp) for lp in loops2d)),
-        girth=float(sum(perimeter(lp) for lp in loops2d)),
+        girth=float(sum(perimeter(lp) for lp in smooth)),
         hull_girth=hull_perimeter(pts),
         width=float(ext[0]),
         height=float(ext[1]),

@@ -1,7 +1,8 @@
 """Synthetic feet, lasts and solids with known geometry, for tests, benchmarks and examples.
 
 - :func:`phantom_skin`: the skin of biofoot's phantom foot
-  (:func:`biofoot.imaging.phantom.skin_sdf`) as a watertight mesh (marching cubes on the exact signed distance, narrow band);
+  (:func:`biofoot.imaging.phantom.skin_sdf`) as a watertight mesh (marching cubes on the
+  exact signed distance, narrow band);
 - :func:`offset_last`: a "last" made from a foot with a known toe allowance and girth change
   (an offset surface plus a smooth forward stretch of the toe box);
 - :func:`repose`: the same surface rotated, translated, remeshed and noised.
