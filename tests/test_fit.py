@@ -200,7 +200,8 @@ def test_cli_measure_outputs(skin, tmp_path):
     assert data["units"] == "mm" and data["side"] == "right"
     assert 240 < data["dimensions_mm"]["foot_length"] < 255
     assert set(data["landmarks_mm"]) >= {"pternion", "toe_tip", "mt1", "mt5", "instep"}
-    rows = list(csv.DictReader((out / "sections.csv").open()))
+    with (out / "sections.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
     assert list(rows[0])[:6] == [
         "section",
         "distance_mm",
@@ -312,3 +313,100 @@ def test_database_queries(foot, skin, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         fdb.open_db(tmp_path / "fit.sqlite")  # reopens cleanly
+
+
+ANSUR_MEASURES = {  # ANSUR II column -> our dimension
+    "footlength": "foot_length",
+    "footbreadthhorizontal": "foot_breadth",
+    "balloffootcircumference": "ball_girth",
+    "balloffootlength": "ball_of_foot_length",
+    "heelbreadth": "heel_breadth",
+    "anklecircumference": "ankle_girth",
+}
+
+
+def _ansur(shared_data, sex="female"):
+    with (shared_data / "anthropometry/ansur2_foot_summary.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    return {r["measure"]: r for r in rows if r["sex"] == sex}
+
+
+def _vhf_skin(vhf_dir):
+    """The VHF right skin from ``biofoot segment`` (cached: the segmentation takes minutes)."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    cache = Path(
+        os.environ.get("BIOFOOT_TEST_CACHE", Path(tempfile.gettempdir()) / "biofoot-test-cache")
+    )
+    skin = cache / "vhf_right_skin.stl"
+    if not skin.is_file():
+        from biofoot.cli.main import main
+
+        out = cache / "vhf_right_segment"
+        assert (
+            main(
+                [
+                    "segment",
+                    str(vhf_dir),
+                    "--side",
+                    "right",
+                    "--out",
+                    str(out),
+                    "--no-figures",
+                    "-q",
+                ]
+            )
+            == 0
+        )
+        (out / "skin.stl").replace(skin)
+    return trimesh.load(skin)
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_vhf_skin_repose_and_ansur(vhf_dir, shared_data):
+    skin = _vhf_skin(vhf_dir)
+    ref = measure(from_arrays(skin.vertices, skin.faces, name="vhf"))
+    assert ref.frame.side == "right"  # detected
+    bad = _check_repose(skin, None, (5,), subdivide=False)
+    # open point (docs/fit.md): on the VHF skin the medial ball point (mt1) has two near-equal
+    # candidates (metatarsal 1 head and the hallux), so its x and the ball girth through it move
+    # by up to 4 / 2 mm; every other dimension holds 0.5 mm
+    assert set(bad) <= {"ball_of_foot_length", "ball_girth"}, bad
+    ansur = _ansur(shared_data)
+    for col, dim in ANSUR_MEASURES.items():
+        mean, sd = float(ansur[col]["mean"]), float(ansur[col]["sd"])
+        assert abs(ref.dimensions[dim] - mean) < 3 * sd, (dim, ref.dimensions[dim], mean, sd)
+
+
+@pytest.mark.realdata
+def test_find_template_inside_ansur(shared_data):
+    ansur = _ansur(shared_data)
+    m = trimesh.load(shared_data / "surfaces/find-template/template.obj", force="mesh")
+    v, f = trimesh.remesh.subdivide_loop(m.vertices, m.faces, iterations=1)
+    first = measure(from_arrays(v * 1000.0, f), side="right")
+    scale = float(ansur["footlength"]["mean"]) / first.dimensions["foot_length"]
+    scaled = measure(from_arrays(v * 1000.0 * scale, f), side="right")
+    assert scaled.dimensions["foot_length"] == pytest.approx(
+        float(ansur["footlength"]["mean"]), abs=1.0
+    )
+    outside = set()
+    for col, dim in ANSUR_MEASURES.items():
+        mean, sd = float(ansur[col]["mean"]), float(ansur[col]["sd"])
+        if abs(scaled.dimensions[dim] - mean) >= 3 * sd:
+            outside.add(dim)
+    # open points (docs/fit.md): the template's forefoot is widest at 0.62 of its length (ANSUR
+    # ball-of-foot length is 0.74) and its leg, cut 140 mm up, is thin (ankle girth 145 mm)
+    assert outside <= {"ball_of_foot_length", "ankle_girth"}, outside
+
+
+def test_step_model_read(tmp_path):
+    import build123d as bd
+
+    path = tmp_path / "block.step"
+    bd.export_step(bd.Box(250.0, 90.0, 100.0), str(path))
+    m = read_model(path)
+    assert np.ptp(m.vertices, axis=0) == pytest.approx([250.0, 90.0, 100.0], abs=1e-3)
+    assert any("tessellated" in n for n in m.notes)

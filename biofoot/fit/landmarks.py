@@ -6,7 +6,7 @@ from a JSON file ``{"mt1": [x, y, z], ...}``):
 
 - ``pternion``: most posterior heel point (x = 0); ``toe_tip``: apex of the longest toe;
 - ``mt1`` / ``mt5``: medial / lateral ball points (metatarsal 1 / 5 heads): the widest points
-  of the forefoot (:data:`~biofoot.fit.align.BALL_POINTS` of the length, low on the foot);
+  of the forefoot (:data:`MT1_WINDOW` / :data:`MT5_WINDOW` of the length, low on the foot);
 - ``heel_medial`` / ``heel_lateral``: widest heel points (first :data:`HEEL_BREADTH_WINDOW`
   of the length, below :data:`HEEL_BREADTH_MAX_Z`);
 - ``instep``: highest point at :data:`INSTEP_AT` of the length;
@@ -36,6 +36,12 @@ from biofoot.fit.sections import Section, border_edges, sections
 
 log = logging.getLogger(__name__)
 
+#: Windows (shares of the length) of the medial and lateral ball points: ANSUR II ball-of-foot
+#: length is 0.74 +/- 0.02 of the foot length; the 5th metatarsal head lies farther back.
+MT1_WINDOW = (0.62, 0.85)
+MT5_WINDOW = (0.55, 0.80)
+#: Depth (mm) of the patch whose fitted quadric's apex is a ball point (a widest point).
+BALL_BAND_MM = 4.0
 HEEL_BREADTH_WINDOW = (0.0, 0.25)
 HEEL_BREADTH_MAX_Z = 40.0
 #: The instep point is the highest point of the section at this share of the length.
@@ -74,9 +80,11 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]
         "pternion": np.asarray(frame.fits["pternion"], float),
         "toe_tip": np.asarray(frame.fits["toe_tip"], float),
     }
-    ball = (x >= al.BALL_POINTS[0]) & (x <= al.BALL_POINTS[1]) & (p[:, 2] < al.BALL_MAX_Z * length)
-    out["mt1"] = al.robust_extreme(p[ball], w[ball], 1, 1.0)
-    out["mt5"] = al.robust_extreme(p[ball], w[ball], 1, -1.0)
+    low = p[:, 2] < al.BALL_MAX_Z * length
+    med = (x >= MT1_WINDOW[0]) & (x <= MT1_WINDOW[1]) & low
+    lat = (x >= MT5_WINDOW[0]) & (x <= MT5_WINDOW[1]) & low
+    out["mt1"] = al.quadric_apex(p[med], w[med], 1, 1.0, BALL_BAND_MM)
+    out["mt5"] = al.quadric_apex(p[lat], w[lat], 1, -1.0, BALL_BAND_MM)
     heel = (
         (x >= HEEL_BREADTH_WINDOW[0])
         & (x <= HEEL_BREADTH_WINDOW[1])
