@@ -322,7 +322,9 @@ def _section_moments(p: np.ndarray, faces: np.ndarray, xs: np.ndarray) -> np.nda
     """
     from biofoot.geometry.sections import slice_loops
 
-    planes = slice_loops(p, faces, np.zeros(3), np.array([1.0, 0.0, 0.0]), xs)
+    fx = p[faces, 0]
+    near = (fx.max(1) >= xs.min()) & (fx.min(1) <= xs.max())  # only faces the planes can cut
+    planes = slice_loops(p, faces[near], np.zeros(3), np.array([1.0, 0.0, 0.0]), xs)
     s = np.zeros(6)
     for loops in planes:  # a plane without a closed loop (an open border) is skipped
         for lp in loops:
