@@ -60,8 +60,8 @@ def main() -> None:
         m = measure(from_arrays(mesh.vertices, mesh.faces, name=name), side=side)
         tm = time.perf_counter() - t0
         print(
-            f"{name}: {len(mesh.faces)} faces, align {min(t):.2f} s (best of 3), "
-            f"align + sections + dimensions {tm:.2f} s"
+            f"{name}: {len(mesh.faces)} faces, align {min(t):.2f} s wall / {min(cpu):.2f} s "
+            f"CPU (best of 3), align + sections + dimensions {tm:.2f} s wall"
         )
         results[name] = m
     path = SHARED / "anthropometry/ansur2_foot_summary.csv"

@@ -48,7 +48,7 @@ def elliptic_cylinder(a: float, b: float, length: float = 200.0, n: int = 720):
 
 @pytest.fixture(scope="module")
 def skin():
-    return phantom_skin(3.0)
+    return phantom_skin(4.0)
 
 
 @pytest.fixture(scope="module")
@@ -159,25 +159,36 @@ def test_repose_find(shared_data):
     assert not _check_repose(trimesh.Trimesh(v, f), "right", (3,), subdivide=False)
 
 
-def test_synthetic_lasts_recovered_and_ranked(foot, skin):
+LAST_CASES = {  # name: (toe allowance, ball girth change), mm
+    "ideal": (16.0, -0.7),
+    "loose6": (16.0, 6.0),
+    "loose12": (16.0, 12.0),
+    "long30": (30.0, -0.7),
+}
+
+
+@pytest.fixture(scope="module")
+def lasts(foot):
     aligned = trimesh.Trimesh(foot.vertices, foot.faces)
-    ball_x = foot.landmarks["mt1"][0]
-    params = load_params()
-    cases = {
-        "ideal": (16.0, -0.7),
-        "loose6": (16.0, 6.0),
-        "loose12": (16.0, 12.0),
-        "long30": (30.0, -0.7),
-    }
-    idx = {}
-    for name, (toe, girth) in cases.items():
-        last = offset_last(aligned, toe_allowance=toe, girth_change=girth, ball_x=ball_x)
-        lm = measure(
+    out = {}
+    for name, (toe, girth) in LAST_CASES.items():
+        last = offset_last(
+            aligned, toe_allowance=toe, girth_change=girth, ball_x=foot.landmarks["mt1"][0]
+        )
+        out[name] = measure(
             from_arrays(last.vertices, last.faces, name=name),
             kind="last",
             side="right",
             check_kind=False,
         )
+    return out
+
+
+def test_synthetic_lasts_recovered_and_ranked(foot, lasts):
+    params = load_params()
+    idx = {}
+    for name, (toe, girth) in LAST_CASES.items():
+        lm = lasts[name]
         dl = lm.dimensions["foot_length"] - foot.dimensions["foot_length"]
         dg = lm.dimensions["ball_girth"] - foot.dimensions["ball_girth"]
         assert dl == pytest.approx(toe, abs=0.5), name
@@ -281,28 +292,20 @@ def test_not_a_biofoot_database(tmp_path):
         fdb.open_db(other)
 
 
-def test_database_queries(foot, skin, tmp_path):
+def test_database_queries(foot, lasts, tmp_path):
+    import dataclasses
+
     db = fdb.open_db(tmp_path / "fit.sqlite")
     _, added = fdb.add(db, foot, subject="s1", sex="female", group="clinic", visit="2025-01-01")
     assert added
     assert fdb.add(db, foot, subject="s1")[1] is False  # same hash: not stored twice
-    later = measure(
-        from_arrays(skin.vertices * [1.01, 1.02, 1.0], skin.faces, name="visit2"), side="right"
-    )
+    # a later visit: the same foot 2 % broader (swollen), stored under another file hash
+    dims = dict(foot.dimensions, foot_breadth=1.02 * foot.dimensions["foot_breadth"])
+    later = dataclasses.replace(foot, name="visit2", sha256="0" * 64, dimensions=dims)
     fdb.add(db, later, subject="s1", visit="2025-06-01")
-    aligned = trimesh.Trimesh(foot.vertices, foot.faces)
-    for name, toe in (("good", 16.0), ("long", 40.0)):
-        lv = offset_last(
-            aligned, toe_allowance=toe, girth_change=-0.7, ball_x=foot.landmarks["mt1"][0]
-        )
-        lm = measure(
-            from_arrays(lv.vertices, lv.faces, name=name),
-            kind="last",
-            side="right",
-            check_kind=False,
-        )
-        fdb.add(db, lm, size=name)
-    assert [r["name"] for r in fdb.closest_lasts(db, foot.dimensions)] == ["good", "long"]
+    for name in ("long30", "ideal"):
+        fdb.add(db, lasts[name], size=name)
+    assert [r["name"] for r in fdb.closest_lasts(db, foot.dimensions)] == ["ideal", "long30"]
     assert len(fdb.list_scans(db)) == 4
     hist = fdb.history(db, "s1", "right", "foot_breadth")
     assert [h[0] for h in hist] == ["2025-01-01", "2025-06-01"]
@@ -410,3 +413,23 @@ def test_step_model_read(tmp_path):
     m = read_model(path)
     assert np.ptp(m.vertices, axis=0) == pytest.approx([250.0, 90.0, 100.0], abs=1e-3)
     assert any("tessellated" in n for n in m.notes)
+
+
+def test_cli_fit_ranking(foot, lasts, skin, tmp_path):
+    from biofoot.cli.main import main
+
+    src = tmp_path / "foot.stl"
+    skin.export(src)
+    files = []
+    for name in ("long30", "ideal"):
+        path = tmp_path / f"{name}.stl"
+        trimesh.Trimesh(lasts[name].vertices, lasts[name].faces).export(path)
+        files.append(str(path))
+    out = tmp_path / "fit"
+    args = ["fit", str(src), *files, "--out", str(out), "--side", "right", "--no-shape-check"]
+    assert main([*args, "-q"]) == 0
+    data = json.loads((out / "fit.json").read_text())
+    assert [r["name"] for r in data["ranking"]] == ["ideal", "long30"]
+    terms = data["lasts"][0]["terms"]
+    assert {"length", "ball_girth", "zone_ball", "zone_toe_box"} <= set(terms)
+    assert (out / "overlay_ideal.png").is_file() and (out / "profiles_long30.png").is_file()

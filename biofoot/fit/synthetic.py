@@ -18,7 +18,7 @@ BAND_MM = 6.0
 RELAX_ITERATIONS = 3
 RELAX_STEP = 0.5
 #: Offset of the marching-cubes grid, in steps (an irrational-looking fraction per axis).
-GRID_SHIFT = np.array([0.377, 0.411, 0.5])
+GRID_SHIFT = np.array([0.377, 0.411, 0.291])
 
 
 def phantom_skin(spacing: float = 2.0):
@@ -53,7 +53,7 @@ def phantom_skin(spacing: float = 2.0):
     zoom = [s / c for s, c in zip(shape, cd.shape, strict=True)]
     approx = ndimage.zoom(cd, zoom, order=1)[: shape[0], : shape[1], : shape[2]]
     approx = np.pad(approx, [(0, s - a) for s, a in zip(shape, approx.shape, strict=True)], "edge")
-    near = np.abs(approx) < BAND_MM + coarse_step * spacing
+    near = np.abs(approx) < BAND_MM + 2 * coarse_step * spacing
     idx = np.nonzero(near)
     pts = np.stack([axes[k][idx[k]] for k in range(3)], -1)
     d = np.where(approx > 0, BAND_MM * 2, -BAND_MM * 2)
