@@ -12,6 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import trimesh
 
 from biofoot.fit.align import align
@@ -24,6 +25,8 @@ SHARED = ROOT.parent / "shared" / "data"
 CACHE = Path(
     os.environ.get("BIOFOOT_TEST_CACHE", Path(tempfile.gettempdir()) / "biofoot-test-cache")
 )
+#: Re-poses per model (random rotation <= 30 deg, shift <= 100 mm, remeshed, 0.2 mm noise).
+REPOSES = int(os.environ.get("FIT_REPOSES", "5"))
 COLS = {
     "footlength": "foot_length",
     "footbreadthhorizontal": "foot_breadth",
@@ -46,6 +49,37 @@ def models():
         yield "VHF right skin", trimesh.load(vhf), None
 
 
+def repose_errors(mesh, side, seeds, subdivide):
+    """Worst frame rotation (deg), origin (mm) and dimension (mm) errors over re-poses."""
+    from biofoot.fit.synthetic import random_pose, repose
+
+    dims = (
+        "foot_length",
+        "ball_of_foot_length",
+        "foot_breadth",
+        "heel_breadth",
+        "ball_girth",
+        "instep_girth",
+        "short_heel_girth",
+    )
+    ref = measure(from_arrays(mesh.vertices, mesh.faces), side=side)
+    worst = [0.0, 0.0, 0.0, ""]
+    for seed in seeds:
+        rot, shift = random_pose(np.random.default_rng(seed))
+        r = repose(mesh, rot, shift, noise=0.2, seed=seed, subdivide=subdivide)
+        m = measure(from_arrays(r.vertices, r.faces), side=side)
+        ra, rb = ref.frame.matrix[:3, :3], m.frame.matrix[:3, :3] @ rot
+        ang = np.degrees(np.arccos(np.clip((np.trace(ra.T @ rb) - 1) / 2, -1, 1)))
+        oa = np.linalg.inv(ref.frame.matrix)[:3, 3]
+        off = np.linalg.norm(m.frame.apply((oa @ rot.T + shift)[None])[0])
+        err = {k: abs(m.dimensions[k] - ref.dimensions[k]) for k in dims}
+        k = max(err, key=err.get)
+        worst[0], worst[1] = max(worst[0], ang), max(worst[1], off)
+        if err[k] > worst[2]:
+            worst[2], worst[3] = err[k], k
+    return worst
+
+
 def main() -> None:
     results = {}
     for name, mesh, side in models():
@@ -64,6 +98,14 @@ def main() -> None:
             f"CPU (best of 3), align + sections + dimensions {tm:.2f} s wall"
         )
         results[name] = m
+        if REPOSES:
+            ang, off, dim, which = repose_errors(
+                mesh, side, range(REPOSES), subdivide="VHF" not in name
+            )
+            print(
+                f"  {REPOSES} re-poses: rotation <= {ang:.3f} deg, origin <= {off:.3f} mm, "
+                f"dimensions <= {dim:.3f} mm ({which})"
+            )
     path = SHARED / "anthropometry/ansur2_foot_summary.csv"
     if not path.is_file():
         return

@@ -373,11 +373,7 @@ def test_vhf_skin_repose_and_ansur(vhf_dir, shared_data):
     skin = _vhf_skin(vhf_dir)
     ref = measure(from_arrays(skin.vertices, skin.faces, name="vhf"))
     assert ref.frame.side == "right"  # detected
-    bad = _check_repose(skin, None, (5,), subdivide=False)
-    # open point (docs/fit.md): on the VHF skin the medial ball point (mt1) has two near-equal
-    # candidates (metatarsal 1 head and the hallux), so its x and the ball girth through it move
-    # by up to 4 / 2 mm; every other dimension holds 0.5 mm
-    assert set(bad) <= {"ball_of_foot_length", "ball_girth"}, bad
+    assert not _check_repose(skin, None, (5,), subdivide=False)
     ansur = _ansur(shared_data)
     for col, dim in ANSUR_MEASURES.items():
         mean, sd = float(ansur[col]["mean"]), float(ansur[col]["sd"])
