@@ -13,8 +13,10 @@ import time
 
 import numpy as np
 
-from biofoot.scan import calib_height, phase, rig, unwrap, virtual
-from biofoot.scan.ftpfast import FtpPlan
+from biofoot.scan import virtual
+from biofoot.scan.fpp import calib_height, phase, unwrap
+from biofoot.scan.fpp.ftpfast import FtpPlan
+from biofoot.scan.virtual import rig
 
 COUNTS = [1.0, 3.0, 9.0, 36.0, 72.0]  # thesis fringe counts
 CAL_HEIGHTS = [-10.0, 10.0, 30.0, 50.0, 70.0]  # mm, reference planes for the Du-Wang fit

@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from biofoot.io.atomic import write_text
-from biofoot.scan import calib_height, fpp, patterns, phase, rig, synth, unwrap, virtual
+from biofoot.scan import fpp, virtual
+from biofoot.scan.fpp import calib_height, patterns, phase, unwrap
+from biofoot.scan.virtual import rig, synth
 
 SIZE = (160, 120)
 COUNTS = (1.0, 3.0, 9.0, 36.0)

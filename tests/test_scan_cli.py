@@ -9,9 +9,11 @@ import pytest
 
 from biofoot.cli.main import main
 from biofoot.errors import ConfigError, InputError
-from biofoot.scan import calib_height, calibio, cloud, fpp, rig, synth, virtual
-from biofoot.scan.decode import decode
-from biofoot.scan.manifest import Pattern, load_manifest
+from biofoot.scan import calibio, cloud, fpp, virtual
+from biofoot.scan.fpp import calib_height
+from biofoot.scan.fpp.decode import decode
+from biofoot.scan.fpp.manifest import Pattern, load_manifest
+from biofoot.scan.virtual import rig, synth
 
 SIZE = (160, 120)
 COUNTS = (1.0, 3.0, 9.0, 36.0)  # 36 fringes: 4+ camera px per period at 160 px

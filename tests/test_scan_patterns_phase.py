@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from biofoot.errors import InputError
-from biofoot.scan import patterns, phase, unwrap
+from biofoot.scan.fpp import patterns, phase, unwrap
 
 W, H = 512, 8  # a thin projector: enough to test phases along x
 
@@ -124,7 +124,7 @@ def test_bad_inputs():
 
 
 def test_fast_ftp_plan_unwraps_on_coarse_grid():
-    from biofoot.scan.ftpfast import FtpPlan
+    from biofoot.scan.fpp.ftpfast import FtpPlan
 
     counts = [1.0, 4.0, 16.0, 32.0]
     imgs = patterns.single_fringes(512, 256, counts, gamma=1.0)
@@ -137,8 +137,8 @@ def test_fast_ftp_plan_unwraps_on_coarse_grid():
 
 @pytest.mark.parametrize("unwrap_kind", ["heterodyne", "complementary-gray", "hierarchical"])
 def test_decode_stack_for_each_unwrapping(unwrap_kind):
-    from biofoot.scan.decode import decode
-    from biofoot.scan.manifest import Pattern
+    from biofoot.scan.fpp.decode import decode
+    from biofoot.scan.fpp.manifest import Pattern
 
     width = 1280
     if unwrap_kind == "heterodyne":
@@ -158,8 +158,8 @@ def test_decode_stack_for_each_unwrapping(unwrap_kind):
 
 
 def test_decode_ftp_stack():
-    from biofoot.scan.decode import decode
-    from biofoot.scan.manifest import Pattern
+    from biofoot.scan.fpp.decode import decode
+    from biofoot.scan.fpp.manifest import Pattern
 
     counts = (1.0, 4.0, 16.0, 32.0)
     imgs = patterns.single_fringes(512, 128, counts, gamma=1.0)

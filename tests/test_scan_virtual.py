@@ -3,10 +3,12 @@
 import numpy as np
 import pytest
 
-from biofoot.scan import calib_height, phase, rig, synth, unwrap, virtual
+from biofoot.scan import virtual
 from biofoot.scan.camera import triangulate_column
-from biofoot.scan.decode import decode
-from biofoot.scan.manifest import Pattern
+from biofoot.scan.fpp import calib_height, phase, unwrap
+from biofoot.scan.fpp.decode import decode
+from biofoot.scan.fpp.manifest import Pattern
+from biofoot.scan.virtual import rig, synth
 
 SIZE = (320, 240)
 COUNTS = synth.THESIS_COUNTS

@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     if args.scan_command == "patterns":
-        from biofoot.scan import patterns as pt
+        from biofoot.scan.fpp import patterns as pt
 
         imgs = pt.fringe_patterns(
             *args.size, args.counts, args.steps, direction=args.direction, gamma=args.gamma

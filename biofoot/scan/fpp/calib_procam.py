@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from biofoot.errors import InputError
-from biofoot.scan.unwrap import decode_gray
+from biofoot.scan.fpp.unwrap import decode_gray
 
 log = logging.getLogger(__name__)
 

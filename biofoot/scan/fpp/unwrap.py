@@ -1,7 +1,7 @@
 """Phase unwrapping: temporal (hierarchical, heterodyne), Gray code, and spatial fallback.
 
 All wrapped inputs are in ``[0, 2*pi)`` with the pattern origin removed (see
-:mod:`biofoot.scan.phase`), so the absolute phase ``Phi = 2*pi*k*x/w`` of frequency ``k`` is
+:mod:`biofoot.scan.fpp.phase`), so the absolute phase ``Phi = 2*pi*k*x/w`` of frequency ``k`` is
 ``Phi_j * k / k_j`` for every other frequency ``k_j``.
 """
 
@@ -134,7 +134,7 @@ def decode_gray(
     code = np.zeros(imgs.shape[1:], np.int64)
     for b in bits:
         code = (code << 1) | b
-    from biofoot.scan.patterns import gray_to_binary
+    from biofoot.scan.fpp.patterns import gray_to_binary
 
     return gray_to_binary(code, imgs.shape[0]).astype(np.int32), reliable
 

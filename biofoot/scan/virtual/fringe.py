@@ -83,14 +83,14 @@ SHADOW_TOLERANCE_MM = 2.0  # a point is lit if within this of the projector's ne
 def cast_grid(scene, dev: Camera):
     """Nearest hit for every pixel ray of ``dev``: ray lengths ``(n,)`` mm, normals ``(n, 3)``.
 
-    Meshes are rasterised (:mod:`biofoot.scan.raster`), analytic surfaces intersected.
+    Meshes are rasterised (:mod:`biofoot.scan.virtual.raster`), analytic surfaces intersected.
     """
     o, d = dev.rays()
     t = np.full(len(d), np.inf)
     nrm = np.zeros((len(d), 3))
     for surf in scene:
         if isinstance(surf, Mesh):
-            from biofoot.scan.raster import rasterize
+            from biofoot.scan.virtual.raster import rasterize
 
             zc, fi = rasterize(surf.mesh.vertices, surf.mesh.faces, dev)
             dcam = d @ dev.R.T  # directions in the device frame

@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from biofoot.io.atomic import write_text
-from biofoot.scan import calibio, patterns, virtual
+from biofoot.scan import calibio
 from biofoot.scan.camera import Camera
+from biofoot.scan.fpp import patterns
+from biofoot.scan.virtual import fringe as virtual
 
 THESIS_COUNTS = (1.0, 3.0, 9.0, 36.0, 72.0)  # fringes across the projector (thesis)
 
@@ -71,7 +73,7 @@ def write_dataset(
     patterns.write_png_sequence(images, folder / "images", "cap_")
     calibio.write_matrices(folder / "calibration.yml", procam_calibration_values(cam, proj))
     counts_s = ", ".join(f"{float(k):g}" for k in counts)
-    text = f"""# virtual scanner capture written by biofoot.scan.synth
+    text = f"""# virtual scanner capture written by biofoot.scan.virtual.synth
 name = "virtual"
 method = "procam"
 

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from biofoot.errors import InputError
-from biofoot.scan import phase as ph
-from biofoot.scan import unwrap as uw
-from biofoot.scan.manifest import Pattern
+from biofoot.scan.fpp import phase as ph
+from biofoot.scan.fpp import unwrap as uw
+from biofoot.scan.fpp.manifest import Pattern
 
 
 @dataclass(frozen=True)
@@ -78,7 +78,7 @@ def check_count(images: np.ndarray, pattern: Pattern, what: str) -> None:
 
 
 def wrapped_phases(images: np.ndarray, pattern: Pattern, *, decimate: int = 1):
-    """One :class:`~biofoot.scan.phase.WrappedPhase` per frequency."""
+    """One :class:`~biofoot.scan.fpp.phase.WrappedPhase` per frequency."""
     out = []
     if pattern.kind == "phase-shift":
         n = pattern.steps
@@ -171,6 +171,6 @@ def decode(
 
 
 def sorted_files(folder: str | os.PathLike[str], pattern: str) -> list[Path]:
-    from biofoot.scan.manifest import _natural
+    from biofoot.scan.fpp.manifest import _natural
 
     return sorted(Path(folder).glob(pattern), key=lambda p: _natural(p.name))

@@ -12,8 +12,8 @@ import numpy as np
 from biofoot.errors import InputError
 from biofoot.io.atomic import write_json, write_text
 from biofoot.scan import calibio, cloud
-from biofoot.scan.decode import decode, read_images
-from biofoot.scan.manifest import Manifest, load_manifest
+from biofoot.scan.fpp.decode import decode, read_images
+from biofoot.scan.fpp.manifest import Manifest, load_manifest
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +81,7 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Pat
 
 
 def _stereo(m: Manifest, clock: _Clock):
-    from biofoot.scan import stereo
+    from biofoot.scan.fpp import binocular as stereo
 
     li, dl = _decode_role(m, "left", clock)
     _, dr = _decode_role(m, "right", clock)
@@ -139,7 +139,7 @@ def _procam(m: Manifest, clock: _Clock):
 
 
 def _du_wang(m: Manifest, clock: _Clock):
-    from biofoot.scan.calib_height import read_du_wang, xy_from_height
+    from biofoot.scan.fpp.calib_height import read_du_wang, xy_from_height
 
     _, d = _decode_role(m, "camera", clock)
     dw, cam = read_du_wang(m.calibration, m.keys, size=d.phase.shape[::-1])
@@ -154,9 +154,9 @@ def _du_wang(m: Manifest, clock: _Clock):
 def _reference_plane(m: Manifest, clock: _Clock):
     """Phase difference to a reference plane, unwrapped coarse to fine on the differences
     (pattern origins cancel), times ``mm_per_rad``; background should be ~0."""
-    from biofoot.scan.decode import check_count, wrapped_phases
-    from biofoot.scan.phase import quality_mask
-    from biofoot.scan.unwrap import hierarchical
+    from biofoot.scan.fpp.decode import check_count, wrapped_phases
+    from biofoot.scan.fpp.phase import quality_mask
+    from biofoot.scan.fpp.unwrap import hierarchical
 
     stacks = {}
     for role in ("object", "reference"):
@@ -201,8 +201,8 @@ def _reference_plane(m: Manifest, clock: _Clock):
 
 
 def _procam_calibration(m: Manifest, out: Path, clock: _Clock) -> dict:
-    from biofoot.scan.calib_procam import calibrate_procam
-    from biofoot.scan.decode import sorted_files
+    from biofoot.scan.fpp.calib_procam import calibrate_procam
+    from biofoot.scan.fpp.decode import sorted_files
 
     caps = []
     for pose in m.poses:

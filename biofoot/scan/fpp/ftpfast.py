@@ -13,8 +13,8 @@ import numpy as np
 import scipy.fft as sfft
 
 from biofoot.errors import InputError
-from biofoot.scan import phase as ph
-from biofoot.scan.unwrap import hierarchical
+from biofoot.scan.fpp import phase as ph
+from biofoot.scan.fpp.unwrap import hierarchical
 
 TWO_PI = 2.0 * np.pi
 
