@@ -112,3 +112,71 @@ def check_shape(m: dict[str, np.ndarray], role: str, shapes: tuple, where: str) 
     raise InputError(
         f"{where}: {role} has {a.size} values, expected shape {' or '.join(map(str, shapes))}"
     )
+
+
+#: Default keys of a single-camera FileStorage file (OpenCV's calibration sample names).
+CAMERA_KEYS = {
+    "K": "camera_matrix",
+    "dist": "distortion_coefficients",
+    "R": "R",
+    "t": "T",
+    "width": "image_width",
+    "height": "image_height",
+}
+
+
+def read_middlebury(path: str | os.PathLike[str], mm_per_unit: float = 1.0):
+    """Cameras of a Middlebury ``*_par.txt`` file (``name k11..k33 r11..r33 t1 t2 t3``).
+
+    The first line is the number of views; ``P = K [R t]``. Translations are scaled by
+    ``mm_per_unit`` (1000 for the Middlebury data, which are in metres).
+
+    Returns
+    -------
+    dict image name -> ``(K (3, 3), R (3, 3), t (3,) mm)``
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: calibration file not found")
+    lines = [ln.split() for ln in path.read_text().splitlines() if ln.strip()]
+    try:
+        n = int(lines[0][0])
+    except (IndexError, ValueError):
+        raise InputError(f"{path}: first line must be the number of views") from None
+    out = {}
+    for k, parts in enumerate(lines[1:], start=2):
+        if len(parts) != 22:
+            raise InputError(f"{path}: line {k} has {len(parts)} fields, expected 22 (name K R t)")
+        try:
+            v = np.asarray(parts[1:], float)
+        except ValueError:
+            raise InputError(f"{path}: line {k} has a non-numeric value") from None
+        out[parts[0]] = (v[:9].reshape(3, 3), v[9:18].reshape(3, 3), v[18:] * mm_per_unit)
+    if len(out) != n:
+        raise InputError(f"{path}: header says {n} views, found {len(out)}")
+    return out
+
+
+def read_camera(path: str | os.PathLike[str], keys: dict[str, str] | None = None):
+    """One camera from a FileStorage file: ``(K, dist, R, t, size or None)``.
+
+    ``R``/``t`` (world -> camera, mm) default to the identity when absent; ``size`` is
+    ``(width, height)`` when the file records it.
+    """
+    keys = {**CAMERA_KEYS, **(keys or {})}
+    m = read_matrices(path, keys, optional=("dist", "R", "t", "width", "height"))
+    where = str(path)
+    K = check_shape(m, "K", ((3, 3),), where)
+    R = np.eye(3)
+    if "R" in m:
+        R = check_shape(m, "R", ((3, 3), (3,)), where)
+        if R.shape == (3,):  # a Rodrigues vector
+            import cv2
+
+            R = cv2.Rodrigues(R)[0]
+    t = check_shape(m, "t", ((3,),), where) if "t" in m else np.zeros(3)
+    dist = m["dist"].ravel() if "dist" in m else np.zeros(5)
+    size = None
+    if "width" in m and "height" in m:
+        size = (int(m["width"]), int(m["height"]))
+    return K, dist, R, t, size

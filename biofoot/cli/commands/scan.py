@@ -1,4 +1,5 @@
-"""``biofoot scan fpp MANIFEST.toml [--out DIR]`` and ``biofoot scan patterns``."""
+"""``biofoot scan fpp|stereo|silhouette|mirrors|laser MANIFEST.toml [--out DIR]``,
+``biofoot scan compare REF SCAN...`` and ``biofoot scan patterns``."""
 
 from __future__ import annotations
 
@@ -6,7 +7,15 @@ import argparse
 import sys
 
 NAME = "scan"
-HELP = "scanner reconstructions: fringe projection (fpp), projector patterns (patterns)"
+HELP = "scanner reconstructions (fpp, stereo, silhouette, mirrors, laser), compare, patterns"
+
+#: scanner route -> (module with ``run(manifest, out, root=...)``, help)
+ROUTES = {
+    "stereo": ("biofoot.scan.stereo.pipeline", "multi-camera markers: points.ply, mesh, summary"),
+    "silhouette": ("biofoot.scan.silhouette.pipeline", "visual hull: mesh.ply/stl, masks"),
+    "mirrors": ("biofoot.scan.silhouette.mirror_pipeline", "two mirrors, one camera: hull"),
+    "laser": ("biofoot.scan.laser.pipeline", "laser stripe sweep: points.ply, mesh, summary"),
+}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -17,6 +26,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("manifest", metavar="MANIFEST.toml", help="scan manifest (docs/scan.md)")
     f.add_argument("--out", default=None, help="output folder (default out/scan/<manifest>)")
     f.add_argument("--root", default=None, help="data folder overriding the manifest's root")
+    for name, (_, hlp) in ROUTES.items():
+        r = sub.add_parser(name, help=hlp)
+        r.add_argument("manifest", metavar="MANIFEST.toml", help="scan manifest (docs/scan.md)")
+        r.add_argument("--out", default=None, help="output folder (default out/scan/<manifest>)")
+        r.add_argument("--root", default=None, help="data folder overriding the manifest's root")
+    c = sub.add_parser("compare", help="scans vs a reference mesh: ICP, distance maps, table")
+    c.add_argument("reference", metavar="REF", help="reference mesh (STL/PLY/OBJ), mm")
+    c.add_argument("scans", metavar="SCAN", nargs="+", help="scan meshes or point clouds")
+    c.add_argument("--out", default="out/scan/compare", help="output folder")
+    c.add_argument("--no-icp", action="store_true", help="scans are already registered")
     g = sub.add_parser("patterns", help="write fringe / Gray-code patterns as PNG files")
     g.add_argument("out", metavar="OUT_DIR")
     g.add_argument("--size", type=int, nargs=2, default=(1280, 800), metavar=("W", "H"))
@@ -44,6 +63,21 @@ def run(args: argparse.Namespace) -> int:
             )
             files += pt.write_png_sequence(gc, args.out, "gray_")
         sys.stdout.write(f"{len(files)} patterns written to {args.out}\n")
+        return 0
+    if args.scan_command in ROUTES:
+        import importlib
+
+        mod = importlib.import_module(ROUTES[args.scan_command][0])
+        out = Path(args.out) if args.out else Path("out") / "scan" / Path(args.manifest).stem
+        summary = mod.run(args.manifest, out, root=args.root)
+        keep = {k: v for k, v in summary.items() if k not in ("timing_s",)}
+        sys.stdout.write(json.dumps(keep, indent=1) + f"\noutputs in {out}\n")
+        return 0
+    if args.scan_command == "compare":
+        from biofoot.scan.compare import run as run_compare
+
+        table = run_compare(args.reference, args.scans, args.out, icp=not args.no_icp)
+        sys.stdout.write(table + f"\noutputs in {args.out}\n")
         return 0
     from biofoot.scan.fpp import run as run_fpp
 
