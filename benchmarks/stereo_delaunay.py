@@ -1,6 +1,6 @@
 """Thesis speed anchor: a Delaunay surface over 700 marker points (thesis: 4 s; goal <= 0.1 s).
 
-    PYTHONPATH=. python benchmarks/stereo_delaunay.py
+PYTHONPATH=. python benchmarks/stereo_delaunay.py
 """
 
 from __future__ import annotations
