@@ -1,0 +1,136 @@
+"""The four scanners on the same virtual foot (docs/scan.md comparison table).
+
+Each virtual rig renders its raw images of the same foot-sized solid with the noise stated in
+docs/scan.md, the scanner's own route reconstructs it, and ``biofoot.scan.compare`` scores
+the result against the exact surface. Repeatability: five re-scans with the foot re-posed
+(rotated about z by a few degrees and shifted), std of each dimension.
+
+    PYTHONPATH=. python benchmarks/scan_compare.py [--out out/bench/scan_compare] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _posed(solid, k):
+    m = solid.copy()
+    if k:
+        from scipy.spatial.transform import Rotation
+
+        rng = np.random.default_rng(k)
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_euler("z", rng.uniform(-5, 5), degrees=True).as_matrix()
+        T[:2, 3] = rng.uniform(-5, 5, 2)
+        m.apply_transform(T)
+    return m
+
+
+def scan_silhouette(solid, folder):
+    from biofoot.scan.silhouette import pipeline
+    from biofoot.scan.virtual import views
+
+    cams = views.ring(12, size=(320, 240), fov_deg=32.0)
+    cams += views.ring(6, size=(320, 240), fov_deg=32.0, height=-250.0, start_deg=30.0)
+    man = views.write_silhouette_dataset(folder, solid, cams, voxel=1.0)
+    pipeline.run(man, folder / "out")
+    return folder / "out" / "mesh.ply"
+
+
+def scan_stereo(solid, folder):
+    from biofoot.scan.stereo import pipeline
+    from biofoot.scan.virtual import markers, views
+
+    cams = views.ring(12, size=(400, 300), fov_deg=34.0, radius=500, height=350)
+    mk = markers.marker_points(solid, 300, min_z=solid.bounds[0][2] + 10)
+    man = markers.write_marker_dataset(folder, solid, cams, mk)
+    pipeline.run(man, folder / "out")
+    return folder / "out" / "points.ply"
+
+
+def scan_laser(solid, folder):
+    import trimesh
+
+    from biofoot.scan.laser import pipeline
+    from biofoot.scan.virtual import laser
+
+    scene = trimesh.util.concatenate([solid, laser.stage()])
+    rig = laser.standard_rig(size=(320, 240))
+    step = 1.37 * 4  # thesis: 1.37 mm slice spacing; 4x coarser here to keep it short
+    man = laser.write_laser_dataset(folder, scene, rig, frames=50, step=step, start=-135.0)
+    pipeline.run(man, folder / "out")
+    pts = _above_stage(folder / "out" / "points.ply", folder / "foot_points.ply")
+    return pts
+
+
+def scan_fpp(solid, folder):
+    from biofoot.scan import fpp
+    from biofoot.scan.virtual import fringe, rig, synth
+
+    lo, hi = solid.bounds
+    c = (lo + hi) / 2
+    cam, proj = rig.thesis_rig((640, 480), target=(c[0], c[1], lo[2]))
+    scene = [fringe.Plane((0.0, 0.0, lo[2] - 0.01)), fringe.Mesh(solid)]
+    imgs, _ = synth.capture(scene, cam, proj)
+    man = synth.write_dataset(folder, imgs, cam, proj)
+    fpp.run(man, folder / "out")
+    return _above_stage(folder / "out" / "points.ply", folder / "foot_points.ply", lo[2] + 1.0)
+
+
+def _above_stage(src, dst, z0=1.0):
+    from biofoot.scan.cloud import PointCloud, read_ply, write_ply
+
+    p = read_ply(src).points
+    write_ply(dst, PointCloud(p[p[:, 2] > z0]))
+    return dst
+
+
+SCANNERS = {
+    "stereo": scan_stereo,
+    "silhouette": scan_silhouette,
+    "laser": scan_laser,
+    "fpp": scan_fpp,
+}
+
+
+def main():
+    from biofoot.scan import compare
+    from biofoot.scan.virtual.views import foot_solid
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default="out/bench/scan_compare")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    out = Path(args.out)
+    solid = foot_solid()
+    solid.apply_translation((0, 0, -solid.bounds[0][2]))  # resting on z = 0
+    results = {}
+    for name, fn in SCANNERS.items():
+        rows = []
+        for k in range(args.repeats):
+            posed = _posed(solid, k)
+            t = time.perf_counter()
+            path = fn(posed, out / name / f"pose_{k}")
+            pts, _ = compare.load_points(path)
+            row, _ = compare.compare_one(pts, posed)
+            row["seconds"] = time.perf_counter() - t
+            rows.append(row)
+            print(name, k, {a: round(b, 3) for a, b in row.items()}, flush=True)
+        results[name] = {"first": rows[0], "repeatability": compare.repeatability(rows)}
+    ref = compare.dimensions(
+        np.asarray(solid.vertices), compare.foot_frame(np.asarray(solid.vertices))
+    )
+    print(compare.table(ref, {n: r["first"] for n, r in results.items()}))
+    for n, r in results.items():
+        rep = r["repeatability"]
+        print(n, " ".join(f"{k} {v['mean']:.1f} +/- {v['std']:.2f}" for k, v in rep.items()))
+    (out / "results.json").write_text(json.dumps({"reference": ref, **results}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,271 @@
+"""Scans against a reference surface: ICP registration, signed distances, foot dimensions
+(thesis Tables 2.1-2.6 form) and repeatability.
+
+``biofoot scan compare REF SCAN...`` writes ``compare.json``, ``compare.md`` (the table),
+one signed-distance map per scan (``<scan>_distance.png``, plantar and medial views) and
+``histogram.png``.
+
+Dimensions are measured in the reference's principal frame (length along the first
+principal axis, width along the second, height along the third; the forefoot is the wider
+half): foot length and width are the extents, ball girth is the perimeter of the convex
+hull of the section 0.7 L from the heel (a tape measure spans the concavities).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.errors import InputError
+from biofoot.io.atomic import atomic_path, write_json, write_text
+
+log = logging.getLogger(__name__)
+
+MAX_POINTS = 20000  # scan points compared (evenly strided) - distances are O(n) closest points
+BALL_FRACTION = 0.7  # ball section, fraction of foot length from the heel
+SLAB_MM = 1.5  # half-thickness of the section slab, mm
+WITHIN_MM = (0.5, 1.0, 2.0)
+
+
+def load_points(path: str | os.PathLike[str]):
+    """Vertices ``(n, 3)`` mm of a mesh or point cloud (STL/PLY/OBJ) and the mesh or None."""
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: scan file not found")
+    try:
+        g = trimesh.load(str(path))
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise InputError(f"{path}: not a readable mesh or point cloud ({exc})") from exc
+    if isinstance(g, trimesh.Scene):
+        g = g.dump(concatenate=True)
+    pts = np.asarray(g.vertices, float)
+    if len(pts) < 10:
+        raise InputError(f"{path}: only {len(pts)} points")
+    return pts, g if isinstance(g, trimesh.Trimesh) and len(g.faces) else None
+
+
+def foot_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid ``(3,)`` and axes ``(3, 3)`` (rows: length, width, height) of a foot."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    ax = vt.copy()
+    s = (points - c) @ ax[0]
+    w = (points - c) @ ax[1]
+    fore = s > 0
+    if np.ptp(w[fore]) < np.ptp(w[~fore]):  # forefoot (wider half) at +length
+        ax[0] = -ax[0]
+    if ax[2] @ np.cross(ax[0], ax[1]) < 0:
+        ax[1] = -ax[1]
+    return c, ax
+
+
+def dimensions(points: np.ndarray, frame) -> dict:
+    """Foot length, width, height and ball girth (mm) of ``points`` in ``frame``."""
+    from scipy.spatial import ConvexHull
+
+    c, ax = frame
+    q = (points - c) @ ax.T
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    s_ball = lo[0] + BALL_FRACTION * (hi[0] - lo[0])
+    sec = q[np.abs(q[:, 0] - s_ball) <= SLAB_MM][:, 1:]
+    girth = float("nan")
+    if len(sec) >= 3:
+        girth = float(ConvexHull(sec).area)  # 2-D hull "area" is its perimeter
+    return {
+        "length_mm": float(hi[0] - lo[0]),
+        "width_mm": float(hi[1] - lo[1]),
+        "height_mm": float(hi[2] - lo[2]),
+        "ball_girth_mm": girth,
+    }
+
+
+ICP_POINTS = 2000  # scan points driving the registration
+REF_SAMPLES = 200_000  # dense reference samples with normals (spacing well under 1 mm)
+
+
+def reference_samples(reference, n: int = REF_SAMPLES, seed: int = 0):
+    """Points ``(n, 3)`` and outward normals on the reference, with their KD-tree."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    p, f = trimesh.sample.sample_surface(reference, n, seed=seed)
+    p = np.vstack([np.asarray(reference.vertices), p])
+    nv = np.asarray(reference.vertex_normals)
+    nrm = np.vstack([nv, reference.face_normals[f]])
+    return p, nrm, cKDTree(p)
+
+
+def register(points: np.ndarray, ref_samples, *, iterations: int = 40, tol: float = 1e-4):
+    """Rigid point-to-point ICP (KD-tree + Kabsch) of ``points`` onto the reference samples,
+    started from the principal frames (both length directions tried); stops when the mean
+    squared distance changes by less than ``tol`` (relative).
+
+    Returns the 4x4 transform scan -> reference.
+    """
+    rp, _, tree = ref_samples
+    cs, axs = foot_frame(points)
+    cr, axr = foot_frame(rp)
+    sub = points[:: max(1, len(points) // ICP_POINTS)]
+    best = None
+    for flip in (np.eye(3), np.diag([-1.0, -1.0, 1.0])):  # the length axis may be reversed
+        R = axr.T @ flip @ axs
+        t = cr - R @ cs
+        prev = np.inf
+        for _ in range(iterations):
+            q = sub @ R.T + t
+            d, k = tree.query(q)
+            keep = d <= max(3 * np.median(d), 1e-9)
+            a, b = q[keep], rp[k[keep]]
+            ca, cb = a.mean(axis=0), b.mean(axis=0)
+            u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+            D = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
+            dR = vt.T @ D @ u.T
+            R, t = dR @ R, dR @ (t - ca) + cb
+            err = float(np.mean(d**2))
+            if prev - err < tol * err:  # relative change of the mean squared distance
+                break
+            prev = err
+        if best is None or err < best[0]:
+            best = (err, R, t)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = best[1], best[2]
+    return T
+
+
+def signed_distances(points: np.ndarray, ref_samples) -> np.ndarray:
+    """Distance (mm) of points to the reference surface, positive outside (point-to-plane
+    on the nearest dense reference sample)."""
+    rp, nrm, tree = ref_samples
+    _, k = tree.query(points)
+    return np.einsum("ij,ij->i", points - rp[k], nrm[k])
+
+
+def compare_one(
+    points: np.ndarray, reference, *, icp: bool = True, samples=None
+) -> tuple[dict, np.ndarray]:
+    """Statistics of one scan vs the reference mesh; returns (row, (n, 4) registered points
+    and signed distances). ``samples``: :func:`reference_samples` of it, reused."""
+    samples = samples if samples is not None else reference_samples(reference)
+    pts = points[:: max(1, len(points) // MAX_POINTS)]
+    T = register(pts, samples) if icp else np.eye(4)
+    reg = pts @ T[:3, :3].T + T[:3, 3]
+    d = signed_distances(reg, samples)
+    ad = np.abs(d)
+    frame = foot_frame(np.asarray(reference.vertices))
+    row = {
+        "points": len(pts),
+        "mean_mm": float(d.mean()),
+        "std_mm": float(d.std()),
+        "p95_abs_mm": float(np.percentile(ad, 95)),
+        **{f"within_{w:g}_mm_pct": float(100 * (ad <= w).mean()) for w in WITHIN_MM},
+        **dimensions(reg, frame),
+    }
+    return row, np.column_stack([reg, d])
+
+
+def repeatability(rows: list[dict]) -> dict:
+    """Standard deviation of each dimension over re-scans (thesis form: mean +- std)."""
+    out = {}
+    for k in ("length_mm", "width_mm", "height_mm", "ball_girth_mm"):
+        v = np.array([r[k] for r in rows], float)
+        out[k] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0}
+    return out
+
+
+def table(ref_dims: dict, rows: dict[str, dict]) -> str:
+    """Markdown table: deviation statistics and dimensions of every scan vs the reference."""
+    head = (
+        "| scan | points | mean mm | std mm | p95 mm | <=0.5 % | <=1 % | <=2 % | length mm "
+        "| width mm | ball girth mm |\n|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    lines = [
+        f"| reference | | | | | | | | {ref_dims['length_mm']:.1f} | {ref_dims['width_mm']:.1f} "
+        f"| {ref_dims['ball_girth_mm']:.1f} |"
+    ]
+    for name, r in rows.items():
+        lines.append(
+            f"| {name} | {r['points']} | {r['mean_mm']:+.2f} | {r['std_mm']:.2f} | "
+            f"{r['p95_abs_mm']:.2f} | {r['within_0.5_mm_pct']:.0f} | {r['within_1_mm_pct']:.0f} "
+            f"| {r['within_2_mm_pct']:.0f} | {r['length_mm']:.1f} | {r['width_mm']:.1f} | "
+            f"{r['ball_girth_mm']:.1f} |"
+        )
+    return head + "\n".join(lines) + "\n"
+
+
+def run(reference, scans, out_dir, *, icp: bool = True) -> str:
+    """``biofoot scan compare``: writes compare.json, compare.md, PNGs; returns the table."""
+    ref_pts, ref = load_points(reference)
+    if ref is None:
+        raise InputError(f"{reference}: the reference must be a mesh with faces")
+    out = Path(out_dir)
+    frame = foot_frame(ref_pts)
+    ref_dims = dimensions(ref_pts, frame)
+    rows, dists = {}, {}
+    samples = reference_samples(ref)
+    for s in scans:
+        name = Path(s).stem if Path(s).stem not in rows else str(s)
+        pts, _ = load_points(s)
+        rows[name], dists[name] = compare_one(pts, ref, icp=icp, samples=samples)
+        log.info("compare %s: %s", name, rows[name])
+    for name, pd in dists.items():
+        distance_png(out / f"{name}_distance.png", pd, frame)
+    histogram_png(out / "histogram.png", dists)
+    text = table(ref_dims, rows)
+    write_json(
+        out / "compare.json",
+        {"reference": str(reference), "reference_dimensions": ref_dims, "scans": rows},
+    )
+    write_text(out / "compare.md", text)
+    return text
+
+
+def distance_png(path: Path, pd: np.ndarray, frame, limit: float = 2.0) -> None:
+    """Plantar and medial views of the registered points coloured by signed distance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    c, ax = frame
+    q = (pd[:, :3] - c) @ ax.T
+    fig, axs = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    for a, (i, j), title in zip(
+        axs, ((0, 1), (0, 2)), ("plantar (length x width)", "medial (length x height)"), strict=True
+    ):
+        order = np.argsort(q[:, 3 - i - j]) if (i, j) == (0, 1) else np.argsort(q[:, 1])
+        sc = a.scatter(
+            q[order, i], q[order, j], c=pd[order, 3], s=2, cmap="coolwarm", vmin=-limit, vmax=limit
+        )
+        a.set_aspect("equal")
+        a.set_title(title)
+        a.set_xlabel("mm")
+    fig.colorbar(sc, ax=axs, label="signed distance to reference, mm")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+
+
+def histogram_png(path: Path, dists: dict[str, np.ndarray], limit: float = 3.0) -> None:
+    """Histogram of signed distances of every scan (mm)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, a = plt.subplots(figsize=(6, 3.6), constrained_layout=True)
+    bins = np.linspace(-limit, limit, 61)
+    for name, pd in dists.items():
+        a.hist(
+            np.clip(pd[:, 3], -limit, limit), bins=bins, histtype="step", label=name, density=True
+        )
+    a.set_xlabel("signed distance to reference, mm")
+    a.set_ylabel("density")
+    a.legend(fontsize=7)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)

@@ -1,0 +1,79 @@
+"""``biofoot scan compare``: ICP recovers a known pose, the statistics and dimensions of a
+noisy copy match the reference, a scaled copy shows its scale, and re-posed re-scans give
+the repeatability."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from biofoot.cli.main import main
+from biofoot.errors import InputError
+from biofoot.scan import compare
+from biofoot.scan.cloud import PointCloud, write_ply
+from biofoot.scan.virtual.views import foot_solid
+
+NOISE_MM = 0.2
+
+
+def _scan(solid, seed, scale=1.0):
+    """Surface samples of ``solid`` with normal noise, scaled, then re-posed."""
+    import trimesh
+
+    rng = np.random.default_rng(seed)
+    p, _ = trimesh.sample.sample_surface(solid, 6000, seed=seed)
+    p = p * scale + rng.normal(0, NOISE_MM, p.shape)
+    R = Rotation.from_euler("xyz", rng.uniform(-8, 8, 3), degrees=True).as_matrix()
+    return p @ R.T + rng.uniform(-20, 20, 3)
+
+
+@pytest.fixture(scope="module")
+def solid():
+    return foot_solid(size=(250.0, 95.0, 70.0), subdivisions=4)
+
+
+def test_noisy_copy_matches_reference(solid, tmp_path):
+    ref = tmp_path / "ref.stl"
+    solid.export(ref)
+    write_ply(tmp_path / "copy.ply", PointCloud(_scan(solid, 1)))
+    write_ply(tmp_path / "big.ply", PointCloud(_scan(solid, 2, scale=1.02)))
+    out = tmp_path / "cmp"
+    assert (
+        main(
+            [
+                "scan",
+                "compare",
+                str(ref),
+                str(tmp_path / "copy.ply"),
+                str(tmp_path / "big.ply"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    res = json.loads((out / "compare.json").read_text())
+    r, big, dims = res["scans"]["copy"], res["scans"]["big"], res["reference_dimensions"]
+    assert abs(r["mean_mm"]) < 0.05 and abs(r["std_mm"] - NOISE_MM) < 0.05
+    assert r["within_0.5_mm_pct"] > 97 and r["within_2_mm_pct"] == 100
+    assert abs(r["length_mm"] - dims["length_mm"]) < 1.0
+    assert abs(r["ball_girth_mm"] - dims["ball_girth_mm"]) < 2.0
+    assert abs(big["length_mm"] / dims["length_mm"] - 1.02) < 0.005
+    assert big["mean_mm"] > 0.5  # a larger scan lies outside the reference
+    for f in ("compare.md", "histogram.png", "copy_distance.png", "big_distance.png"):
+        assert (out / f).is_file()
+
+
+def test_repeatability_of_five_reposed_rescans(solid):
+    smp = compare.reference_samples(solid, 50_000)
+    rows = [compare.compare_one(_scan(solid, 10 + k), solid, samples=smp)[0] for k in range(5)]
+    rep = compare.repeatability(rows)
+    assert rep["length_mm"]["std"] < 0.5 and abs(rep["length_mm"]["mean"] - 250.0) < 1.5
+    assert rep["ball_girth_mm"]["std"] < 1.5
+
+
+def test_reference_without_faces_is_refused(tmp_path):
+    write_ply(tmp_path / "pts.ply", PointCloud(np.random.default_rng(0).normal(size=(50, 3))))
+    with pytest.raises(InputError, match=r"pts\.ply: the reference must be a mesh"):
+        compare.run(tmp_path / "pts.ply", [tmp_path / "pts.ply"], tmp_path / "o")
