@@ -109,19 +109,21 @@ def main():
     out = Path(args.out)
     solid = foot_solid()
     solid.apply_translation((0, 0, -solid.bounds[0][2]))  # resting on z = 0
-    results = {}
-    for name, fn in SCANNERS.items():
-        rows = []
-        for k in range(args.repeats):
-            posed = _posed(solid, k)
+    rows = {name: [] for name in SCANNERS}
+    for k in range(args.repeats):  # every scanner once before any repeat
+        posed = _posed(solid, k)
+        for name, fn in SCANNERS.items():
             t = time.perf_counter()
             path = fn(posed, out / name / f"pose_{k}")
             pts, _ = compare.load_points(path)
             row, _ = compare.compare_one(pts, posed)
             row["seconds"] = time.perf_counter() - t
-            rows.append(row)
+            rows[name].append(row)
             print(name, k, {a: round(b, 3) for a, b in row.items()}, flush=True)
-        results[name] = {"first": rows[0], "repeatability": compare.repeatability(rows)}
+            (out / "rows.json").write_text(json.dumps(rows, indent=1))
+    results = {
+        n: {"first": r[0], "repeatability": compare.repeatability(r)} for n, r in rows.items()
+    }
     ref = compare.dimensions(
         np.asarray(solid.vertices), compare.foot_frame(np.asarray(solid.vertices))
     )

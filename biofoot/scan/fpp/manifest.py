@@ -7,6 +7,7 @@ the manifest's folder, or to ``root`` (itself relative to the manifest) when giv
 from __future__ import annotations
 
 import glob as globmod
+import itertools
 import math
 import os
 import re
@@ -133,6 +134,7 @@ def load_manifest(
         if not isinstance(kt, dict) or not all(isinstance(v, str) for v in kt.values()):
             raise ConfigError(f'{path} [calibration.keys]: expected role = "key" strings')
         keys = dict(kt)
+        _check_roles(keys, method, f"{path} [calibration.keys]")
         ct.done()
     elif method in ("stereo", "procam", "du-wang"):
         raise ConfigError(f"{path}: method {method!r} needs a [calibration] table with file")
@@ -165,6 +167,28 @@ def load_manifest(
         square_mm=square,
         poses=tuple(str(root / p) for p in poses),
     )
+
+
+def _known_roles(method: str) -> tuple[str, ...]:
+    from biofoot.scan import calibio
+    from biofoot.scan.fpp.calib_height import DU_WANG_KEYS
+
+    return tuple(
+        {"stereo": calibio.STEREO_KEYS, "procam": calibio.PROCAM_KEYS, "du-wang": DU_WANG_KEYS}.get(
+            method, {}
+        ).keys()
+    )
+
+
+def _check_roles(keys: dict, method: str, where: str) -> None:
+    """A misspelt role would silently fall back to the default key: refuse it."""
+    known = _known_roles(method)
+    unknown = sorted(set(keys) - set(known))
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown role(s) {', '.join(map(repr, unknown))} for method {method!r}; "
+            f"known roles: {', '.join(known) or 'none'}"
+        )
 
 
 def _list_of_str(v, where):
@@ -205,6 +229,12 @@ def _pattern(pt: Table) -> Pattern:
             f"{pt.where}: key '{key}' must be a list of positive numbers, got {raw!r}"
         )
     counts = tuple(float(v) for v in raw) if key == "counts" else tuple(extent / v for v in raw)
+    if any(b <= a for a, b in itertools.pairwise(counts)):
+        raise ConfigError(
+            f"{pt.where}: key '{key}' must run coarse to fine (fewest fringes first: counts "
+            f"ascending, periods_px descending), got {raw!r}; list the frequencies, and the "
+            "images, coarse to fine"
+        )
     if pt.has("origin_deg"):
         origin = math.radians(pt.number("origin_deg"))
     else:
@@ -214,6 +244,15 @@ def _pattern(pt: Table) -> Pattern:
     bits = pt.number("gray_bits", 0, integer=True, check=lambda v: 0 <= v <= 16, expect="0..16")
     if unwrap in ("gray", "complementary-gray") and bits == 0:
         raise ConfigError(f"{pt.where}: unwrap = {unwrap!r} needs gray_bits > 0")
+    if unwrap in ("gray", "complementary-gray"):
+        period_bits = bits - 1 if unwrap == "complementary-gray" else bits
+        need = math.ceil(counts[-1] - 1e-9)
+        if 2**period_bits < need:
+            raise ConfigError(
+                f"{pt.where}: gray_bits = {bits} ({period_bits} period bits with unwrap = "
+                f"{unwrap!r}) encode {2**period_bits} periods, but the finest frequency has "
+                f"{counts[-1]:g} ({key}); need 2**period_bits >= {need}"
+            )
     pt.done()
     return Pattern(
         size, kind, int(steps), counts, direction, float(origin), int(sign), unwrap, int(bits)

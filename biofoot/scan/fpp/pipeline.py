@@ -112,7 +112,7 @@ def _stereo(m: Manifest, clock: _Clock):
 
 
 def _procam(m: Manifest, clock: _Clock):
-    from biofoot.scan.camera import Camera, triangulate_column
+    from biofoot.scan.camera import Camera
 
     _, d = _decode_role(m, "camera", clock)
     h, w = d.phase.shape
@@ -127,15 +127,62 @@ def _procam(m: Manifest, clock: _Clock):
         m.pattern.projector_size,
         R=calibio.check_shape(c, "R", ((3, 3),), where),
         t=calibio.check_shape(c, "T", ((3,),), where),
+        dist=c["proj_dist"].ravel(),
+    )
+    _check_principal(cam, (w, h), f"{where} key '{keys['cam_K']}'", "camera image")
+    _check_principal(
+        proj, proj.size, f"{where} key '{keys['proj_K']}'", f"{m.path} [pattern] projector_size"
     )
     clock.lap("calibration")
     coord = d.projector_coord(m.pattern)
     axis = "u" if m.pattern.direction == "vertical" else "v"
-    pts = triangulate_column(cam, proj, cam.pixel_grid(), coord.ravel(), axis=axis)
+    valid = d.mask.ravel()  # triangulate the valid pixels only
+    pts = np.full((h * w, 3), np.nan)
+    pts[valid] = triangulate_distorted(
+        cam, proj, cam.pixel_grid()[valid], coord.ravel()[valid], axis
+    )
     pts = pts.reshape(h, w, 3)
     clock.lap("triangulate")
     mask = d.mask & np.isfinite(pts).all(axis=-1)
     return pts, mask, pts[..., 2], d.rejected, {"frame": "camera"}
+
+
+PROJECTOR_DISTORTION_ITERATIONS = 4  # fixed-point steps; converged to << 0.01 px
+
+
+def _check_principal(dev, size, where: str, what: str) -> None:
+    """A calibration for another image size (or a swapped projector_size) puts the principal
+    point outside the image: refuse it, naming the key."""
+    cx, cy = dev.K[0, 2], dev.K[1, 2]
+    if not (0 <= cx < size[0] and 0 <= cy < size[1]):
+        raise InputError(
+            f"{where}: principal point ({cx:g}, {cy:g}) px lies outside the {size[0]} x "
+            f"{size[1]} px {what}: a calibration for another size, or a swapped width/height?"
+        )
+
+
+def triangulate_distorted(cam, proj, uv, coord, axis: str) -> np.ndarray:
+    """Camera rays meet projector columns (rows) under projector lens distortion.
+
+    A decoded projector coordinate is distorted, and a distorted column is not a plane:
+    triangulate with the plane of the undistorted coordinate, project the point into the
+    projector to get the other coordinate, undistort the pair, repeat. Without distortion
+    this is :func:`~biofoot.scan.camera.triangulate_column`.
+    """
+    import cv2
+
+    from biofoot.scan.camera import triangulate_column
+
+    pts = triangulate_column(cam, proj, uv, coord, axis=axis)
+    if not np.any(proj.dist) or not len(uv):
+        return pts
+    k = 0 if axis == "u" else 1
+    for _ in range(PROJECTOR_DISTORTION_ITERATIONS):
+        q, _ = proj.project(np.nan_to_num(pts))
+        q[:, k] = coord
+        und = cv2.undistortPoints(q.reshape(-1, 1, 2), proj.K, proj.dist, P=proj.K)
+        pts = triangulate_column(cam, proj, uv, und.reshape(-1, 2)[:, k], axis=axis)
+    return pts
 
 
 def _du_wang(m: Manifest, clock: _Clock):
