@@ -10,6 +10,7 @@ import pytest
 from biofoot.cli.main import main
 from biofoot.errors import ConfigError, InputError
 from biofoot.scan import calibio, cloud, fpp, virtual
+from biofoot.scan.cloud import COLOUR_BAR_PX
 from biofoot.scan.fpp import calib_height
 from biofoot.scan.fpp.decode import decode
 from biofoot.scan.fpp.manifest import Pattern, load_manifest
@@ -48,7 +49,9 @@ def test_cli_writes_cloud_depth_and_summary(dataset, tmp_path, capsys):
     # points are in the camera frame: their z spans the camera depths of the true surface
     depth = truth.depth[np.isfinite(truth.depth)]
     assert np.nanmin(pts[:, 2]) >= depth.min() - 1.0 and np.nanmax(pts[:, 2]) <= depth.max() + 1
-    assert cv2.imread(str(out / "depth.png")).shape[:2] == (SIZE[1], SIZE[0])
+    assert cv2.imread(str(out / "depth.png")).shape[:2] == (SIZE[1], SIZE[0] + COLOUR_BAR_PX)
+    lo, hi = s["depth_range"]  # the colour bar's range: inside the true depths
+    assert depth.min() - 1.0 <= lo < hi <= depth.max() + 1.0
     assert "valid_pixels" in capsys.readouterr().out
 
 

@@ -66,19 +66,34 @@ def read_ply(path: str | os.PathLike[str]) -> PointCloud:
     return PointCloud(np.asarray(pc.vertices, float))
 
 
-def write_depth_png(path: str | os.PathLike[str], depth: np.ndarray, mask: np.ndarray) -> Path:
-    """Colour preview of a depth/height map (valid pixels scaled 1..99 %, invalid black)."""
+COLOUR_BAR_PX = 64  # width of the colour bar appended to depth.png
+
+
+def write_depth_png(path: str | os.PathLike[str], depth: np.ndarray, mask: np.ndarray):
+    """Colour preview of a depth/height map (valid pixels scaled 1..99 %, invalid black)
+    with a colour bar of :data:`COLOUR_BAR_PX` px on the right labelled with the range.
+
+    Returns the colour range ``(lo, hi)`` in the map's units (NaN when nothing is valid).
+    """
     import cv2
 
     path = Path(path)
     depth = np.asarray(depth, np.float32)
     m = np.asarray(mask, bool) & np.isfinite(depth)
-    img = np.zeros((*depth.shape, 3), np.uint8)
+    h = depth.shape[0]
+    img = np.zeros((h, depth.shape[1] + COLOUR_BAR_PX, 3), np.uint8)
+    lo = hi = float("nan")
     if m.any():
-        lo, hi = np.percentile(depth[m], [1, 99])
+        lo, hi = (float(v) for v in np.percentile(depth[m], [1, 99]))
         g = np.clip((depth - lo) / max(hi - lo, 1e-9), 0, 1)
         col = cv2.applyColorMap(np.nan_to_num(g * 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)
-        img[m] = col[m]
+        img[:, : depth.shape[1]][m] = col[m]
+        ramp = np.linspace(255, 0, h).astype(np.uint8)[:, None].repeat(COLOUR_BAR_PX // 3, 1)
+        x0 = depth.shape[1] + 4
+        img[:, x0 : x0 + ramp.shape[1]] = cv2.applyColorMap(ramp, cv2.COLORMAP_VIRIDIS)
+        scale = max(0.3, min(0.5, h / 600))
+        for text, y in ((f"{hi:.4g}", int(14 * scale / 0.4)), (f"{lo:.4g}", h - 4)):
+            cv2.putText(img, text, (x0, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1)
     with atomic_path(path) as tmp:
         cv2.imwrite(str(tmp), img)
-    return path
+    return lo, hi

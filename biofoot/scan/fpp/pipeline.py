@@ -64,7 +64,8 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Pat
         grid, mask, depth, rejected, extra = _METHODS[m.method](m, clock)
         pc = cloud.from_grid(grid, mask)
         cloud.write_ply(out / "points.ply", pc)
-        cloud.write_depth_png(out / "depth.png", depth, mask)
+        lo, hi = cloud.write_depth_png(out / "depth.png", depth, mask)
+        extra["depth_range"] = [lo, hi]  # colour range of depth.png (1st-99th percentile)
         clock.lap("write")
         summary.update(
             pixels=int(mask.size),
