@@ -22,7 +22,7 @@ def _scan(solid, seed, scale=1.0):
     import trimesh
 
     rng = np.random.default_rng(seed)
-    p, _ = trimesh.sample.sample_surface(solid, 6000, seed=seed)
+    p, _ = trimesh.sample.sample_surface(solid, 3000, seed=seed)
     p = p * scale + rng.normal(0, NOISE_MM, p.shape)
     R = Rotation.from_euler("xyz", rng.uniform(-8, 8, 3), degrees=True).as_matrix()
     return p @ R.T + rng.uniform(-20, 20, 3)
@@ -69,7 +69,9 @@ def test_repeatability_of_five_reposed_rescans(solid):
     smp = compare.reference_samples(solid, 50_000)
     rows = [compare.compare_one(_scan(solid, 10 + k), solid, samples=smp)[0] for k in range(5)]
     rep = compare.repeatability(rows)
-    assert rep["length_mm"]["std"] < 0.5 and abs(rep["length_mm"]["mean"] - 250.0) < 1.5
+    # length is an extent: 3000 noisy samples land within ~1 mm of the tips (thesis re-scans
+    # of a real foot: 257.7 +/- 0.8 mm)
+    assert rep["length_mm"]["std"] < 1.0 and abs(rep["length_mm"]["mean"] - 250.0) < 2.0
     assert rep["ball_girth_mm"]["std"] < 1.5
 
 

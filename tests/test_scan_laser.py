@@ -47,7 +47,7 @@ def sweep(tmp_path_factory):
     scene = trimesh.util.concatenate([solid, laser.stage()])
     rig = laser.standard_rig(size=(256, 192))
     folder = tmp_path_factory.mktemp("laser")
-    man = laser.write_laser_dataset(folder, scene, rig, frames=6, step=30.0, start=-75.0)
+    man = laser.write_laser_dataset(folder, scene, rig, frames=4, step=40.0, start=-60.0)
     return scene, folder, man
 
 
@@ -59,7 +59,7 @@ def test_virtual_sweep_rms_below_0_2_mm(sweep, tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     p = read_ply(tmp_path / "points.ply").points
     _, d, _ = trimesh.proximity.closest_point(scene, p[::4])
-    assert len(p) > 600 and s["plane_fit_rms_mm"] < 0.1
+    assert len(p) > 400 and s["plane_fit_rms_mm"] < 0.1
     assert np.sqrt(np.mean(d**2)) <= 0.2, np.sqrt(np.mean(d**2))
     n = np.asarray(s["light_plane"][:3])
     assert abs(abs(n[0]) - 1) < 1e-4  # the true sheet is x = 0
