@@ -78,8 +78,12 @@ def scan_fpp(solid, folder):
     scene = [fringe.Plane((0.0, 0.0, lo[2] - 0.01)), fringe.Mesh(solid)]
     imgs, _ = synth.capture(scene, cam, proj)
     man = synth.write_dataset(folder, imgs, cam, proj)
-    fpp.run(man, folder / "out")
-    return _above_stage(folder / "out" / "points.ply", folder / "foot_points.ply", lo[2] + 1.0)
+    fpp.run(man, folder / "out")  # procam points are in the camera frame: back to the world
+    from biofoot.scan.cloud import PointCloud, read_ply, write_ply
+
+    p = (read_ply(folder / "out" / "points.ply").points - cam.t) @ cam.R
+    write_ply(folder / "world_points.ply", PointCloud(p))
+    return _above_stage(folder / "world_points.ply", folder / "foot_points.ply", lo[2] + 1.0)
 
 
 def _above_stage(src, dst, z0=1.0):
@@ -105,14 +109,16 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="out/bench/scan_compare")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--only", nargs="*", default=list(SCANNERS), choices=list(SCANNERS))
     args = ap.parse_args()
     out = Path(args.out)
     solid = foot_solid()
     solid.apply_translation((0, 0, -solid.bounds[0][2]))  # resting on z = 0
-    rows = {name: [] for name in SCANNERS}
+    scanners = {n: f for n, f in SCANNERS.items() if n in args.only}
+    rows = {name: [] for name in scanners}
     for k in range(args.repeats):  # every scanner once before any repeat
         posed = _posed(solid, k)
-        for name, fn in SCANNERS.items():
+        for name, fn in scanners.items():
             t = time.perf_counter()
             path = fn(posed, out / name / f"pose_{k}")
             pts, _ = compare.load_points(path)
