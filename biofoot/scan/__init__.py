@@ -2,8 +2,7 @@
 
 - :mod:`.fpp` — fringe projection profilometry (``biofoot scan fpp``).
 - :mod:`.stereo` — multi-camera stereo on markers (``biofoot scan stereo``).
-- :mod:`.silhouette` — shape from silhouette, visual hull, two-mirror rig
-  (``biofoot scan silhouette`` / ``mirrors``).
+- :mod:`.silhouette` — shape from silhouette, visual hull (``biofoot scan silhouette``).
 - :mod:`.laser` — laser-stripe triangulation (``biofoot scan laser``).
 - Shared: :mod:`.camera` (pinhole devices), :mod:`.calibio` (calibration files),
   :mod:`.cloud` (point clouds, PLY), :mod:`.surface` (meshes from points and voxels),

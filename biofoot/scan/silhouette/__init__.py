@@ -1,4 +1,4 @@
-"""Shape from silhouette: silhouettes, the octree visual hull, the two-mirror rig."""
+"""Shape from silhouette: silhouettes and the octree visual hull."""
 
 from biofoot.scan.silhouette.hull import Hull, carve, field_at, signed_distance_px
 from biofoot.scan.silhouette.masks import silhouette

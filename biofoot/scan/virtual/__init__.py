@@ -5,7 +5,8 @@
 - :mod:`.raster` — exact z-buffer rasterisation shared by every rig.
 - :mod:`.rig` — the thesis FPP rig; :mod:`.synth` — FPP datasets on disk.
 - :mod:`.views` — rings of calibrated cameras, silhouettes and marker images (stereo,
-  silhouette); :mod:`.mirrors` — the two-mirror rig; :mod:`.laser` — the laser-stripe rig.
+  silhouette); :mod:`.markers` — skin markers for stereo; :mod:`.laser` — the laser-stripe
+  rig.
 """
 
 from biofoot.scan.virtual.fringe import (
