@@ -12,8 +12,8 @@ import numpy as np
 from biofoot.errors import InputError
 from biofoot.io.atomic import write_json, write_text
 from biofoot.scan import calibio, cloud
-from biofoot.scan.decode import decode, read_images
-from biofoot.scan.manifest import Manifest, load_manifest
+from biofoot.scan.fpp.decode import decode, read_images
+from biofoot.scan.fpp.manifest import Manifest, load_manifest
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +64,8 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Pat
         grid, mask, depth, rejected, extra = _METHODS[m.method](m, clock)
         pc = cloud.from_grid(grid, mask)
         cloud.write_ply(out / "points.ply", pc)
-        cloud.write_depth_png(out / "depth.png", depth, mask)
+        lo, hi = cloud.write_depth_png(out / "depth.png", depth, mask)
+        extra["depth_range"] = [lo, hi]  # colour range of depth.png (1st-99th percentile)
         clock.lap("write")
         summary.update(
             pixels=int(mask.size),
@@ -81,7 +82,7 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Pat
 
 
 def _stereo(m: Manifest, clock: _Clock):
-    from biofoot.scan import stereo
+    from biofoot.scan.fpp import binocular as stereo
 
     li, dl = _decode_role(m, "left", clock)
     _, dr = _decode_role(m, "right", clock)
@@ -112,7 +113,7 @@ def _stereo(m: Manifest, clock: _Clock):
 
 
 def _procam(m: Manifest, clock: _Clock):
-    from biofoot.scan.camera import Camera, triangulate_column
+    from biofoot.scan.camera import Camera
 
     _, d = _decode_role(m, "camera", clock)
     h, w = d.phase.shape
@@ -127,19 +128,66 @@ def _procam(m: Manifest, clock: _Clock):
         m.pattern.projector_size,
         R=calibio.check_shape(c, "R", ((3, 3),), where),
         t=calibio.check_shape(c, "T", ((3,),), where),
+        dist=c["proj_dist"].ravel(),
+    )
+    _check_principal(cam, (w, h), f"{where} key '{keys['cam_K']}'", "camera image")
+    _check_principal(
+        proj, proj.size, f"{where} key '{keys['proj_K']}'", f"{m.path} [pattern] projector_size"
     )
     clock.lap("calibration")
     coord = d.projector_coord(m.pattern)
     axis = "u" if m.pattern.direction == "vertical" else "v"
-    pts = triangulate_column(cam, proj, cam.pixel_grid(), coord.ravel(), axis=axis)
+    valid = d.mask.ravel()  # triangulate the valid pixels only
+    pts = np.full((h * w, 3), np.nan)
+    pts[valid] = triangulate_distorted(
+        cam, proj, cam.pixel_grid()[valid], coord.ravel()[valid], axis
+    )
     pts = pts.reshape(h, w, 3)
     clock.lap("triangulate")
     mask = d.mask & np.isfinite(pts).all(axis=-1)
     return pts, mask, pts[..., 2], d.rejected, {"frame": "camera"}
 
 
+PROJECTOR_DISTORTION_ITERATIONS = 4  # fixed-point steps; converged to << 0.01 px
+
+
+def _check_principal(dev, size, where: str, what: str) -> None:
+    """A calibration for another image size (or a swapped projector_size) puts the principal
+    point outside the image: refuse it, naming the key."""
+    cx, cy = dev.K[0, 2], dev.K[1, 2]
+    if not (0 <= cx < size[0] and 0 <= cy < size[1]):
+        raise InputError(
+            f"{where}: principal point ({cx:g}, {cy:g}) px lies outside the {size[0]} x "
+            f"{size[1]} px {what}: a calibration for another size, or a swapped width/height?"
+        )
+
+
+def triangulate_distorted(cam, proj, uv, coord, axis: str) -> np.ndarray:
+    """Camera rays meet projector columns (rows) under projector lens distortion.
+
+    A decoded projector coordinate is distorted, and a distorted column is not a plane:
+    triangulate with the plane of the undistorted coordinate, project the point into the
+    projector to get the other coordinate, undistort the pair, repeat. Without distortion
+    this is :func:`~biofoot.scan.camera.triangulate_column`.
+    """
+    import cv2
+
+    from biofoot.scan.camera import triangulate_column
+
+    pts = triangulate_column(cam, proj, uv, coord, axis=axis)
+    if not np.any(proj.dist) or not len(uv):
+        return pts
+    k = 0 if axis == "u" else 1
+    for _ in range(PROJECTOR_DISTORTION_ITERATIONS):
+        q, _ = proj.project(np.nan_to_num(pts))
+        q[:, k] = coord
+        und = cv2.undistortPoints(q.reshape(-1, 1, 2), proj.K, proj.dist, P=proj.K)
+        pts = triangulate_column(cam, proj, uv, und.reshape(-1, 2)[:, k], axis=axis)
+    return pts
+
+
 def _du_wang(m: Manifest, clock: _Clock):
-    from biofoot.scan.calib_height import read_du_wang, xy_from_height
+    from biofoot.scan.fpp.calib_height import read_du_wang, xy_from_height
 
     _, d = _decode_role(m, "camera", clock)
     dw, cam = read_du_wang(m.calibration, m.keys, size=d.phase.shape[::-1])
@@ -154,9 +202,9 @@ def _du_wang(m: Manifest, clock: _Clock):
 def _reference_plane(m: Manifest, clock: _Clock):
     """Phase difference to a reference plane, unwrapped coarse to fine on the differences
     (pattern origins cancel), times ``mm_per_rad``; background should be ~0."""
-    from biofoot.scan.decode import check_count, wrapped_phases
-    from biofoot.scan.phase import quality_mask
-    from biofoot.scan.unwrap import hierarchical
+    from biofoot.scan.fpp.decode import check_count, wrapped_phases
+    from biofoot.scan.fpp.phase import quality_mask
+    from biofoot.scan.fpp.unwrap import hierarchical
 
     stacks = {}
     for role in ("object", "reference"):
@@ -201,8 +249,8 @@ def _reference_plane(m: Manifest, clock: _Clock):
 
 
 def _procam_calibration(m: Manifest, out: Path, clock: _Clock) -> dict:
-    from biofoot.scan.calib_procam import calibrate_procam
-    from biofoot.scan.decode import sorted_files
+    from biofoot.scan.fpp.calib_procam import calibrate_procam
+    from biofoot.scan.fpp.decode import sorted_files
 
     caps = []
     for pose in m.poses:
