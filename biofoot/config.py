@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tomllib
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -36,8 +37,30 @@ def load_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
             return tomllib.load(fh)
     except FileNotFoundError as exc:
         raise ConfigError(f"{path}: file not found") from exc
+    except IsADirectoryError as exc:
+        raise ConfigError(f"{path}: is a folder, expected a TOML file") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not a TOML text file (byte {exc.start} is not UTF-8: {exc.reason})"
+        ) from exc
+    except RecursionError as exc:
+        raise ConfigError(f"{path}: invalid TOML: nested too deeply") from exc
+
+
+#: A name that becomes a folder or file name: no separators, no '..', no hidden names.
+_SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,127}")
+
+
+def safe_name(value: object, where: str) -> str:
+    """Check a case or output name that becomes a folder name (it never leaves its root)."""
+    if not isinstance(value, str) or not _SAFE_NAME.fullmatch(value) or ".." in value:
+        raise ConfigError(
+            f"{where} must be a plain name (letters, digits, '.', '_', '+', '-'; no '/' or "
+            f"'..'), got {value!r}"
+        )
+    return value
 
 
 class Table:
@@ -105,6 +128,16 @@ class Table:
         if check is not None and not check(v):
             raise ConfigError(f"{self._name(key)} must be {expect}, got {v!r}")
         return int(v) if integer else float(v)
+
+    def param(self, key: str, p: Any, default: Any = _MISSING) -> Any:
+        """A number checked against its declared :class:`biofoot.guards.Param`."""
+        from biofoot.guards import check_value
+
+        v = self.raw(key, default)
+        if v is default and default is not _MISSING:
+            return v
+        check_value(v, p, self.where, key)
+        return int(v) if p.integer else float(v)
 
     def string(self, key: str, default: Any = _MISSING, *, choices: tuple[str, ...] = ()) -> Any:
         v = self.raw(key, default)

@@ -57,22 +57,27 @@ def run_case(
     case_path: str | os.PathLike[str],
     out_dir: str | os.PathLike[str] | None = None,
     solver: str | None = None,
+    *,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Read, build, solve and write one case; returns the summary dict.
 
-    ``out_dir`` defaults to ``out/<case name>/solve``; it is replaced atomically on success.
+    ``out_dir`` defaults to ``out/<case name>/solve``. It must be new, empty or an earlier
+    output of ``biofoot solve`` unless ``force`` (see :mod:`biofoot.io.outdir`); the files
+    move in only on success and other files in it are never touched.
     """
-    from biofoot.io.atomic import atomic_dir
+    from biofoot.io.outdir import check_out_dir, owned_dir
 
     t0 = time.perf_counter()
     case = read_case(case_path)
     out = Path(out_dir) if out_dir is not None else Path("out") / case.name / "solve"
+    check_out_dir(out, "solve", force=force)
     t = time.perf_counter()
     model = build_model(case)
     t_model = time.perf_counter() - t
     result = solve(model, solver=solver)
     result.times["model"] = t_model
-    with atomic_dir(out) as tmp:
+    with owned_dir(out, "solve", force=force) as tmp:
         shutil.copyfile(case.path, tmp / "case.toml")
         result.times["total"] = time.perf_counter() - t0
         s = write_result(result, tmp)

@@ -8,6 +8,15 @@ from pathlib import Path
 
 from biofoot.config import Table
 from biofoot.errors import ConfigError
+from biofoot.guards import Param
+
+#: Material parameters: unit, physical range, plausible range (FEBio's ranges; E of foot
+#: tissues runs from ~1e-3 MPa fat to ~2e4 MPa cortical bone, steel is 2e5).
+MATERIAL_PARAMS = {
+    "E": Param("MPa", 0.0, float("inf"), plausible=(1e-4, 1e6), open_lo=True),
+    "nu": Param("", -1.0, 0.5, plausible=(0.0, 0.4999), open_lo=True, open_hi=True),
+    "density": Param("kg/m^3", 0.0, 1e6, plausible=(0.0, 25_000.0)),
+}
 
 #: kg/m^3 -> tonne/mm^3 (the mass unit consistent with mm, N, s)
 KG_M3_TO_T_MM3 = 1e-12
@@ -39,9 +48,10 @@ class Material:
 
 def parse_material(name: str, t: Table) -> Material:
     """A :class:`Material` from one TOML table; ranges are checked, unknown keys are errors."""
-    E = t.number("E", check=lambda v: v > 0, expect="> 0 MPa")
-    nu = t.number("nu", check=lambda v: -1 < v < 0.5, expect="in (-1, 0.5) (0.5 is incompressible)")
-    density = t.number("density", 0.0, check=lambda v: v >= 0, expect=">= 0 kg/m^3")
+    p = MATERIAL_PARAMS
+    E = t.param("E", p["E"])
+    nu = t.param("nu", p["nu"])
+    density = t.param("density", p["density"], 0.0)
     rigid = t.boolean("rigid", False)
     t.done()
     return Material(name, E, nu, density, rigid)

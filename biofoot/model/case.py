@@ -23,6 +23,7 @@ import numpy as np
 
 from biofoot.config import Table
 from biofoot.fem.case import SOLVER_NAMES
+from biofoot.guards import Param
 from biofoot.model.frame import FootFrame, require_bones
 from biofoot.model.mesh import CARTILAGE, INSOLE, SOFT_TISSUE, FootMesh
 from biofoot.model.springs import SpringSpec
@@ -35,6 +36,19 @@ LEG_TOP_MM = 4.0
 LEG_SUPPORT_N_PER_MM = 10.0
 #: Bones the loads need.
 LOAD_BONES = ("talus", "calcaneus")
+
+
+#: Numeric options of a load case: unit, physical range, plausible range (a ground reaction
+#: 1-10,000 N; patches a few mm to a few cm).
+LOAD_PARAMS = {
+    "ground_reaction_N": Param("N", 0.0, 1e5, plausible=(1.0, 10_000.0), open_lo=True),
+    "achilles_fraction": Param("", 0.0, 3.0, plausible=(0.0, 1.5)),
+    "talar_patch_mm": Param("mm", 0.0, 100.0, plausible=(1.0, 30.0), open_lo=True),
+    "achilles_patch_mm": Param("mm", 0.0, 100.0, plausible=(1.0, 30.0), open_lo=True),
+    "spring_patch_mm": Param("mm", 0.0, 100.0, plausible=(1.0, 30.0), open_lo=True),
+}
+#: The other keys of a load case.
+LOAD_OTHER = ("direction", "insole", "fascia", "ligaments", "leg_support", "solver")
 
 
 @dataclass(frozen=True)
@@ -81,24 +95,25 @@ class LoadCase:
 
     @classmethod
     def from_table(cls, t: Table) -> LoadCase:
-        pos = {"check": lambda v: v > 0, "expect": "> 0"}
         d = cls()
+        p = LOAD_PARAMS
         return cls(
-            ground_reaction_N=t.number("ground_reaction_N", d.ground_reaction_N, **pos),
-            achilles_fraction=t.number(
-                "achilles_fraction",
-                d.achilles_fraction,
-                check=lambda v: 0 <= v <= 3,
-                expect="in 0..3",
+            ground_reaction_N=t.param(
+                "ground_reaction_N", p["ground_reaction_N"], d.ground_reaction_N
+            ),
+            achilles_fraction=t.param(
+                "achilles_fraction", p["achilles_fraction"], d.achilles_fraction
             ),
             direction=t.string("direction", d.direction, choices=("plane", "leg")),
             insole=t.string("insole", d.insole),
             fascia=t.boolean("fascia", d.fascia),
             ligaments=t.boolean("ligaments", d.ligaments),
             leg_support=t.boolean("leg_support", d.leg_support),
-            talar_patch_mm=t.number("talar_patch_mm", d.talar_patch_mm, **pos),
-            achilles_patch_mm=t.number("achilles_patch_mm", d.achilles_patch_mm, **pos),
-            spring_patch_mm=t.number("spring_patch_mm", d.spring_patch_mm, **pos),
+            talar_patch_mm=t.param("talar_patch_mm", p["talar_patch_mm"], d.talar_patch_mm),
+            achilles_patch_mm=t.param(
+                "achilles_patch_mm", p["achilles_patch_mm"], d.achilles_patch_mm
+            ),
+            spring_patch_mm=t.param("spring_patch_mm", p["spring_patch_mm"], d.spring_patch_mm),
             solver=t.string("solver", d.solver, choices=SOLVER_NAMES),
         )
 

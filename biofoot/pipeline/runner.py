@@ -10,11 +10,16 @@ Case file (TOML)::
     [stages.ct]                    # options of one stage (see each stage's docstring)
     source = "phantom"
 
-A stage's key is a hash of its options, the keys of the stages before it and the biofoot
-version; ``<out>/<stage>/stage.json`` records it, and a stage whose key is unchanged is reused.
-Every output folder is written to a temporary sibling and moved into place only when the stage
-succeeds, so a failed stage leaves earlier results intact. The case file itself is copied to
-``<out>/case.toml``.
+A stage's key is a hash of its options, the content of every file or folder its options name
+(materials, seeds, label maps, STL folders, DICOM series: :func:`biofoot.io.digest.
+content_digest`), the keys of the stages before it and the biofoot version;
+``<out>/<stage>/stage.json`` records it, and a stage whose key is unchanged is reused.
+Before the first stage runs, every stage's options are checked against their declarations
+(:data:`biofoot.pipeline.stages.SCHEMAS`: units, ranges, unknown keys, referenced files).
+Every stage folder is written to a temporary folder and moved into place only when the stage
+succeeds, so a failed stage leaves earlier results intact. The output root must be new, empty
+or an earlier output of ``biofoot run`` unless ``force`` (:mod:`biofoot.io.outdir`). The case
+file itself is copied to ``<out>/case.toml``.
 """
 
 from __future__ import annotations
@@ -22,7 +27,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,9 +34,11 @@ from pathlib import Path
 from typing import Any
 
 from biofoot import __version__
-from biofoot.config import Table
+from biofoot.config import Table, safe_name
 from biofoot.errors import BiofootError, ConfigError, StageError
-from biofoot.io.atomic import atomic_dir, write_json
+from biofoot.io.atomic import write_json, write_text
+from biofoot.io.digest import content_digest
+from biofoot.io.outdir import check_out_dir, claim_dir, owned_dir
 
 log = logging.getLogger(__name__)
 
@@ -68,13 +74,98 @@ class StageContext:
 StageFn = Callable[[StageContext, Table], dict[str, Any]]
 
 
-def _key(name: str, options: dict[str, Any], upstream_keys: list[str]) -> str:
+@dataclass(frozen=True)
+class StageSchema:
+    """What the runner checks of a stage's options before the first stage runs.
+
+    Attributes
+    ----------
+    params : dict
+        Option -> :class:`biofoot.guards.Param` of every numeric option (unit and ranges).
+    other : tuple of str
+        The stage's other (string, boolean, path) options.
+    precheck : callable, optional
+        ``precheck(options: Table)`` checks referenced files (material sets, seed files).
+    inputs : callable, optional
+        ``inputs(options: dict) -> list of Path``: files the stage reads that no option
+        names (a default material set); their content enters the stage's key.
+    """
+
+    params: dict[str, Any]
+    other: tuple[str, ...] = ()
+    precheck: Callable[[Table], None] | None = None
+    inputs: Callable[[dict[str, Any]], list[Path]] | None = None
+
+
+def _input_digests(options: dict[str, Any], base: Path, extra: tuple = ()) -> dict[str, str]:
+    """Content digest of every existing file or folder an option names (or ``extra`` lists)."""
+    out = {}
+    for k, v in sorted(options.items()):
+        if isinstance(v, str) and v and "\0" not in v:
+            p = Path(v).expanduser()
+            p = p if p.is_absolute() else base / p
+            try:
+                exists = p.exists()
+            except (OSError, ValueError):
+                exists = False
+            if exists:
+                out[k] = content_digest(p)
+    for p in extra:
+        out[f"<{Path(p).name}>"] = content_digest(p)
+    return out
+
+
+def _key(
+    name: str, options: dict[str, Any], upstream_keys: list[str], inputs: dict[str, str]
+) -> str:
     blob = json.dumps(
-        {"stage": name, "options": options, "upstream": upstream_keys, "version": __version__},
+        {
+            "stage": name,
+            "options": options,
+            "inputs": inputs,
+            "upstream": upstream_keys,
+            "version": __version__,
+        },
         sort_keys=True,
         default=str,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _is_run_output(registry: dict) -> Callable[[Path], bool]:
+    """A run output made before output markers existed: case.toml and stage folders only."""
+
+    def legacy(path: Path) -> bool:
+        names = {p.name for p in path.iterdir() if not p.name.startswith(".")}
+        return "case.toml" in names and names <= {"case.toml", "summary.json", *registry}
+
+    return legacy
+
+
+def _is_stage_output(stage: str) -> Callable[[Path], bool]:
+    def legacy(path: Path) -> bool:
+        try:
+            return json.loads((path / "stage.json").read_text()).get("stage") == stage
+        except (OSError, ValueError, AttributeError):
+            return False
+
+    return legacy
+
+
+def precheck(
+    case_file: Path, order: list[str], options: dict[str, dict[str, Any]], schemas: dict
+) -> None:
+    """Check every stage's options before any stage runs (ConfigError naming file and key)."""
+    for stage in order:
+        schema = schemas.get(stage)
+        if schema is None:
+            continue
+        where = f"{case_file} [stages.{stage}]"
+        from biofoot.guards import check_params
+
+        check_params(options.get(stage, {}), schema.params, where, other=schema.other)
+        if schema.precheck is not None:
+            schema.precheck(Table(dict(options.get(stage, {})), where=where, base=case_file.parent))
 
 
 def run_case(
@@ -105,13 +196,13 @@ def run_case(
     dict
         Stage name -> summary returned by the stage (or read back from ``stage.json``).
     """
-    from biofoot.pipeline.stages import STAGES
+    from biofoot.pipeline.stages import SCHEMAS, STAGES
 
     registry = STAGES if stages is None else stages
     case_file = Path(case_file)
     top = Table.from_file(case_file)
     case = top.table("case")
-    name = case.string("name")
+    name = safe_name(case.string("name"), f"{case.where}: key 'name'")
     case.string("description", "")
     order = case.raw("stages", list(registry))
     if not isinstance(order, list) or not all(isinstance(s, str) for s in order):
@@ -135,17 +226,27 @@ def run_case(
             )
 
     out_root = Path(out) if out is not None else Path("out") / name
-    out_root.mkdir(parents=True, exist_ok=True)
+    legacy = _is_run_output(registry)
+    check_out_dir(out_root, "run", force=force, legacy=legacy)
+    all_opts = {}
+    for stage in order:
+        o = opts_all.data.get(stage, {})
+        if not isinstance(o, dict):
+            raise ConfigError(f"{opts_all.where}: 'stages.{stage}' must be a table")
+        all_opts[stage] = {**o, **overrides.get(stage, {})}
+    precheck(case_file, order, all_opts, SCHEMAS if stages is None else {})
+    claim_dir(out_root, "run", ["case.toml", "summary.json", *order], force=force, legacy=legacy)
     if case_file.resolve() != (out_root / "case.toml").resolve():
-        shutil.copyfile(case_file, out_root / "case.toml")
+        write_text(out_root / "case.toml", case_file.read_text(encoding="utf-8"))
 
     upstream: dict[str, Path] = {}
     results: dict[str, dict[str, Any]] = {}
     keys: list[str] = []
     for i, stage in enumerate(order, start=1):
-        options = dict(opts_all.data.get(stage, {}))
-        options.update(overrides.get(stage, {}))
-        key = _key(stage, options, keys)
+        options = dict(all_opts[stage])
+        schema = SCHEMAS.get(stage) if stages is None else None
+        extra = schema.inputs(options) if schema is not None and schema.inputs else ()
+        key = _key(stage, options, keys, _input_digests(options, case_file.parent, extra))
         final = out_root / stage
         record = final / "stage.json"
         if not force and record.is_file():
@@ -162,7 +263,9 @@ def run_case(
         t0 = time.perf_counter()
         table = Table(options, where=f"{case_file} [stages.{stage}]", base=case_file.parent)
         try:
-            with atomic_dir(final) as work:
+            with owned_dir(
+                final, f"run:{stage}", force=force, legacy=_is_stage_output(stage)
+            ) as work:
                 ctx = StageContext(stage, case_file, out_root, work, dict(upstream), dict(results))
                 summary = registry[stage](ctx, table) or {}
                 table.done()

@@ -33,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="main: talocrural, subtalar, talonavicular, calcaneocuboid, tarsometatarsal; "
         "all: every pair of bones closer than --max-gap",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot capsules output "
+        "(only the files it writes are replaced)",
+    )
 
 
 def read_bones(folder) -> dict:
@@ -66,19 +72,26 @@ def read_bones(folder) -> dict:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from biofoot import __version__
     from biofoot.geometry.capsules import make_capsules
-    from biofoot.io.atomic import atomic_path, write_json
+    from biofoot.io.atomic import write_json
+    from biofoot.io.outdir import check_out_dir, owned_dir
 
+    out = check_out_dir(Path(args.out), "capsules", force=args.force)
     bones = read_bones(args.bones_dir)
     caps = make_capsules(bones, max_gap=args.max_gap, pitch=args.pitch, joints=args.joints)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for name, cap in caps.items():
-        with atomic_path(out / f"{name}.stl") as tmp:
-            cap.mesh.export(tmp)
+    with owned_dir(out, "capsules", force=args.force, stale="remove") as tmp:
+        for name, cap in caps.items():
+            cap.mesh.export(tmp / f"{name}.stl")
+        _summary(tmp, args, bones, caps, write_json)
+    log.info("%d capsules written to %s", len(caps), out)
+    return 0
+
+
+def _summary(tmp, args, bones, caps, write_json) -> None:
+    from biofoot import __version__
+
     write_json(
-        out / "capsules.json",
+        tmp / "capsules.json",
         {
             "biofoot_version": __version__,
             "max_gap_mm": args.max_gap,
@@ -87,5 +100,3 @@ def run(args: argparse.Namespace) -> int:
             "capsules": {name: {"file": f"{name}.stl", **c.summary()} for name, c in caps.items()},
         },
     )
-    log.info("%d capsules written to %s", len(caps), out)
-    return 0

@@ -16,15 +16,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--insole-thickness", type=float, default=8.0, help="mm (default 8)")
     p.add_argument("--contact-depth", type=float, default=1.5, help="mm (default 1.5)")
     p.add_argument("--tilt", type=float, default=0.0, help="support plane tilt, degrees")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot model output "
+        "(only the files it writes are replaced)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from biofoot.io.atomic import atomic_dir
+    from biofoot.io.outdir import check_out_dir, owned_dir
     from biofoot.model.build import MeshOptions, build_foot_model, write_model
     from biofoot.model.surfaces import read_surfaces
 
+    check_out_dir(Path(args.out), "model", force=args.force)
     bones, skin = read_surfaces(args.seg_dir)
     opts = MeshOptions(
         preset=args.preset,
@@ -33,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         tilt_deg=args.tilt,
     )
     model = build_foot_model(bones, skin, opts)
-    with atomic_dir(Path(args.out)) as tmp:
+    with owned_dir(Path(args.out), "model", force=args.force) as tmp:
         s = write_model(model, tmp)
     sys.stdout.write(
         f"{s['elements']} tets, {s['nodes']} nodes, min dihedral {s['min_dihedral_deg']} deg, "

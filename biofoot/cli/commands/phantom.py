@@ -16,6 +16,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--spacing", type=float, default=1.0, help="voxel size in mm (default 1.0)")
     p.add_argument("--side", choices=("right", "left"), default="right")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot phantom output "
+        "(only the files it writes are replaced)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -25,18 +31,26 @@ def run(args: argparse.Namespace) -> int:
     from biofoot.imaging.phantom import make_phantom
     from biofoot.io.atomic import write_json
     from biofoot.io.nifti import write_labels
+    from biofoot.io.outdir import check_out_dir, owned_dir
 
-    out = Path(args.out_dir)
+    out = check_out_dir(Path(args.out_dir), "phantom", force=args.force)
     ph = make_phantom(seed=args.seed, spacing=args.spacing, side=args.side)
-    files = write_ct(
+    with owned_dir(out, "phantom", force=args.force) as tmp:
+        _write(ph, tmp, args, write_ct, write_labels, write_json)
+    log.info("wrote %d DICOM slices to %s", ph.volume.shape[0], out / "dicom")
+    return 0
+
+
+def _write(ph, tmp, args, write_ct, write_labels, write_json) -> None:
+    write_ct(
         ph.volume,
-        out / "dicom",
+        tmp / "dicom",
         series_description=f"biofoot phantom {args.seed}",
         uid_seed=f"phantom-{args.seed}-{args.spacing}-{args.side}",
     )
-    write_labels(out / "labels_truth.nii.gz", ph.labels, ph.volume.affine)
+    write_labels(tmp / "labels_truth.nii.gz", ph.labels, ph.volume.affine)
     write_json(
-        out / "truth.json",
+        tmp / "truth.json",
         {
             "side": ph.side,
             "bones": [
@@ -45,5 +59,3 @@ def run(args: argparse.Namespace) -> int:
             ],
         },
     )
-    log.info("wrote %d DICOM slices to %s", len(files), out / "dicom")
-    return 0

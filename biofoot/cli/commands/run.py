@@ -14,7 +14,12 @@ HELP = "run a case file's pipeline stage by stage, re-using up-to-date stage out
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("case", metavar="CASE.toml", help="case file (see cases/)")
     p.add_argument("--out", default=None, help="output folder (default out/<case name>)")
-    p.add_argument("--force", action="store_true", help="re-run every stage")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="re-run every stage; also write into an --out folder that is not a biofoot run "
+        "output (only the files the run writes are replaced)",
+    )
     p.add_argument(
         "--set",
         action="append",

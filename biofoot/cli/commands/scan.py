@@ -17,6 +17,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("manifest", metavar="MANIFEST.toml", help="scan manifest (docs/scan.md)")
     f.add_argument("--out", default=None, help="output folder (default out/scan/<manifest>)")
     f.add_argument("--root", default=None, help="data folder overriding the manifest's root")
+    f.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot scan output "
+        "(only the files it writes are replaced)",
+    )
     g = sub.add_parser("patterns", help="write fringe / Gray-code patterns as PNG files")
     g.add_argument("out", metavar="OUT_DIR")
     g.add_argument("--size", type=int, nargs=2, default=(1280, 800), metavar=("W", "H"))
@@ -25,30 +31,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--gamma", type=float, default=2.4)
     g.add_argument("--direction", choices=("vertical", "horizontal"), default="vertical")
     g.add_argument("--gray-bits", type=int, default=0, help="also write Gray code + inverses")
+    g.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot patterns output",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
+    from biofoot.io.outdir import check_out_dir, owned_dir
+
     if args.scan_command == "patterns":
         from biofoot.scan import patterns as pt
 
+        check_out_dir(Path(args.out), "scan patterns", force=args.force)
         imgs = pt.fringe_patterns(
             *args.size, args.counts, args.steps, direction=args.direction, gamma=args.gamma
         )
-        files = pt.write_png_sequence(imgs, args.out, "fringe_")
-        if args.gray_bits:
-            gc = pt.gray_code_patterns(
-                *args.size, args.gray_bits, direction=args.direction, inverse=True
-            )
-            files += pt.write_png_sequence(gc, args.out, "gray_")
+        with owned_dir(Path(args.out), "scan patterns", force=args.force) as tmp:
+            files = pt.write_png_sequence(imgs, tmp, "fringe_")
+            if args.gray_bits:
+                gc = pt.gray_code_patterns(
+                    *args.size, args.gray_bits, direction=args.direction, inverse=True
+                )
+                files += pt.write_png_sequence(gc, tmp, "gray_")
         sys.stdout.write(f"{len(files)} patterns written to {args.out}\n")
         return 0
     from biofoot.scan.fpp import run as run_fpp
 
     out = Path(args.out) if args.out else Path("out") / "scan" / Path(args.manifest).stem
-    summary = run_fpp(args.manifest, out, root=args.root)
+    check_out_dir(out, "scan fpp", force=args.force)
+    with owned_dir(out, "scan fpp", force=args.force) as tmp:
+        summary = run_fpp(args.manifest, tmp, root=args.root)
     keep = {k: v for k, v in summary.items() if k not in ("timing_s",)}
     sys.stdout.write(json.dumps(keep, indent=1) + f"\noutputs in {out}\n")
     return 0

@@ -42,6 +42,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="reference foot of the atlas seeds (default: the VHF foot of the other side, "
         "mirrored; docs/segment.md)",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot segment output "
+        "(only the files it writes are replaced)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,7 +59,10 @@ def run(args: argparse.Namespace) -> int:
     from biofoot.imaging.segment.labelio import on_grid, read_label_map
     from biofoot.imaging.segment.masks import BONE_HU
     from biofoot.imaging.segment.output import write_segmentation
+    from biofoot.io.outdir import check_out_dir, owned_dir
 
+    out = Path(args.out) if args.out else Path("out") / f"segment_{args.side}"
+    check_out_dir(out, "segment", force=args.force)
     series = args.series
     if series is not None and series.isdigit():
         series = int(series)
@@ -83,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         bone_hu=bone_hu,
         atlas=False if args.no_atlas else args.atlas,
     )
-    out = Path(args.out) if args.out else Path("out") / f"segment_{args.side}"
-    bones = write_segmentation(seg, vol, out, figures=not args.no_figures)
+    with owned_dir(out, "segment", force=args.force, stale="remove") as tmp:
+        bones = write_segmentation(seg, vol, tmp, figures=not args.no_figures)
     log.info("%d bones written to %s", len(bones), out)
     return 0

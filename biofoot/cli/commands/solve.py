@@ -20,12 +20,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=SOLVER_NAMES,
         help="override the case's [solver] name",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot solve output "
+        "(only the files it writes are replaced)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from biofoot.fem import run_case
 
-    s = run_case(args.case, args.out, solver=args.solver)
+    s = run_case(args.case, args.out, solver=args.solver, force=args.force)
     sys.stdout.write(
         f"{s['name']}: {s['dofs']} DOFs, {s['elements']} TET10, solver {s['solver']['name']} "
         f"({s['solver']['iterations']} it, residual {s['solver']['residual']:.1e}), "

@@ -6,6 +6,8 @@ A stage is ``fn(ctx: StageContext, options: Table) -> dict`` writing its files i
 
 from __future__ import annotations
 
+from biofoot.pipeline.runner import StageSchema
+from biofoot.pipeline.stages import ct, mesh, read, rebuild, report, segment, solve
 from biofoot.pipeline.stages.ct import ct_stage
 from biofoot.pipeline.stages.mesh import mesh_stage
 from biofoot.pipeline.stages.read import read_stage
@@ -24,4 +26,23 @@ STAGES = {
     "report": report_stage,
 }
 
-__all__ = ["STAGES"]
+#: Stage name -> the declarations the runner checks before the first stage runs.
+SCHEMAS = {
+    name: StageSchema(
+        mod.PARAMS,
+        mod.OTHER,
+        getattr(mod, "precheck", None),
+        getattr(mod, "inputs", None),
+    )
+    for name, mod in {
+        "ct": ct,
+        "read": read,
+        "segment": segment,
+        "rebuild": rebuild,
+        "mesh": mesh,
+        "solve": solve,
+        "report": report,
+    }.items()
+}
+
+__all__ = ["SCHEMAS", "STAGES"]

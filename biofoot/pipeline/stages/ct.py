@@ -17,8 +17,22 @@ from __future__ import annotations
 from typing import Any
 
 from biofoot.config import Table
+from biofoot.guards import Param
 from biofoot.io.atomic import write_json
 from biofoot.pipeline.runner import StageContext
+
+#: Numeric options: unit, physical range, plausible range.
+PARAMS = {
+    "seed": Param("", 0, 2**32 - 1, integer=True),
+    "spacing": Param("mm", 0.2, 3.0, plausible=(0.3, 2.0)),
+}
+OTHER = ("source", "side", "path", "series")
+
+
+def precheck(opt: Table) -> None:
+    """The DICOM folder must exist (read before any stage runs)."""
+    if opt.string("source", "phantom", choices=("phantom", "dicom")) == "dicom":
+        opt.path("path", must_exist=True)
 
 
 def ct_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
@@ -31,8 +45,8 @@ def ct_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     from biofoot.imaging.phantom import make_phantom
     from biofoot.io.nifti import write_labels
 
-    seed = opt.number("seed", 0, integer=True)
-    spacing = opt.number("spacing", 1.0, check=lambda v: 0.2 <= v <= 3, expect="in 0.2..3 mm")
+    seed = opt.param("seed", PARAMS["seed"], 0)
+    spacing = opt.param("spacing", PARAMS["spacing"], 1.0)
     side = opt.string("side", "right", choices=("right", "left"))
     ph = make_phantom(seed=seed, spacing=spacing, side=side)
     write_ct(

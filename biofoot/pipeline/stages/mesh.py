@@ -28,7 +28,20 @@ from typing import Any
 
 from biofoot.config import Table
 from biofoot.errors import InputError
+from biofoot.guards import Param
 from biofoot.pipeline.runner import StageContext
+
+#: Numeric options: unit, physical range, plausible range (an insole 1-50 mm).
+PARAMS = {
+    "insole_thickness": Param("mm", 0.0, 200.0, plausible=(1.0, 50.0), open_lo=True),
+    "contact_depth": Param("mm", 0.0, 50.0, plausible=(0.2, 10.0), open_lo=True),
+    "min_gap": Param("mm", 0.0, 20.0, plausible=(0.2, 5.0), open_lo=True),
+    "cartilage_gap": Param("mm", 0.0, 20.0, plausible=(0.0, 5.0)),
+    "tilt_deg": Param("deg", -45.0, 45.0, plausible=(-30.0, 30.0)),
+    "min_dihedral_deg": Param("deg", 0.0, 60.0, open_hi=True),
+    "min_scaled_jacobian": Param("", -1.0, 1.0, open_hi=True),
+}
+OTHER = ("preset",)
 
 
 def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
@@ -38,32 +51,21 @@ def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     from biofoot.model.surfaces import read_surfaces
 
     d = MeshOptions()
-    pos = {"check": lambda v: v > 0, "expect": "> 0 mm"}
     th = QualityThresholds(
-        opt.number(
-            "min_dihedral_deg",
-            d.thresholds.min_dihedral_deg,
-            check=lambda v: 0 <= v < 60,
-            expect="in 0..60 deg",
-        ),
-        opt.number(
-            "min_scaled_jacobian",
-            d.thresholds.min_scaled_jacobian,
-            check=lambda v: -1 <= v < 1,
-            expect="in -1..1",
+        opt.param("min_dihedral_deg", PARAMS["min_dihedral_deg"], d.thresholds.min_dihedral_deg),
+        opt.param(
+            "min_scaled_jacobian", PARAMS["min_scaled_jacobian"], d.thresholds.min_scaled_jacobian
         ),
     )
     opts = MeshOptions(
         preset=opt.string("preset", d.preset, choices=tuple(PRESETS)),
-        insole_thickness=opt.number("insole_thickness", d.insole_thickness, **pos),
-        contact_depth=opt.number("contact_depth", d.contact_depth, **pos),
-        min_gap=opt.number("min_gap", d.min_gap, **pos),
-        cartilage_gap=opt.number(
-            "cartilage_gap", d.cartilage_gap, check=lambda v: v >= 0, expect=">= 0 mm"
+        insole_thickness=opt.param(
+            "insole_thickness", PARAMS["insole_thickness"], d.insole_thickness
         ),
-        tilt_deg=opt.number(
-            "tilt_deg", d.tilt_deg, check=lambda v: -45 <= v <= 45, expect="in -45..45 deg"
-        ),
+        contact_depth=opt.param("contact_depth", PARAMS["contact_depth"], d.contact_depth),
+        min_gap=opt.param("min_gap", PARAMS["min_gap"], d.min_gap),
+        cartilage_gap=opt.param("cartilage_gap", PARAMS["cartilage_gap"], d.cartilage_gap),
+        tilt_deg=opt.param("tilt_deg", PARAMS["tilt_deg"], d.tilt_deg),
         thresholds=th,
     )
     src = ctx.upstream.get("rebuild", ctx.upstream.get("segment"))

@@ -11,6 +11,9 @@ from biofoot.config import Table
 from biofoot.io.atomic import write_json, write_text
 from biofoot.pipeline.runner import StageContext
 
+PARAMS: dict = {}
+OTHER: tuple = ()
+
 
 def read_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     from biofoot.imaging.dicom import read_ct

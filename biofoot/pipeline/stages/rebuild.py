@@ -28,15 +28,20 @@ from typing import Any
 from biofoot.config import Table
 from biofoot.errors import BiofootError, InputError
 from biofoot.geometry.checks import FRAGMENT_SHARE, bodies
+from biofoot.guards import Param
 from biofoot.io.atomic import write_json
 from biofoot.pipeline.runner import StageContext
 
 log = logging.getLogger(__name__)
 
+#: Numeric options: unit, physical range, plausible range.
+PARAMS = {"spacing": Param("mm", 0.2, 10.0, plausible=(0.3, 3.0))}
+OTHER = ("method",)
+
 
 def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     method = opt.string("method", "raw", choices=("raw", "loft"))
-    spacing = opt.number("spacing", 1.0, check=lambda v: 0.2 <= v <= 10, expect="in 0.2..10 mm")
+    spacing = opt.param("spacing", PARAMS["spacing"], 1.0)
     src = ctx.upstream.get("segment")
     if src is None:
         raise InputError(f"{opt.where}: stage 'rebuild' needs stage 'segment' before it")

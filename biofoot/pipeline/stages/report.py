@@ -19,6 +19,9 @@ from biofoot.errors import InputError
 from biofoot.io.atomic import write_json
 from biofoot.pipeline.runner import StageContext
 
+PARAMS: dict = {}
+OTHER: tuple = ()
+
 #: Stages whose summaries carry fallback notes.
 _NOTE_STAGES = ("segment", "rebuild")
 

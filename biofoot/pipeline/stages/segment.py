@@ -30,10 +30,26 @@ import numpy as np
 
 from biofoot.config import Table
 from biofoot.errors import InputError
+from biofoot.guards import Param
 from biofoot.io.atomic import write_json
 from biofoot.pipeline.runner import StageContext
 
 log = logging.getLogger(__name__)
+
+#: Numeric options: unit, physical range, plausible range.
+PARAMS = {
+    "skin_faces": Param("faces", 500, 10_000_000, plausible=(2_000, 500_000), integer=True),
+    "joint_gap_voxels": Param("voxels", 0, 3, integer=True),
+}
+OTHER = ("method", "side", "path")
+
+
+def precheck(opt: Table) -> None:
+    """The segmentation folder of ``method = "stl"`` must exist."""
+    opt.string("method", "auto", choices=("auto", "truth", "stl"))
+    opt.string("side", "right", choices=("right", "left"))
+    opt.path("path", None, must_exist=True)
+
 
 #: HU above which a voxel is inside the skin (air -1000, fat -100).
 SKIN_HU = -400.0
@@ -43,12 +59,8 @@ def segment_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     method = opt.string("method", "auto", choices=("auto", "truth", "stl"))
     side = opt.string("side", "right", choices=("right", "left"))
     path = opt.path("path", None, must_exist=True)
-    skin_faces = opt.number(
-        "skin_faces", 20000, integer=True, check=lambda v: v >= 500, expect=">= 500"
-    )
-    gap = opt.number(
-        "joint_gap_voxels", 1, integer=True, check=lambda v: 0 <= v <= 3, expect="0..3 voxels"
-    )
+    skin_faces = opt.param("skin_faces", PARAMS["skin_faces"], 20000)
+    gap = opt.param("joint_gap_voxels", PARAMS["joint_gap_voxels"], 1)
     if method == "stl":
         if path is None:
             raise InputError(f"{opt.where}: method 'stl' needs 'path' (a segmentation folder)")

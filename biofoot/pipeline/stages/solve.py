@@ -28,14 +28,46 @@ from typing import Any
 
 from biofoot.config import Table
 from biofoot.errors import InputError
+from biofoot.model.case import LOAD_OTHER, LOAD_PARAMS
 from biofoot.pipeline.runner import StageContext
+
+#: Numeric options (see :data:`biofoot.model.case.LOAD_PARAMS`).
+PARAMS = LOAD_PARAMS
+OTHER = ("materials", *LOAD_OTHER)
+
+
+def _materials(opt: Table):
+    from biofoot.model.run import DEFAULT_MATERIALS
+
+    return opt.path("materials", None, must_exist=True) or DEFAULT_MATERIALS
+
+
+def precheck(opt: Table) -> None:
+    """The load case's keys and the material set file (every material's E, nu, density)."""
+    from biofoot.fem.materials import load_material_set
+    from biofoot.model.case import LoadCase
+
+    load = LoadCase.from_table(opt)
+    mats = load_material_set(_materials(opt))
+    if load.insole not in mats:
+        raise InputError(
+            f"{opt.where}: key 'insole': material {load.insole!r} is not in "
+            f"{_materials(opt)} ({', '.join(sorted(mats))})"
+        )
+
+
+def inputs(options: dict) -> list:
+    """The default material set, read when no ``materials`` option names one."""
+    from biofoot.model.run import DEFAULT_MATERIALS
+
+    return [] if "materials" in options else [DEFAULT_MATERIALS]
 
 
 def solve_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     from biofoot.model.case import LoadCase
-    from biofoot.model.run import DEFAULT_MATERIALS, solve_foot
+    from biofoot.model.run import solve_foot
 
-    materials = opt.path("materials", None, must_exist=True) or DEFAULT_MATERIALS
+    materials = _materials(opt)
     load = LoadCase.from_table(opt)
     src = ctx.upstream.get("mesh")
     if src is None:
