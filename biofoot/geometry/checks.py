@@ -31,6 +31,37 @@ MM_PER_M = 1000.0
 MIN_SECTIONS = 5
 
 
+#: A bone whose largest extent (in mm, after any unit conversion) is above this is refused: the
+#: longest bone in a foot CT (the distal tibia as cut by the scan) is well below it, while a
+#: bone in cm read as mm (x 10) or a mm file read as metres (x 1000) is far above.
+MAX_BONE_EXTENT_MM = 350.0
+#: ... and below this (a sesamoid is ~5 mm; a file in metres read as mm is ~0.05).
+MIN_BONE_EXTENT_MM = 1.0
+#: Enclosed volume below this share of the bounding box is "no volume" (a flat or open surface).
+MIN_VOLUME_SHARE = 1e-6
+
+
+def one_line(exc: BaseException, limit: int = 200) -> str:
+    """An exception as one short line (library messages can span lines)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def load_surface(path):
+    """A triangle surface from an STL/PLY/OBJ file; a corrupt file is an InputError naming it."""
+    import trimesh
+
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as exc:  # trimesh raises many types on a corrupt file
+        raise InputError(
+            f"{path}: not a readable surface mesh ({type(exc).__name__}: {one_line(exc)})"
+        ) from exc
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError(f"{path}: holds no triangles")
+    return mesh
+
+
 class UnitsWarning(UserWarning):
     """A surface's extents suggest it is not in mm."""
 
@@ -60,7 +91,13 @@ def bodies(mesh) -> tuple[list, float]:
 
 
 def checked_mesh(
-    mesh, *, name: str = "", units: str = "auto", repair: bool = True, intersections: bool = True
+    mesh,
+    *,
+    name: str = "",
+    units: str = "auto",
+    repair: bool = True,
+    intersections: bool = True,
+    several: str = "keep",
 ):
     """A watertight, outward, non-self-intersecting copy of ``mesh`` in mm, and notes.
 
@@ -76,6 +113,9 @@ def checked_mesh(
         Repair a non-watertight or self-intersecting surface (else refuse it).
     intersections : bool
         Look for self-intersections at all (the slowest check on large meshes).
+    several : {"keep", "refuse"}
+        Detached bodies over :data:`FRAGMENT_SHARE` of the volume: kept, or refused (a rebuild
+        of one bone through two bodies loses half of them).
 
     Returns
     -------
@@ -106,6 +146,18 @@ def checked_mesh(
             )
         out.apply_scale(MM_PER_M)
         notes.append("scaled from metres to mm")
+        ext *= MM_PER_M
+    if ext > MAX_BONE_EXTENT_MM:
+        hint = " (units='m' on a file in mm?)" if units == "m" else " (is the file in cm?)"
+        raise InputError(
+            f"{label}: largest extent {ext:.4g} mm is longer than any foot bone "
+            f"(<= {MAX_BONE_EXTENT_MM:g} mm){hint}; scale the surface to mm"
+        )
+    if ext < MIN_BONE_EXTENT_MM:
+        raise InputError(
+            f"{label}: largest extent {ext:.4g} mm is smaller than any bone "
+            f"(>= {MIN_BONE_EXTENT_MM:g} mm); is the file in metres (units='m')?"
+        )
     if not out.is_watertight or not out.is_winding_consistent:
         if not repair:
             raise InputError(f"{label}: surface is not watertight (repair=False)")
@@ -120,6 +172,12 @@ def checked_mesh(
         out = _fix_intersections(out, label)
         notes.append(f"removed {n_x} self-intersecting triangles (MeshFix)")
         log.warning("%s: %d self-intersecting triangles; repaired", label, n_x)
+    box = float(np.prod(np.maximum(np.ptp(out.vertices, axis=0), 1e-12)))
+    if not abs(out.volume) > MIN_VOLUME_SHARE * box:
+        raise InputError(
+            f"{label}: the surface encloses no volume ({out.volume:.3g} mm^3 in a "
+            f"{box:.3g} mm^3 box): a flat, open or degenerate surface"
+        )
     if out.volume < 0:
         out.invert()
         notes.append("inverted inward-facing normals")
@@ -133,6 +191,13 @@ def checked_mesh(
                 f"{100 * share:.2f} % of the volume)"
             )
             log.info("%s: %s", label, notes[-1])
+        elif several == "refuse":
+            vols = ", ".join(f"{abs(m.volume):.0f}" for m in parts[:6])
+            raise InputError(
+                f"{label}: the surface holds {len(parts)} separate bodies (volumes {vols} mm^3; "
+                f"{100 * share:.1f} % outside the largest): one bone per file; split it "
+                "(e.g. trimesh split) and rebuild each body"
+            )
     return out, notes
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from biofoot.errors import StageError
+from biofoot.errors import InputError, StageError
 from biofoot.geometry import checks, deviation
 from biofoot.geometry import solid as occ
 from biofoot.geometry import surface as loftsurf
@@ -87,6 +87,47 @@ class Rebuild:
     report: dict
     d_vertices: np.ndarray = field(repr=False)
     loft_mesh: object = field(default=None, repr=False)
+
+
+#: The deviation report's own threshold: a rebuild with less than this share of the surface
+#: within ±WITHIN_MM (both ways) is flagged (``below_threshold`` in the report) and warned
+#: about; every bone of the VHF foot is >= 98.8 % (docs/rebuild.md), a two-body STL 49.6 %.
+WITHIN_THRESHOLD = 0.95
+
+
+def _flag_deviation(rep: dict, name: str) -> None:
+    key = f"within_{deviation.WITHIN_MM}mm"
+    rep["within_threshold"] = WITHIN_THRESHOLD
+    rep["below_threshold"] = bool(rep[key] < WITHIN_THRESHOLD)
+    if rep["below_threshold"]:
+        log.warning(
+            "%s: only %.1f %% of the surface within ±%g mm (threshold %.0f %%): the rebuild "
+            "does not follow the bone; see the deviation report",
+            name or "bone",
+            100 * rep[key],
+            deviation.WITHIN_MM,
+            100 * WITHIN_THRESHOLD,
+        )
+
+
+#: Bytes per cell of the mesher-surface grid at its peak (distance field, masks, marching
+#: cubes; measured ~20 on the VHF talus, rounded up).
+GRID_BYTES_PER_CELL = 32
+
+
+def _check_memory(mesh, spacing: float, voxel: float, name: str) -> None:
+    """Refuse a rebuild whose voxel grid would exceed the memory budget, before allocating."""
+    from biofoot.guards import check_memory
+
+    if not (voxel > 0 and np.isfinite(voxel)):
+        raise InputError(f"{name or 'bone'}: voxel must be > 0 mm, got {voxel}")
+    ext = np.ptp(np.asarray(mesh.vertices), axis=0)
+    cells = float(np.prod(ext / voxel + 8))
+    check_memory(
+        cells * GRID_BYTES_PER_CELL,
+        f"{name or 'bone'}: rebuild on a {voxel:g} mm grid over {np.round(ext, 1).tolist()} mm",
+        "is the surface in mm?",
+    )
 
 
 def refined_sections(
@@ -184,7 +225,11 @@ def rebuild_bone(
     """
     timing: dict[str, float] = {}
     t0, cpu0 = time.perf_counter(), time.process_time()
-    original, notes = checks.checked_mesh(mesh, name=name, units=units, repair=repair)
+    checks.check_spacing(float("inf"), spacing, name)  # finite and > 0, before any work
+    original, notes = checks.checked_mesh(
+        mesh, name=name, units=units, repair=repair, several="refuse"
+    )
+    _check_memory(original, spacing, voxel, name)
     choice = section_direction(original.vertices, original.faces, spacing, direction, search=search)
     ax = choice.axis
     checks.check_spacing(ax.length, spacing, name)
@@ -297,6 +342,7 @@ def rebuild_bone(
         dev, d_vert = deviation.two_way(original, fine)
         rep.update(dev)
         timing["deviation_s"] = time.perf_counter() - t
+        _flag_deviation(rep, name)
     timing["total_s"] = time.perf_counter() - t0
     timing["cpu_s"] = time.process_time() - cpu0
     rep["timing"] = timing

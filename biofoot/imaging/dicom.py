@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from biofoot.errors import DicomError, SeriesChoiceError
+from biofoot.imaging import dicom_tags as tags
+from biofoot.imaging.dicom_tags import tag_value
 from biofoot.imaging.volume import Volume
 from biofoot.progress import track
 
@@ -96,7 +98,7 @@ def _read_headers(files: Sequence[Path]) -> tuple[list[tuple[Path, object]], lis
             skipped.append(f)
             continue
         except Exception as exc:  # truncated or corrupt header: refuse, naming the file
-            raise DicomError(f"{f}: unreadable or truncated DICOM file ({exc})") from exc
+            raise DicomError(f"{f}: unreadable or truncated DICOM file ({_line(exc)})") from exc
         headers.append((f, ds))
     return headers, skipped
 
@@ -105,27 +107,26 @@ def _has_pixels(path: Path) -> bool:
     """True if the file holds a (7FE0,0010) Pixel Data element (cheap: deferred read)."""
     import pydicom
 
-    ds = pydicom.dcmread(path, defer_size=64, specific_tags=[(0x7FE0, 0x0010)])
+    try:
+        ds = pydicom.dcmread(path, defer_size=64, specific_tags=[(0x7FE0, 0x0010)])
+    except Exception as exc:  # a corrupt file: refuse it, naming it
+        raise DicomError(f"{path}: unreadable or truncated DICOM file ({_line(exc)})") from exc
     return (0x7FE0, 0x0010) in ds
 
 
 def _group_series(headers: list[tuple[Path, object]]) -> list[SeriesInfo]:
     groups: dict[str, list[tuple[Path, object]]] = {}
     for f, ds in headers:
-        uid = str(getattr(ds, "SeriesInstanceUID", "") or "")
-        if not uid:
-            raise DicomError(f"{f}: missing SeriesInstanceUID (0020,000E)")
-        groups.setdefault(uid, []).append((f, ds))
+        groups.setdefault(_series_uid(ds, f), []).append((f, ds))
     out = []
     for uid, items in groups.items():
-        ds0 = items[0][1]
-        num = getattr(ds0, "SeriesNumber", None)
+        f0, ds0 = items[0]
         out.append(
             SeriesInfo(
                 uid=uid,
-                number=int(num) if num not in (None, "") else None,
-                description=str(getattr(ds0, "SeriesDescription", "") or ""),
-                modality=str(getattr(ds0, "Modality", "") or ""),
+                number=tag_value(ds0, "SeriesNumber", f0, kind="int", default=None, lo=-(2**31)),
+                description=tag_value(ds0, "SeriesDescription", f0, kind="str", default=""),
+                modality=tag_value(ds0, "Modality", f0, kind="str", default=""),
                 files=tuple(sorted(f for f, _ in items)),
             )
         )
@@ -184,14 +185,28 @@ def _choose(series: list[SeriesInfo], choice: str | int | None, path: object) ->
     raise SeriesChoiceError(f"{path}: no series with UID {choice!r}: {listing}")
 
 
+def _series_uid(ds: object, f: Path) -> str:
+    return tag_value(ds, "SeriesInstanceUID", f, kind="str")
+
+
+#: Range of each geometry tag: (lo, hi, open_lo).
+_GEOMETRY = {
+    "ImageOrientationPatient": (-1.001, 1.001, False),
+    "PixelSpacing": (0.0, 1e3, True),
+    "ImagePositionPatient": (-tags.MAX_ABS, tags.MAX_ABS, False),
+}
+
+
 def _floats(ds: object, name: str, n: int, f: Path) -> np.ndarray:
-    val = getattr(ds, name, None)
-    if val is None:
-        raise DicomError(f"{f}: missing {name}, needed to place the slice in patient space")
-    arr = np.asarray([float(v) for v in (val if isinstance(val, Sequence) else [val])])
-    if arr.size != n or not np.all(np.isfinite(arr)):
-        raise DicomError(f"{f}: {name} must hold {n} finite numbers, got {list(val)}")
-    return arr
+    lo, hi, open_lo = _GEOMETRY[name]
+    return np.asarray(tag_value(ds, name, f, n=n, lo=lo, hi=hi, open_lo=open_lo), float)
+
+
+def _shape(ds: object, f: Path) -> tuple[int, int]:
+    return (
+        tag_value(ds, "Rows", f, kind="int", lo=1, hi=65535),
+        tag_value(ds, "Columns", f, kind="int", lo=1, hi=65535),
+    )
 
 
 def _check_geometry(items: list[tuple[Path, object]]) -> tuple[np.ndarray, np.ndarray, list]:
@@ -199,9 +214,7 @@ def _check_geometry(items: list[tuple[Path, object]]) -> tuple[np.ndarray, np.nd
     f0, ds0 = items[0]
     iop0 = _floats(ds0, "ImageOrientationPatient", 6, f0)
     ps0 = _floats(ds0, "PixelSpacing", 2, f0)
-    shape0 = (int(getattr(ds0, "Rows", 0)), int(getattr(ds0, "Columns", 0)))
-    if min(shape0) <= 0:
-        raise DicomError(f"{f0}: Rows/Columns missing or zero")
+    shape0 = _shape(ds0, f0)
     normal = np.cross(iop0[:3], iop0[3:])
     if not np.isclose(np.linalg.norm(normal), 1.0, atol=1e-3):
         raise DicomError(f"{f0}: ImageOrientationPatient {list(iop0)} is not two unit vectors")
@@ -213,7 +226,7 @@ def _check_geometry(items: list[tuple[Path, object]]) -> tuple[np.ndarray, np.nd
                 f"{f}: mixed orientations: ImageOrientationPatient {list(iop)} differs from "
                 f"{list(iop0)} in {f0.name}"
             )
-        shape = (int(getattr(ds, "Rows", 0)), int(getattr(ds, "Columns", 0)))
+        shape = _shape(ds, f)
         if shape != shape0:
             raise DicomError(
                 f"{f}: Rows x Columns {shape[0]} x {shape[1]} differ from "
@@ -231,8 +244,9 @@ def _check_geometry(items: list[tuple[Path, object]]) -> tuple[np.ndarray, np.nd
 def _check_spacing(placed: list, rtol: float) -> float:
     """Check duplicates, gaps and uniformity of slice positions; return the slice spacing (mm)."""
     if len(placed) == 1:
-        thick = getattr(placed[0][3], "SliceThickness", None)
-        return float(thick) if thick else 1.0
+        return tag_value(
+            placed[0][3], "SliceThickness", placed[0][2], default=1.0, lo=0.0, open_lo=True
+        )
     d = np.array([p[0] for p in placed])
     steps = np.diff(d)
     tiny = 1e-3
@@ -270,8 +284,10 @@ def _slice_pixels(f: Path, shape: tuple[int, int]) -> tuple[np.ndarray, float, f
     try:
         ds = pydicom.dcmread(f)
     except Exception as exc:
-        raise DicomError(f"{f}: unreadable or truncated DICOM file ({exc})") from exc
-    ts = getattr(getattr(ds, "file_meta", None), "TransferSyntaxUID", None)
+        raise DicomError(f"{f}: unreadable or truncated DICOM file ({_line(exc)})") from exc
+    ts = tags.transfer_syntax(ds, f)
+    tags.pixel_format(ds, f)
+    slope, intercept = tags.rescale(ds, f)
     try:
         arr = ds.pixel_array
     except (RuntimeError, NotImplementedError, ImportError) as exc:
@@ -280,14 +296,17 @@ def _slice_pixels(f: Path, shape: tuple[int, int]) -> tuple[np.ndarray, float, f
                 f"{f}: pixel data is compressed ({ts.name}, {ts}) and no decoder is installed: "
                 f"{DECODER_HINT}"
             ) from exc
-        raise DicomError(f"{f}: cannot decode pixel data ({exc})") from exc
-    except (ValueError, EOFError, AttributeError, KeyError) as exc:
-        raise DicomError(f"{f}: truncated or invalid pixel data ({exc})") from exc
+        raise DicomError(f"{f}: cannot decode pixel data ({_line(exc)})") from exc
+    except Exception as exc:  # pydicom raises many types on corrupt pixel data
+        raise DicomError(f"{f}: truncated or invalid pixel data ({_line(exc)})") from exc
     if arr.shape != shape:
         raise DicomError(f"{f}: pixel array shape {arr.shape} differs from Rows x Columns {shape}")
-    slope = float(getattr(ds, "RescaleSlope", 1.0) or 1.0)
-    intercept = float(getattr(ds, "RescaleIntercept", 0.0) or 0.0)
     return arr, slope, intercept
+
+
+def _line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text[:200]
 
 
 def _rescale(raw: list[np.ndarray], rescale: np.ndarray) -> np.ndarray:
@@ -355,15 +374,16 @@ def read_ct(
     """
     headers, skipped = _image_headers(path)
     info = _choose(_group_series(headers), series, path)
-    items = [(f, ds) for f, ds in headers if str(ds.SeriesInstanceUID) == info.uid]
+    items = [(f, ds) for f, ds in headers if _series_uid(ds, f) == info.uid]
     if info.modality.upper() != "CT":
         msg = f"{items[0][0]}: Modality is {info.modality or 'missing'!r}, expected 'CT'"
         if not allow_non_ct:
             raise DicomError(msg + " (pass allow_non_ct=True to read it anyway)")
         warnings.warn(msg + "; reading it as CT anyway", DicomWarning, stacklevel=2)
+    tags.check_slices(items, info.modality)
     iop, ps, placed = _check_geometry(items)
     step = _check_spacing(placed, spacing_rtol)
-    shape = (int(placed[0][3].Rows), int(placed[0][3].Columns))
+    shape = _shape(placed[0][3], placed[0][2])
 
     raw = []
     rescale = np.zeros((len(placed), 2))
@@ -396,8 +416,8 @@ def read_ct(
         "series_number": info.number,
         "series_description": info.description,
         "modality": info.modality,
-        "patient_id": str(getattr(ds0, "PatientID", "") or ""),
-        "study_uid": str(getattr(ds0, "StudyInstanceUID", "") or ""),
+        "patient_id": tag_value(ds0, "PatientID", placed[0][2], kind="str", default=""),
+        "study_uid": tag_value(ds0, "StudyInstanceUID", placed[0][2], kind="str", default=""),
         "n_slices": len(placed),
         "files": tuple(str(p[2]) for p in placed),
         "skipped_files": tuple(str(p) for p in skipped),

@@ -44,21 +44,19 @@ def read_surfaces(folder: str | Path) -> tuple[dict, object]:
         name -> ``trimesh.Trimesh`` (mm).
     skin : trimesh.Trimesh
     """
-    import trimesh
+    from biofoot.geometry.checks import load_surface
 
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"{folder}: is a file, expected a segmentation folder")
     skin_path = folder / "skin.stl"
     if not skin_path.is_file():
         raise InputError(f"{folder}: no skin.stl (the soft-tissue envelope is needed to mesh)")
     index = folder / "bones.json"
     files: dict[str, Path] = {}
     if index.is_file():
-        entries = json.loads(index.read_text())
-        if isinstance(entries, dict):
-            entries = entries.get("bones", [])
-        for e in entries:
-            stl = Path(e.get("stl") or f"{e['name']}.stl")
-            files[str(e["name"])] = stl if stl.is_absolute() else folder / stl.name
+        for name, stl in _index_entries(index):
+            files[name] = stl if stl.is_absolute() else folder / stl.name
     else:
         for p in sorted(folder.glob("*.stl")):
             if p.stem != "skin" and not p.stem.startswith("capsule"):
@@ -69,8 +67,50 @@ def read_surfaces(folder: str | Path) -> tuple[dict, object]:
     for name, p in files.items():
         if not p.is_file():
             raise InputError(f"{index}: bone {name!r} names {p}, which does not exist")
-        bones[name] = trimesh.load_mesh(p, process=True)
-    return bones, trimesh.load_mesh(skin_path, process=True)
+        bones[name] = _checked(load_surface(p), p, MAX_BONE_MM)
+    return bones, _checked(load_surface(skin_path), skin_path, MAX_FOOT_MM)
+
+
+#: Largest extent (mm) of one bone and of the skin of a foot: above it the file is not in mm.
+MAX_BONE_MM = 350.0
+MAX_FOOT_MM = 600.0
+#: Smallest extent (mm) of any bone or skin surface.
+MIN_EXTENT_MM = 1.0
+
+
+def _index_entries(index: Path) -> list[tuple[str, Path]]:
+    try:
+        entries = json.loads(index.read_text(encoding="utf-8"))
+    except (ValueError, OSError) as exc:
+        raise InputError(f"{index}: not a readable JSON file ({exc})") from exc
+    if isinstance(entries, dict):
+        entries = entries.get("bones", [])
+    if not isinstance(entries, list):
+        raise InputError(f"{index}: expected a list of {{name, stl}} entries")
+    out = []
+    for i, e in enumerate(entries):
+        name = e.get("name") if isinstance(e, dict) else None
+        stl = e.get("stl") if isinstance(e, dict) else None
+        if not isinstance(name, str) or not name or not isinstance(stl, str | None):
+            raise InputError(f"{index}: entry {i} must have a 'name' string (and 'stl'), got {e!r}")
+        out.append((name, Path(stl or f"{name}.stl")))
+    return out
+
+
+def _checked(mesh, path: Path, max_mm: float):
+    """Refuse a surface whose extent shows it is not in mm (before any meshing allocates)."""
+    import numpy as np
+
+    v = np.asarray(mesh.vertices, float)
+    if len(v) == 0 or not np.all(np.isfinite(v)):
+        raise InputError(f"{path}: vertices must be finite numbers")
+    ext = float(np.ptp(v, axis=0).max())
+    if not MIN_EXTENT_MM <= ext <= max_mm:
+        raise InputError(
+            f"{path}: largest extent {ext:.4g} is outside {MIN_EXTENT_MM:g}..{max_mm:g} mm: "
+            "is the surface in mm?"
+        )
+    return mesh
 
 
 def resample(mesh, edge_mm: float, name: str = ""):

@@ -45,11 +45,9 @@ def read_bones(folder) -> dict:
     """Bone name -> checked mesh for the STLs of a folder (``_rebuilt`` versions preferred)."""
     from pathlib import Path
 
-    import trimesh
-
     from biofoot.cli.commands.rebuild import bone_name
     from biofoot.errors import InputError
-    from biofoot.geometry.checks import checked_mesh
+    from biofoot.geometry.checks import checked_mesh, load_surface
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -63,7 +61,7 @@ def read_bones(folder) -> dict:
         raise InputError(f"{folder}: needs at least two bone STLs, found {len(paths)}")
     bones = {}
     for name, p in paths.items():
-        mesh, _ = checked_mesh(trimesh.load(p, force="mesh"), name=name, intersections=False)
+        mesh, _ = checked_mesh(load_surface(p), name=name, intersections=False)
         mesh.metadata["name"] = name
         bones[name] = mesh
     return bones

@@ -41,6 +41,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="units of the STLs (auto: warn and convert when extents suggest metres)",
     )
     p.add_argument("--no-png", action="store_true", help="skip the deviation pictures")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot rebuild output "
+        "(only the files it writes are replaced)",
+    )
 
 
 def bone_name(path) -> str:
@@ -51,51 +57,71 @@ def bone_name(path) -> str:
     return stem[: -len("_rebuilt")] if stem.endswith("_rebuilt") else stem
 
 
+def _previous(out) -> dict:
+    """The per-bone records of an earlier ``deviation.json`` in ``out`` (merged, never lost)."""
+    import json
+
+    try:
+        old = json.loads((out / "deviation.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    bones = old.get("bones") if isinstance(old, dict) else None
+    return dict(bones) if isinstance(bones, dict) else {}
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    import trimesh
-
     from biofoot import __version__
     from biofoot.errors import BiofootError, InputError
+    from biofoot.geometry.checks import load_surface
     from biofoot.geometry.rebuild import rebuild_bone, write_rebuild
     from biofoot.io.atomic import write_json
+    from biofoot.io.outdir import check_out_dir, owned_dir
     from biofoot.progress import track
 
-    out = Path(args.out)
-    bones: dict[str, dict] = {}
-    failed: list[str] = []
-    for path in track(args.stl, desc="rebuild", total=len(args.stl)):
-        name = bone_name(path)
+    out = check_out_dir(Path(args.out), "rebuild", force=args.force)
+    if not (args.spacing > 0 and args.spacing < float("inf")):
+        raise InputError(f"--spacing must be > 0 mm, got {args.spacing}")
+    for path in args.stl:
         if not Path(path).is_file():
             raise InputError(f"{path}: no such STL file")
-        try:
-            mesh = trimesh.load(path, force="mesh")
-            rb = rebuild_bone(
-                mesh,
-                args.spacing,
-                name=name,
-                direction=args.axis,
-                tolerance=args.tolerance,
-                units=args.units,
-            )
-            bones[name] = write_rebuild(rb, out, png=not args.no_png)
-            r = bones[name]
-            log.info(
-                "%s: %.1f %% within ±0.3 mm, max |d| %.2f mm, volume error %+.3f %%",
-                name,
-                100 * r["within_0.3mm"],
-                r["max_abs_mm"],
-                r["volume_error_pct"],
-            )
-        except BiofootError as exc:
-            bones[name] = {"name": name, "error": str(exc), "source": str(path)}
-            failed.append(f"{name}: {exc}")
-            log.error("%s", failed[-1])
-    write_json(
-        out / "deviation.json",
-        {"biofoot_version": __version__, "spacing_mm": args.spacing, "bones": bones},
-    )
+    bones = _previous(out)
+    failed: list[str] = []
+    with owned_dir(out, "rebuild", force=args.force, stale="keep") as tmp:
+        for path in track(args.stl, desc="rebuild", total=len(args.stl)):
+            name = bone_name(path)
+            try:
+                mesh = load_surface(path)
+                rb = rebuild_bone(
+                    mesh,
+                    args.spacing,
+                    name=name,
+                    direction=args.axis,
+                    tolerance=args.tolerance,
+                    units=args.units,
+                )
+                bones[name] = write_rebuild(rb, tmp, png=not args.no_png)
+                r = bones[name]
+                log.info(
+                    "%s: %.1f %% within ±0.3 mm, max |d| %.2f mm, volume error %+.3f %%",
+                    name,
+                    100 * r["within_0.3mm"],
+                    r["max_abs_mm"],
+                    r["volume_error_pct"],
+                )
+            except BiofootError as exc:
+                entry = {"name": name, "error": str(exc), "source": str(path)}
+                prev = bones.get(name)
+                if isinstance(prev, dict) and "error" not in prev:
+                    entry["previous"] = prev  # its files from that run are still there
+                bones[name] = entry
+                failed.append(f"{name}: {exc}")
+                log.error("%s", failed[-1])
+        write_json(
+            tmp / "deviation.json",
+            {"biofoot_version": __version__, "spacing_mm": args.spacing, "bones": bones},
+        )
     if failed:
         raise BiofootError(f"{len(failed)} of {len(args.stl)} bones failed: " + "; ".join(failed))
     return 0

@@ -143,6 +143,25 @@ def _one_foot(
     return labels, names, skin, side
 
 
+def check_seeds_inside(volume: Volume, seeds: list[Seed] | None) -> None:
+    """Refuse a seed point outside the CT volume, with its coordinates (it would drop a bone)."""
+    if not seeds:
+        return
+    inv = np.linalg.inv(np.asarray(volume.affine, float))
+    shape = np.asarray(volume.shape, float)
+    corners = np.array([volume.affine[:3, :3] @ (c * (shape - 1)) for c in ((0, 0, 0), (1, 1, 1))])
+    lo, hi = corners.min(axis=0) + volume.affine[:3, 3], corners.max(axis=0) + volume.affine[:3, 3]
+    for s in seeds:
+        p = np.asarray(s.point, float)
+        ijk = p @ inv[:3, :3].T + inv[:3, 3]
+        if not np.all(np.isfinite(ijk)) or np.any(ijk < -0.5) or np.any(ijk > shape - 0.5):
+            raise InputError(
+                f"seed {s.name!r} at ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) mm (patient LPS) lies "
+                f"outside the CT volume ({lo[0]:.1f}..{hi[0]:.1f}, {lo[1]:.1f}..{hi[1]:.1f}, "
+                f"{lo[2]:.1f}..{hi[2]:.1f} mm): is the seed file for this CT?"
+            )
+
+
 def segment_ct(
     volume: Volume,
     side: str = "right",
@@ -192,6 +211,7 @@ def segment_ct(
         raise InputError(
             f"label map grid {np.shape(label_map)} does not match the CT grid {volume.shape}"
         )
+    check_seeds_inside(volume, seeds)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     feet = split_feet(volume, bone_hu=bone_hu)
