@@ -49,6 +49,13 @@ def box_for_elements(n_elements: int, aspect=(1.0, 1.0, 1.0)) -> tuple[int, int,
     return tuple(max(1, round(float(v))) for v in s * a)
 
 
+#: Peak bytes per TET10 element of a box case through the solve (measured 12 KB per element on
+#: a 24^3 box: 82,944 TET10, 352,950 DOFs, 1.26 GB peak RSS; rounded up).
+BYTES_PER_TET10 = 16 * 1024
+#: TET10 elements per box cell.
+TETS_PER_CELL = 6
+
+
 def mesh_from_table(t: Table) -> TetMesh:
     """``[mesh.box]`` of a case file: lengths, divisions, origin, optional inclusion sphere."""
     lengths = t.vector("lengths", 3)
@@ -63,6 +70,14 @@ def mesh_from_table(t: Table) -> TetMesh:
     t.done()
     if min(lengths) <= 0:
         raise ConfigError(f"{t.where}: 'lengths' must be > 0 mm, got {lengths}")
+    from biofoot.guards import check_memory
+
+    n_el = TETS_PER_CELL * float(np.prod(np.asarray(div, float)))
+    check_memory(
+        n_el * BYTES_PER_TET10,
+        f"{t.where}: divisions {div} ({n_el:.3g} TET10 elements)",
+        "use fewer divisions",
+    )
     return box_with_inclusion(lengths, tuple(div), origin, center, radius)
 
 

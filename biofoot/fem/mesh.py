@@ -148,15 +148,12 @@ def load_mesh(
     scale : float
         Factor applied to coordinates to obtain mm.
     """
-    import meshio
+    from biofoot.io.meshfile import read_meshio
 
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: mesh file not found")
-    try:
-        m = meshio.read(path)
-    except Exception as exc:  # meshio raises many kinds
-        raise InputError(f"{path}: cannot read mesh: {exc}") from exc
+    m = read_meshio(path)
     kinds = {b.type for b in m.cells}
     if "tetra" in kinds and "tetra10" in kinds:
         raise InputError(f"{path}: mixes tetra and tetra10 cells; use one kind")

@@ -93,7 +93,8 @@ def tag_value(
     Raises
     ------
     DicomError
-        ``FILE: tag NAME (gggg,eeee) has an unreadable value 'X'`` (or ``FILE: missing NAME (gggg,eeee)``).
+        ``FILE: tag NAME (gggg,eeee) has an unreadable value 'X'``, or
+        ``FILE: missing NAME (gggg,eeee)``.
     """
     try:
         val = ds.get(name, None)

@@ -332,11 +332,13 @@ def read_mesh(path) -> FootMesh:
     """Read a mesh written by :func:`write_mesh` (region names from the sidecar)."""
     import json
 
-    import meshio
+    from biofoot.io.meshfile import read_meshio
 
     path = Path(path)
-    m = meshio.read(path)
+    m = read_meshio(path)
     key = "gmsh:physical" if path.suffix == ".msh" else "region"
+    if key not in m.cell_data or len(m.cell_data[key]) != len(m.cells):
+        raise InputError(f"{path}: no {key!r} cell data for every cell block")
     tets, region = [], []
     for c, d in zip(m.cells, m.cell_data[key], strict=True):
         if c.type == "tetra":

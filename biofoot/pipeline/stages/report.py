@@ -27,8 +27,7 @@ _NOTE_STAGES = ("segment", "rebuild")
 
 
 def report_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
-    import meshio
-
+    from biofoot.io.meshfile import read_meshio
     from biofoot.model.frame import frame_from_dict
     from biofoot.post.figures import displacement_pngs, pressure_png, von_mises_png
     from biofoot.post.report import write_report
@@ -39,7 +38,7 @@ def report_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     info = json.loads((mesh_dir / "model.json").read_text())
     frame = frame_from_dict(info["frame"])
     summary = json.loads((solve / "summary.json").read_text())
-    res = meshio.read(solve / "result.vtu")
+    res = read_meshio(solve / "result.vtu")
     cells = next(c.data for c in res.cells if c.type.startswith("tetra"))
     region = np.concatenate([d for d in res.cell_data["region"]]).astype(int)
     mesh = SimpleNamespace(nodes=np.asarray(res.points), elements=cells, region=region)
