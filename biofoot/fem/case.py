@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from biofoot.config import Table
+from biofoot.config import Table, safe_name
 from biofoot.errors import ConfigError, InputError
 from biofoot.fem.assembly import body_load, check_elements
 from biofoot.fem.materials import KG_M3_TO_T_MM3, Material, load_material_set, parse_materials
@@ -61,6 +61,8 @@ def read_case(path: str | os.PathLike[str]) -> Case:
     top = Table.from_file(path)
     info = top.table("case", {})
     name = info.string("name", path.stem)
+    if info.has("name"):
+        safe_name(name, f"{info.where}: key 'name'")  # it becomes out/<name>/solve
     info.string("description", "")
     info.done()
     mt = top.table("mesh")

@@ -13,7 +13,7 @@ from biofoot.guards import Param
 #: Material parameters: unit, physical range, plausible range (FEBio's ranges; E of foot
 #: tissues runs from ~1e-3 MPa fat to ~2e4 MPa cortical bone, steel is 2e5).
 MATERIAL_PARAMS = {
-    "E": Param("MPa", 0.0, float("inf"), plausible=(1e-4, 1e6), open_lo=True),
+    "E": Param("MPa", 0.0, 1e12, plausible=(1e-4, 1e6), open_lo=True),
     "nu": Param("", -1.0, 0.5, plausible=(0.0, 0.4999), open_lo=True, open_hi=True),
     "density": Param("kg/m^3", 0.0, 1e6, plausible=(0.0, 25_000.0)),
 }

@@ -22,6 +22,10 @@ def read_meshio(path: str | os.PathLike[str]):
         raise InputError(f"{path}: mesh file not found")
     try:
         return meshio.read(path)
-    except (Exception, SystemExit) as exc:  # meshio calls sys.exit on some corrupt files
+    except SystemExit as exc:  # meshio's VTU reader exits on a file it cannot parse
+        raise InputError(
+            f"{path}: not a readable {path.suffix or 'mesh'} file (meshio gave up)"
+        ) from exc
+    except Exception as exc:  # meshio raises many kinds
         text = " ".join(str(exc).split())[:200] or type(exc).__name__
         raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {text})") from exc

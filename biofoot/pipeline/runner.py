@@ -168,6 +168,61 @@ def precheck(
             schema.precheck(Table(dict(options.get(stage, {})), where=where, base=case_file.parent))
 
 
+def load_case(
+    case_file: str | Path,
+    overrides: dict[str, dict[str, Any]] | None = None,
+    stages: dict[str, StageFn] | None = None,
+) -> tuple[str, list[str], dict[str, dict[str, Any]]]:
+    """Read and check a case file and every stage's options, running nothing.
+
+    Returns
+    -------
+    name : str
+        The case name (a plain folder name).
+    order : list of str
+        The stages to run, in order.
+    options : dict
+        Stage -> its options with the overrides applied, all checked (:func:`precheck`).
+    """
+    from biofoot.pipeline.stages import SCHEMAS, STAGES
+
+    registry = STAGES if stages is None else stages
+    case_file = Path(case_file)
+    top = Table.from_file(case_file)
+    case = top.table("case")
+    name = safe_name(case.string("name"), f"{case.where}: key 'name'")
+    case.string("description", "")
+    order = case.raw("stages", list(registry))
+    if not isinstance(order, list) or not all(isinstance(s, str) for s in order):
+        raise ConfigError(f"{case.where}: key 'stages' must be a list of stage names")
+    unknown = [s for s in order if s not in registry]
+    if unknown:
+        raise ConfigError(
+            f"{case.where}: unknown stage(s) {', '.join(unknown)}; known: {', '.join(registry)}"
+        )
+    case.done()
+    opts_all = top.table("stages", {})
+    for s in opts_all.keys():
+        if s not in registry:
+            raise ConfigError(f"{opts_all.where}: options for unknown stage '{s}'")
+    top.done()
+    overrides = overrides or {}
+    for s in overrides:
+        if s not in order:
+            raise ConfigError(
+                f"--set: stage '{s}' is not in this case's stages ({', '.join(order)})"
+            )
+
+    all_opts = {}
+    for stage in order:
+        o = opts_all.data.get(stage, {})
+        if not isinstance(o, dict):
+            raise ConfigError(f"{opts_all.where}: 'stages.{stage}' must be a table")
+        all_opts[stage] = {**o, **overrides.get(stage, {})}
+    precheck(case_file, order, all_opts, SCHEMAS if stages is None else {})
+    return name, order, all_opts
+
+
 def run_case(
     case_file: str | Path,
     out: str | Path | None = None,
@@ -200,41 +255,10 @@ def run_case(
 
     registry = STAGES if stages is None else stages
     case_file = Path(case_file)
-    top = Table.from_file(case_file)
-    case = top.table("case")
-    name = safe_name(case.string("name"), f"{case.where}: key 'name'")
-    case.string("description", "")
-    order = case.raw("stages", list(registry))
-    if not isinstance(order, list) or not all(isinstance(s, str) for s in order):
-        raise ConfigError(f"{case.where}: key 'stages' must be a list of stage names")
-    unknown = [s for s in order if s not in registry]
-    if unknown:
-        raise ConfigError(
-            f"{case.where}: unknown stage(s) {', '.join(unknown)}; known: {', '.join(registry)}"
-        )
-    case.done()
-    opts_all = top.table("stages", {})
-    for s in opts_all.keys():
-        if s not in registry:
-            raise ConfigError(f"{opts_all.where}: options for unknown stage '{s}'")
-    top.done()
-    overrides = overrides or {}
-    for s in overrides:
-        if s not in order:
-            raise ConfigError(
-                f"--set: stage '{s}' is not in this case's stages ({', '.join(order)})"
-            )
-
+    name, order, all_opts = load_case(case_file, overrides, stages)
     out_root = Path(out) if out is not None else Path("out") / name
     legacy = _is_run_output(registry)
     check_out_dir(out_root, "run", force=force, legacy=legacy)
-    all_opts = {}
-    for stage in order:
-        o = opts_all.data.get(stage, {})
-        if not isinstance(o, dict):
-            raise ConfigError(f"{opts_all.where}: 'stages.{stage}' must be a table")
-        all_opts[stage] = {**o, **overrides.get(stage, {})}
-    precheck(case_file, order, all_opts, SCHEMAS if stages is None else {})
     claim_dir(out_root, "run", ["case.toml", "summary.json", *order], force=force, legacy=legacy)
     if case_file.resolve() != (out_root / "case.toml").resolve():
         write_text(out_root / "case.toml", case_file.read_text(encoding="utf-8"))

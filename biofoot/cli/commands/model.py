@@ -27,11 +27,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from biofoot.guards import check_value
     from biofoot.io.outdir import check_out_dir, owned_dir
     from biofoot.model.build import MeshOptions, build_foot_model, write_model
     from biofoot.model.surfaces import read_surfaces
+    from biofoot.pipeline.stages.mesh import PARAMS
 
     check_out_dir(Path(args.out), "model", force=args.force)
+    for key, v in (
+        ("insole_thickness", args.insole_thickness),
+        ("contact_depth", args.contact_depth),
+        ("tilt_deg", args.tilt),
+    ):
+        check_value(v, PARAMS[key], "biofoot model", key)
     bones, skin = read_surfaces(args.seg_dir)
     opts = MeshOptions(
         preset=args.preset,
