@@ -158,6 +158,12 @@ def checked_mesh(
             f"{label}: largest extent {ext:.4g} mm is smaller than any bone "
             f"(>= {MIN_BONE_EXTENT_MM:g} mm); is the file in metres (units='m')?"
         )
+    thin = float(np.ptp(out.vertices, axis=0).min())
+    if thin <= 1e-9 * ext:
+        raise InputError(
+            f"{label}: the surface is flat (extent {thin:.3g} mm across, {ext:.4g} mm along): "
+            "it encloses no volume"
+        )
     if not out.is_watertight or not out.is_winding_consistent:
         if not repair:
             raise InputError(f"{label}: surface is not watertight (repair=False)")
