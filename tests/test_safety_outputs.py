@@ -336,5 +336,5 @@ def test_random_bytes_vtu_is_a_clean_error(tmp_path):
 
     p = tmp_path / "m.vtu"
     p.write_bytes(b"<VTKFile" + bytes(range(256)) * 4)
-    with pytest.raises(InputError, match="m.vtu"):
+    with pytest.raises(InputError, match=r"m\.vtu"):
         load_mesh(p)
