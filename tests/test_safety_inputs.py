@@ -171,3 +171,22 @@ def test_mesh_inputs_in_cm_are_refused_before_meshing(tmp_path):
     (tmp_path / "bones.json").write_text("{not json")
     with pytest.raises(InputError, match=r"bones\.json: not a readable JSON"):
         read_surfaces(tmp_path)
+
+
+def test_phantom_spacing_zero_is_a_clean_error(tmp_path, capsys):
+    from biofoot.cli.main import main
+
+    assert main(["phantom", str(tmp_path / "p"), "--spacing", "0"]) == 1
+    assert "spacing' must be in 0.2..3 mm, got 0.0" in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()
+
+
+def test_manifest_numbers_are_checked_against_their_ranges(tmp_path):
+    from biofoot import fuzz
+    from biofoot.errors import ConfigError
+    from biofoot.scan.manifest import load_manifest
+
+    c = fuzz.make_corpus(tmp_path)
+    c["manifest"].write_text(c["manifest"].read_text().replace("pixel_mm = 0.5", "pixel_mm = -2"))
+    with pytest.raises(ConfigError, match=r"\[scale\]: key 'pixel_mm' must be in \(0, 1000\] mm"):
+        load_manifest(c["manifest"])

@@ -15,6 +15,17 @@ from pathlib import Path
 
 from biofoot.config import Table
 from biofoot.errors import ConfigError
+from biofoot.guards import Param
+
+#: Numeric manifest options: unit, physical range, plausible range (docs/safety.md).
+MANIFEST_PARAMS = {
+    "square_mm": Param("mm", 0.0, 1000.0, plausible=(1.0, 100.0), open_lo=True),
+    "min_modulation": Param("grey levels", 0.0, 65535.0, plausible=(0.0, 128.0)),
+    "saturation": Param("grey levels", 0.0, 65535.0, plausible=(128.0, 65535.0)),
+    "gray_min_contrast": Param("grey levels", 0.0, 65535.0, plausible=(0.0, 128.0)),
+    "pixel_mm": Param("mm", 0.0, 1000.0, plausible=(1e-3, 10.0), open_lo=True),
+    "mm_per_rad": Param("mm/rad", -1e6, 1e6, plausible=(-1e3, 1e3)),
+}
 
 METHODS = ("stereo", "procam", "du-wang", "reference-plane", "procam-calibration")
 KINDS = ("phase-shift", "ftp")
@@ -126,7 +137,7 @@ def load_manifest(
         ct = Table(t.raw("calibration"), f"{path} [calibration]", root)
         if method == "procam-calibration":
             board = tuple(int(v) for v in ct.vector("board", 2))
-            square = ct.number("square_mm", check=lambda v: v > 0, expect="> 0 mm")
+            square = ct.param("square_mm", MANIFEST_PARAMS["square_mm"])
         else:
             calib = ct.path("file", must_exist=False)
         kt = ct.raw("keys", {})
@@ -137,14 +148,16 @@ def load_manifest(
     elif method in ("stereo", "procam", "du-wang"):
         raise ConfigError(f"{path}: method {method!r} needs a [calibration] table with file")
     mt = Table(t.raw("mask", {}), f"{path} [mask]", root)
-    pos = {"check": lambda v: v >= 0, "expect": ">= 0"}
-    min_mod = mt.number("min_modulation", 5.0, **pos)
-    sat = mt.number("saturation", 255.0, **pos)
-    gmc = mt.number("gray_min_contrast", 0.0, **pos)
+    mp = MANIFEST_PARAMS
+    min_mod = mt.param("min_modulation", mp["min_modulation"], 5.0)
+    sat = mt.param("saturation", mp["saturation"], 255.0)
+    gmc = mt.param("gray_min_contrast", mp["gray_min_contrast"], 0.0)
     mt.done()
     ot = Table(t.raw("scale", {}), f"{path} [scale]", root)
-    pixel_mm = ot.number("pixel_mm", 1.0, check=lambda v: v > 0, expect="> 0 mm")
-    mm_per_rad = ot.number("mm_per_rad", 1.0, check=lambda v: v != 0, expect="non-zero")
+    pixel_mm = ot.param("pixel_mm", MANIFEST_PARAMS["pixel_mm"], 1.0)
+    mm_per_rad = ot.param("mm_per_rad", MANIFEST_PARAMS["mm_per_rad"], 1.0)
+    if mm_per_rad == 0:
+        raise ConfigError(f"{ot.where}: key 'mm_per_rad' must be non-zero, got 0")
     ot.done()
     t.raw("name", "")
     t.raw("description", "")

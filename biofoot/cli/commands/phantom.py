@@ -27,13 +27,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from biofoot.guards import check_value
     from biofoot.imaging.dicom import write_ct
     from biofoot.imaging.phantom import make_phantom
     from biofoot.io.atomic import write_json
     from biofoot.io.nifti import write_labels
     from biofoot.io.outdir import check_out_dir, owned_dir
+    from biofoot.pipeline.stages.ct import PARAMS
 
     out = check_out_dir(Path(args.out_dir), "phantom", force=args.force)
+    check_value(args.spacing, PARAMS["spacing"], "biofoot phantom", "spacing")
     ph = make_phantom(seed=args.seed, spacing=args.spacing, side=args.side)
     with owned_dir(out, "phantom", force=args.force) as tmp:
         _write(ph, tmp, args, write_ct, write_labels, write_json)
