@@ -10,10 +10,12 @@ from biofoot.config import Table
 from biofoot.errors import ConfigError
 from biofoot.guards import Param
 
+#: Largest E accepted (MPa): diamond is ~1.2e6; beyond 1e12 the stiffness matrix overflows.
+MAX_E_MPA = 1e12
 #: Material parameters: unit, physical range, plausible range (FEBio's ranges; E of foot
 #: tissues runs from ~1e-3 MPa fat to ~2e4 MPa cortical bone, steel is 2e5).
 MATERIAL_PARAMS = {
-    "E": Param("MPa", 0.0, 1e12, plausible=(1e-4, 1e6), open_lo=True),
+    "E": Param("MPa", 0.0, float("inf"), plausible=(1e-4, 1e6), open_lo=True),
     "nu": Param("", -1.0, 0.5, plausible=(0.0, 0.4999), open_lo=True, open_hi=True),
     "density": Param("kg/m^3", 0.0, 1e6, plausible=(0.0, 25_000.0)),
 }
@@ -50,6 +52,8 @@ def parse_material(name: str, t: Table) -> Material:
     """A :class:`Material` from one TOML table; ranges are checked, unknown keys are errors."""
     p = MATERIAL_PARAMS
     E = t.param("E", p["E"])
+    if E > MAX_E_MPA:  # finite but past any material: the stiffness would overflow
+        raise ConfigError(f"{t.where}: key 'E' must be <= {MAX_E_MPA:g} MPa, got {E!r}")
     nu = t.param("nu", p["nu"])
     density = t.param("density", p["density"], 0.0)
     rigid = t.boolean("rigid", False)
