@@ -155,7 +155,7 @@ def checked_mesh(
         )
     if ext < MIN_BONE_EXTENT_MM:
         raise InputError(
-            f"{label}: largest extent {ext:.4g} mm is smaller than any bone "
+            f"{label}: largest extent {ext:.4g} mm is too small for any bone "
             f"(>= {MIN_BONE_EXTENT_MM:g} mm); is the file in metres (units='m')?"
         )
     thin = float(np.ptp(out.vertices, axis=0).min())
