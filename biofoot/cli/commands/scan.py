@@ -17,6 +17,15 @@ ROUTES = {
 }
 
 
+def _force(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot scan output "
+        "(only the files it writes are replaced)",
+    )
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="scan_command", metavar="SCANNER", required=True)
     f = sub.add_parser(
@@ -30,11 +39,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         r.add_argument("manifest", metavar="MANIFEST.toml", help="scan manifest (docs/scan.md)")
         r.add_argument("--out", default=None, help="output folder (default out/scan/<manifest>)")
         r.add_argument("--root", default=None, help="data folder overriding the manifest's root")
+        _force(r)
     c = sub.add_parser("compare", help="scans vs a reference mesh: ICP, distance maps, table")
     c.add_argument("reference", metavar="REF", help="reference mesh (STL/PLY/OBJ), mm")
     c.add_argument("scans", metavar="SCAN", nargs="+", help="scan meshes or point clouds")
     c.add_argument("--out", default="out/scan/compare", help="output folder")
     c.add_argument("--no-icp", action="store_true", help="scans are already registered")
+    _force(c)
+    _force(f)
     g = sub.add_parser("patterns", help="write fringe / Gray-code patterns as PNG files")
     g.add_argument("out", metavar="OUT_DIR")
     g.add_argument("--size", type=int, nargs=2, default=(1280, 800), metavar=("W", "H"))
@@ -43,24 +55,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--gamma", type=float, default=2.4)
     g.add_argument("--direction", choices=("vertical", "horizontal"), default="vertical")
     g.add_argument("--gray-bits", type=int, default=0, help="also write Gray code + inverses")
+    g.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot patterns output",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
+    from biofoot.io.outdir import check_out_dir, owned_dir
+
     if args.scan_command == "patterns":
         from biofoot.scan.fpp import patterns as pt
 
+        check_out_dir(Path(args.out), "scan patterns", force=args.force)
         imgs = pt.fringe_patterns(
             *args.size, args.counts, args.steps, direction=args.direction, gamma=args.gamma
         )
-        files = pt.write_png_sequence(imgs, args.out, "fringe_")
-        if args.gray_bits:
-            gc = pt.gray_code_patterns(
-                *args.size, args.gray_bits, direction=args.direction, inverse=True
-            )
-            files += pt.write_png_sequence(gc, args.out, "gray_")
+        with owned_dir(Path(args.out), "scan patterns", force=args.force) as tmp:
+            files = pt.write_png_sequence(imgs, tmp, "fringe_")
+            if args.gray_bits:
+                gc = pt.gray_code_patterns(
+                    *args.size, args.gray_bits, direction=args.direction, inverse=True
+                )
+                files += pt.write_png_sequence(gc, tmp, "gray_")
         sys.stdout.write(f"{len(files)} patterns written to {args.out}\n")
         return 0
     if args.scan_command in ROUTES:
@@ -68,20 +89,28 @@ def run(args: argparse.Namespace) -> int:
 
         mod = importlib.import_module(ROUTES[args.scan_command][0])
         out = Path(args.out) if args.out else Path("out") / "scan" / Path(args.manifest).stem
-        summary = mod.run(args.manifest, out, root=args.root)
+        cmd = f"scan {args.scan_command}"
+        check_out_dir(out, cmd, force=args.force)
+        with owned_dir(out, cmd, force=args.force) as tmp:
+            summary = mod.run(args.manifest, tmp, root=args.root)
         keep = {k: v for k, v in summary.items() if k not in ("timing_s",)}
         sys.stdout.write(json.dumps(keep, indent=1) + f"\noutputs in {out}\n")
         return 0
     if args.scan_command == "compare":
         from biofoot.scan.compare import run as run_compare
 
-        table = run_compare(args.reference, args.scans, args.out, icp=not args.no_icp)
+        out = Path(args.out)
+        check_out_dir(out, "scan compare", force=args.force)
+        with owned_dir(out, "scan compare", force=args.force) as tmp:
+            table = run_compare(args.reference, args.scans, tmp, icp=not args.no_icp)
         sys.stdout.write(table + f"\noutputs in {args.out}\n")
         return 0
     from biofoot.scan.fpp import run as run_fpp
 
     out = Path(args.out) if args.out else Path("out") / "scan" / Path(args.manifest).stem
-    summary = run_fpp(args.manifest, out, root=args.root)
+    check_out_dir(out, "scan fpp", force=args.force)
+    with owned_dir(out, "scan fpp", force=args.force) as tmp:
+        summary = run_fpp(args.manifest, tmp, root=args.root)
     keep = {k: v for k, v in summary.items() if k not in ("timing_s",)}
     sys.stdout.write(json.dumps(keep, indent=1) + f"\noutputs in {out}\n")
     return 0
