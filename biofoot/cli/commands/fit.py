@@ -58,6 +58,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--comfort", default=None, help="comfort TOML (default models/fit_comfort.toml)")
     p.add_argument("--db", default="biofoot_fit.sqlite", help="database file or SQLAlchemy URL")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot fit output "
+        "(only the files it writes are replaced)",
+    )
     p.add_argument("--subject", default=None)
     p.add_argument("--sex", default=None)
     p.add_argument("--group", default=None)
@@ -89,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
 
     from biofoot.errors import InputError
     from biofoot.fit import database as fdb
+    from biofoot.io.outdir import check_out_dir, owned_dir
 
     action, rest = args.items[0], args.items[1:]
     out = sys.stdout
@@ -97,9 +104,11 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("fit measure: give one FILE")
         from biofoot.fit.measure import write_measurement
 
+        dest = Path(args.out or f"out/fit/{Path(rest[0]).stem}")
+        check_out_dir(dest, "fit measure", force=args.force)
         m = _measure(args, rest[0], args.kind or "foot")
-        dest = Path(args.out or f"out/fit/{m.name}")
-        data = write_measurement(m, dest, png=not args.no_png)
+        with owned_dir(dest, "fit measure", force=args.force) as tmp:
+            data = write_measurement(m, tmp, png=not args.no_png)
         out.write(json.dumps(data["dimensions_mm"], indent=1) + f"\noutputs in {dest}\n")
         return 0
     if action == "add":
@@ -152,10 +161,12 @@ def run(args: argparse.Namespace) -> int:
     from biofoot.fit.report import fit_report
 
     params = load_params(args.comfort)
+    dest = Path(args.out or f"out/fit/{Path(action).stem}")
+    check_out_dir(dest, "fit", force=args.force)
     foot = _measure(args, action, "foot")
     lasts = [_measure(args, p, "last") for p in rest]
-    dest = Path(args.out or f"out/fit/{foot.name}")
-    data = fit_report(foot, lasts, dest, params, png=not args.no_png)
+    with owned_dir(dest, "fit", force=args.force) as tmp:
+        data = fit_report(foot, lasts, tmp, params, png=not args.no_png)
     for r in data["ranking"]:
         out.write(f"{r['rank']}. {r['name']}: comfort index {r['index']:.1f}\n")
     out.write(f"outputs in {dest}\n")
