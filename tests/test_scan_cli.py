@@ -46,7 +46,7 @@ def test_cli_writes_cloud_depth_and_summary(dataset, tmp_path, capsys):
     # points are in the camera frame: their z spans the camera depths of the true surface
     depth = truth.depth[np.isfinite(truth.depth)]
     assert np.nanmin(pts[:, 2]) >= depth.min() - 1.0 and np.nanmax(pts[:, 2]) <= depth.max() + 1
-    assert cv2.imread(str(out / "depth.png")).shape[:2] == (SIZE[1], SIZE[0])
+    assert cv2.imread(str(out / "depth.png")).shape[0] > SIZE[1]  # a figure, not raw pixels
     assert "valid_pixels" in capsys.readouterr().out
 
 

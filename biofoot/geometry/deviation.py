@@ -154,12 +154,56 @@ def two_way(original, rebuilt) -> tuple[dict, np.ndarray]:
     return report, d_o[len(p_o) - len(original.vertices) :]
 
 
-#: Colour range of the deviation plot (mm), symmetric.
-PLOT_RANGE_MM = 1.0
+def deviation_figure(vertices, faces, d, title: str = ""):
+    """The figure of :func:`deviation_png` (not saved)."""
+    from biofoot.viz import render3d, rules
+
+    d = np.asarray(d, float)
+    rng = rules.colour_range(d, symmetric=True)
+    surf = _polydata(vertices, faces)
+    surf["deviation (mm)"] = d
+    views = []
+    for sign, name in ((1.0, "view from +x -y +z"), (-1.0, "opposite view")):
+        img, cam = render3d.render(
+            [
+                {
+                    "mesh": surf,
+                    "scalars": "deviation (mm)",
+                    "cmap": "coolwarm",
+                    "clim": (rng.vmin, rng.vmax),
+                    "smooth_shading": True,
+                }
+            ],
+            view_vector=sign * np.array([1.0, -0.6, 0.5]),
+            window=(700, 560),
+        )
+        views.append((img, cam, name))
+    fig, cb = render3d.views_figure(
+        views,
+        title or "deviation",
+        values=d,
+        rng=rng,
+        cmap="coolwarm",
+        quantity="deviation, + = rebuilt outside",
+        unit="mm",
+        width_in=13.0,
+    )
+    band = WITHIN_MM
+    if band < rng.vmax:
+        for x in (-band, band):
+            cb.ax.axvline(x, color="black", lw=1.5, ls="--")
+        cb.set_label(cb.ax.get_xlabel() + f"\ndashed: the ±{band:g} mm band")
+    else:
+        cb.set_label(cb.ax.get_xlabel() + f"\nall within ±{band:g} mm")
+    return fig
 
 
 def deviation_png(vertices, faces, d, path, title: str = "") -> None:
     """Render a surface coloured by deviation (two opposite views) to a PNG, atomically.
+
+    The colour range is symmetric and taken from the data
+    (:func:`biofoot.viz.rules.colour_range`); the ±:data:`WITHIN_MM` band is marked on the
+    colour bar (or the label says that every value lies inside it).
 
     Parameters
     ----------
@@ -168,34 +212,10 @@ def deviation_png(vertices, faces, d, path, title: str = "") -> None:
     faces : (m, 3) int
         Triangles.
     d : (n,) float
-        Deviation at each vertex (mm); the colour range is ±:data:`PLOT_RANGE_MM`.
+        Deviation at each vertex (mm).
     path : path-like
         Output PNG.
     """
-    import pyvista as pv
-    from vtkmodules.vtkCommonCore import vtkLogger
+    from biofoot.viz import rules
 
-    from biofoot.io.atomic import atomic_path
-
-    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_ERROR)
-    surf = _polydata(vertices, faces)
-    surf["deviation (mm)"] = np.asarray(d, float)
-    pl = pv.Plotter(off_screen=True, shape=(1, 2), window_size=(1200, 560), border=False)
-    for col, sign in enumerate((1.0, -1.0)):
-        pl.subplot(0, col)
-        pl.add_mesh(
-            surf.copy(),
-            scalars="deviation (mm)",
-            cmap="coolwarm",
-            clim=(-PLOT_RANGE_MM, PLOT_RANGE_MM),
-            show_scalar_bar=col == 0,
-            smooth_shading=True,
-        )
-        pl.view_vector(sign * np.array([1.0, -0.6, 0.5]), viewup=(0.0, 0.0, 1.0))
-        pl.reset_camera()
-    if title:
-        pl.subplot(0, 0)
-        pl.add_text(title, font_size=10)
-    with atomic_path(path) as tmp:
-        pl.screenshot(str(tmp))
-    pl.close()
+    rules.save(deviation_figure(vertices, faces, d, title), path)

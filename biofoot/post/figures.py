@@ -1,7 +1,9 @@
 """Pictures of a solved foot: displacement x and z, von Mises in bones, plantar pressure map.
 
 3-D views are pyvista off-screen renders of the outer surface (corner nodes of the TET10
-mesh); the pressure map is a matplotlib plot of the insole-top facets in the foot frame.
+mesh) placed in matplotlib figures by :mod:`biofoot.viz.render3d` (colour bar checked against
+the data, orientation triad); the pressure map is a matplotlib plot of the insole-top facets in
+the foot frame. Colour ranges follow :func:`biofoot.viz.rules.colour_range`.
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ import logging
 from pathlib import Path
 
 import numpy as np
+
+from biofoot.viz import render3d, rules
 
 log = logging.getLogger(__name__)
 
@@ -29,42 +33,51 @@ def _grid(mesh, point_data: dict, cells: np.ndarray | None = None):
     return g
 
 
-def _render(grid, scalars: str, path: Path, frame, title: str, cmap: str, clim=None) -> Path:
-    import pyvista as pv
-
-    from biofoot.io.atomic import atomic_path
-
+def surface_figure(grid, scalars: str, frame, title: str, cmap: str, rng, quantity, unit):
+    """The figure of one field on the outer surface of ``grid``, seen from the medial side
+    slightly above; the colour bar covers the values on that surface."""
     surf = grid.extract_surface(algorithm="dataset_surface")
-    p = pv.Plotter(off_screen=True, window_size=(1100, 700))
-    p.add_mesh(
-        surf,
-        scalars=scalars,
-        cmap=cmap,
-        clim=clim,
-        scalar_bar_args={"title": title, "vertical": True},
-    )
     centre = np.asarray(surf.center)
     ext = float(np.linalg.norm(np.ptp(np.asarray(surf.points), axis=0)))
     a, b = _VIEW_MEDIAL_UP
-    eye = centre + ext * 1.3 * (a * frame.medial + b * frame.up)
-    p.camera_position = [tuple(eye), tuple(centre), tuple(frame.up)]
-    p.add_text(title, font_size=10)
-    with atomic_path(path) as tmp:
-        p.screenshot(str(tmp))
-    p.close()
-    return path
+    cam = render3d.look_from(centre, ext, a * frame.medial + b * frame.up, frame.up)
+    img, cam = render3d.render(
+        [{"mesh": surf, "scalars": scalars, "cmap": cmap, "clim": (rng.vmin, rng.vmax)}], cam
+    )
+    fig, _ = render3d.views_figure(
+        [(img, cam, "medial view")],
+        title,
+        values=np.asarray(surf.point_data[scalars]),
+        rng=rng,
+        cmap=cmap,
+        quantity=quantity,
+        unit=unit,
+    )
+    return fig
 
 
 def displacement_pngs(mesh, u: np.ndarray, frame, out: Path) -> dict[str, str]:
-    """``displacement_x.png``, ``displacement_z.png`` (patient x and z, mm) of the whole model."""
-    n = len(u)
+    """``displacement_x.png``, ``displacement_z.png`` (patient x and z, mm) of the whole model;
+    the colour range is symmetric about zero and taken from the data."""
+    n = len(mesh.nodes)
     g = _grid(mesh, {"ux": u[:n, 0], "uz": u[:n, 2]})
     files = {}
     for comp in ("x", "z"):
-        v = u[:, "xz".index(comp) * 2]
-        lim = float(np.abs(v).max()) or 1.0
+        v = u[:n, "xyz".index(comp)]
+        rng = rules.colour_range(v, symmetric=True)
         path = out / f"displacement_{comp}.png"
-        _render(g, f"u{comp}", path, frame, f"displacement {comp} (mm)", "coolwarm", (-lim, lim))
+        word = {"x": "x (+ = patient left)", "z": "z (+ = up)"}[comp]
+        fig = surface_figure(
+            g,
+            f"u{comp}",
+            frame,
+            f"displacement {word}: {v.min():.3g} to {v.max():.3g} mm",
+            "coolwarm",
+            rng,
+            f"displacement {comp}",
+            "mm",
+        )
+        rules.save(fig, path)
         files[f"displacement_{comp}"] = path.name
     return files
 
@@ -74,40 +87,49 @@ def von_mises_png(mesh, von_mises: np.ndarray, frame, out: Path, bone_ids) -> st
     cells = mesh.elements[np.isin(mesh.region, list(bone_ids))]
     g = _grid(mesh, {"vm": von_mises[: len(mesh.nodes)]}, cells)
     g = g.extract_cells(np.arange(g.n_cells))
-    vmax = float(np.percentile(von_mises[np.unique(cells[:, :4])], 99)) or 1.0
+    vals = von_mises[np.unique(cells[:, :4])]
+    rng = rules.colour_range(vals, floor=0.0)
     path = out / "von_mises_bones.png"
-    _render(g, "vm", path, frame, "von Mises stress in bones (MPa)", "viridis", (0.0, vmax))
+    fig = surface_figure(
+        g,
+        "vm",
+        frame,
+        f"von Mises stress in the bones: max {vals.max():.3g} MPa",
+        "viridis",
+        rng,
+        "von Mises stress",
+        "MPa",
+    )
+    rules.save(fig, path)
     return path.name
 
 
-def pressure_png(pp, nodes: np.ndarray, frame, out: Path, summary: dict) -> str:
-    """``plantar_pressure.png``: facet pressure (kPa) on the insole top, heel at the left."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from biofoot.io.atomic import atomic_path
+def pressure_figure(pp, nodes: np.ndarray, frame, summary: dict):
+    """The figure of :func:`pressure_png` (not saved)."""
+    import matplotlib.tri as mtri
 
     corners = pp.facets[:, :3]
     used, inv = np.unique(corners, return_inverse=True)
     loc = frame.to_local(nodes[used])
-    kpa = pp.pressure * 1e3
-    vmax = max(float(np.percentile(kpa, 99.5)), 1.0)
-    fig, ax = plt.subplots(figsize=(10, 4.6))
-    tp = ax.tripcolor(
-        loc[:, 0], loc[:, 1], inv.reshape(-1, 3), facecolors=kpa, cmap="jet", vmin=0, vmax=vmax
-    )
+    kpa = np.asarray(pp.pressure, float) * 1e3
+    rng = rules.colour_range(kpa, floor=0.0)
+    span = np.ptp(loc[:, :2], axis=0) + 10.0
+    fig, ax = rules.new_figure(10, float(np.clip(8.8 * span[1] / span[0] + 2.4, 3.6, 9.0)))
+    tri = mtri.Triangulation(loc[:, 0], loc[:, 1], inv.reshape(-1, 3))
+    tp = ax.tripcolor(tri, facecolors=kpa, cmap="jet", vmin=rng.vmin, vmax=rng.vmax)
     ax.set_aspect("equal")
+    ax.set_facecolor(rules.NO_DATA_COLOUR)
     ax.set(xlabel="forward from the heel support point (mm)", ylabel="medial (mm)")
-    fig.colorbar(tp, ax=ax, label="pressure (kPa)")
+    rules.colour_bar(fig, tp, ax, rng, "pressure", "kPa", location="bottom", shrink=0.8)
     ax.set_title(
         f"plantar pressure: peak {summary['peak_pressure_kPa']:.0f} kPa, contact area "
         f"{summary['contact_area_mm2'] / 100:.1f} cm², force {summary['contact_force_N']:.1f} N"
     )
-    fig.tight_layout()
+    return fig
+
+
+def pressure_png(pp, nodes: np.ndarray, frame, out: Path, summary: dict) -> str:
+    """``plantar_pressure.png``: facet pressure (kPa) on the insole top, heel at the left."""
     path = out / "plantar_pressure.png"
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    rules.save(pressure_figure(pp, nodes, frame, summary), path)
     return path.name

@@ -66,19 +66,49 @@ def read_ply(path: str | os.PathLike[str]) -> PointCloud:
     return PointCloud(np.asarray(pc.vertices, float))
 
 
-def write_depth_png(path: str | os.PathLike[str], depth: np.ndarray, mask: np.ndarray) -> Path:
-    """Colour preview of a depth/height map (valid pixels scaled 1..99 %, invalid black)."""
-    import cv2
+def depth_figure(
+    depth: np.ndarray, mask: np.ndarray, *, title: str = "", quantity: str = "depth z"
+):
+    """The figure of :func:`write_depth_png` (not saved)."""
+    from matplotlib.patches import Patch
 
-    path = Path(path)
-    depth = np.asarray(depth, np.float32)
+    from biofoot.viz import rules
+
+    depth = np.asarray(depth, float)
     m = np.asarray(mask, bool) & np.isfinite(depth)
-    img = np.zeros((*depth.shape, 3), np.uint8)
-    if m.any():
-        lo, hi = np.percentile(depth[m], [1, 99])
-        g = np.clip((depth - lo) / max(hi - lo, 1e-9), 0, 1)
-        col = cv2.applyColorMap(np.nan_to_num(g * 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)
-        img[m] = col[m]
-    with atomic_path(path) as tmp:
-        cv2.imwrite(str(tmp), img)
-    return path
+    rng = rules.colour_range(depth[m])
+    h, w = depth.shape
+    fig, ax = rules.new_figure(9.0, float(np.clip(7.2 * h / w + 1.6, 3.5, 10.0)))
+    cmap = __import__("matplotlib").colormaps["viridis"].with_extremes(bad=rules.NO_DATA_COLOUR)
+    im = ax.imshow(
+        np.ma.masked_array(depth, ~m),
+        cmap=cmap,
+        vmin=rng.vmin,
+        vmax=rng.vmax,
+        interpolation="nearest",
+    )
+    ax.set(xlabel="image column (px)", ylabel="image row (px)")
+    rules.colour_bar(fig, im, ax, rng, quantity, "mm", shrink=0.9)
+    ax.legend(
+        handles=[Patch(facecolor=rules.NO_DATA_COLOUR, edgecolor="0.4", label="no measurement")],
+        loc="upper right",
+        fontsize=9,
+        framealpha=0.9,
+    )
+    ax.set_title(title or f"{quantity}: {int(m.sum())} of {m.size} pixels measured")
+    return fig
+
+
+def write_depth_png(
+    path: str | os.PathLike[str],
+    depth: np.ndarray,
+    mask: np.ndarray,
+    *,
+    title: str = "",
+    quantity: str = "depth z",
+) -> Path:
+    """Picture of a depth/height map (mm): valid pixels coloured on a data-range scale with a
+    colour bar, pixels without a measurement in :data:`biofoot.viz.rules.NO_DATA_COLOUR`."""
+    from biofoot.viz import rules
+
+    return rules.save(depth_figure(depth, mask, title=title, quantity=quantity), path)

@@ -64,7 +64,15 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Pat
         grid, mask, depth, rejected, extra = _METHODS[m.method](m, clock)
         pc = cloud.from_grid(grid, mask)
         cloud.write_ply(out / "points.ply", pc)
-        cloud.write_depth_png(out / "depth.png", depth, mask)
+        frame = extra.get("frame", "camera")
+        what = "height above the reference plane" if "reference" in frame else f"depth z ({frame})"
+        cloud.write_depth_png(
+            out / "depth.png",
+            depth,
+            mask,
+            title=f"{Path(m.path).stem}: {m.method}, {int(mask.sum())} of {mask.size} px measured",
+            quantity=what.replace(" (", ", ").replace(")", ""),
+        )
         clock.lap("write")
         summary.update(
             pixels=int(mask.size),

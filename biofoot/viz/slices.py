@@ -1,4 +1,5 @@
-"""Three orthogonal CT slices in one PNG, with patient-mm axes."""
+"""Three orthogonal CT slices in one PNG: patient-mm axes, orientation letters, HU colour bar,
+optional label overlay with names and a legend (the rules of :mod:`biofoot.viz.rules`)."""
 
 from __future__ import annotations
 
@@ -8,18 +9,72 @@ from pathlib import Path
 import numpy as np
 
 from biofoot.imaging.volume import Volume
-from biofoot.io.atomic import atomic_path
+from biofoot.viz import labels as vl
+from biofoot.viz import rules
+from biofoot.viz.orient import AXES, VIEWS, show_slice, to_patient_axes
 
 #: HU above which a voxel counts as bone when choosing where to cut the slices.
 BONE_HU = 300
+#: Default HU display window (bone and soft tissue).
+WINDOW_HU = (-400.0, 1400.0)
+#: Resolution of the slice pictures (dots per inch).
+DPI = 90
+
+
+def orthogonal_slices_figure(
+    vol: Volume,
+    center: tuple[int, int, int] | None = None,
+    window: tuple[float, float] = WINDOW_HU,
+    overlay: np.ndarray | None = None,
+    names: dict | None = None,
+    title: str | None = None,
+):
+    """The matplotlib figure of :func:`save_orthogonal_slices` (not saved)."""
+    hu = vol.hu
+    if center is None:
+        dense = np.argwhere(hu[::2, ::2, ::2] > BONE_HU)  # through the bones if there are any
+        center = np.median(dense, axis=0) * 2 if len(dense) else np.array(hu.shape) // 2
+    c = np.clip(np.asarray(center, float), 0, np.array(hu.shape) - 1)
+    grid = to_patient_axes(hu, vol.affine)
+    at = grid.index(vol.index_to_patient(c)[0])
+    lab_grid = None if overlay is None else to_patient_axes(overlay, vol.affine)
+    colours = {} if overlay is None else vl.label_colours(np.unique(overlay))
+    names = names or {}
+    fig, axes = rules.new_figure(16, 6.4 if overlay is None else 7.6, ncols=3, dpi=DPI)
+    rng = rules.ColourRange(window[0], window[1], float(hu.min()), float(hu.max()), "window")
+    panels = []
+    for ax, view in zip(axes, ("axial", "coronal", "sagittal"), strict=True):
+        cut = VIEWS[view][0]
+        show_slice(ax, grid, view, int(at[cut]), cmap="gray", vmin=window[0], vmax=window[1])
+        ax.set_title(f"{view}, {AXES[cut]} = {grid.coord(cut, int(at[cut])):.1f} mm")
+        if lab_grid is not None:
+            lab = lab_grid.slice(view, int(at[cut]))
+            ext = grid.extent(VIEWS[view][1], VIEWS[view][2])
+            vl.draw_labels(ax, lab, ext, colours)
+            panels.append((ax, lab, ext))
+    sample = np.asarray(hu).ravel()[:: max(hu.size // 200_000, 1)]
+    sm = rules.scalar_mappable(np.append(sample, [rng.data_min, rng.data_max]), rng, "gray")
+    rules.colour_bar(fig, sm, list(axes), rng, "CT", "HU", shrink=0.8)
+    head = title or vol.meta.get("series_description", "") or "CT"
+    if grid.oblique_deg > 1.0:
+        head += f" (oblique {grid.oblique_deg:.1f}°: shown on the nearest patient axes)"
+    fig.suptitle(head)
+    if panels:
+        vl.legend(fig, {k: names.get(k, str(k)) for k in colours}, colours)
+        fig.canvas.draw()
+        r = fig.canvas.get_renderer()
+        for ax, lab, ext in panels:
+            vl.name_labels(ax, lab, ext, names, colours, renderer=r)
+    return fig
 
 
 def save_orthogonal_slices(
     vol: Volume,
     path: str | os.PathLike[str],
     center: tuple[int, int, int] | None = None,
-    window: tuple[float, float] = (-400.0, 1400.0),
+    window: tuple[float, float] = WINDOW_HU,
     overlay: np.ndarray | None = None,
+    names: dict | None = None,
 ) -> Path:
     """Save axial, coronal and sagittal slices through ``center`` (voxel index) as a PNG.
 
@@ -32,65 +87,11 @@ def save_orthogonal_slices(
         Voxel index (plane, row, col) the slices pass through; default the median position
         of voxels above :data:`BONE_HU` (the volume centre if there are none).
     window : (2,) float
-        HU display window.
+        HU display window (the colour bar says what it clips).
     overlay : (planes, rows, cols) int, optional
-        Label map drawn in colour over the slices (0 = transparent).
+        Label map drawn in colour over the slices (0 = transparent), with a legend.
+    names : dict, optional
+        Label id -> name for the legend and the names on the slices.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    hu = vol.hu
-    if center is None:
-        dense = np.argwhere(hu[::2, ::2, ::2] > BONE_HU)  # through the bones if there are any
-        center = np.median(dense, axis=0) * 2 if len(dense) else np.array(hu.shape) // 2
-    c = np.clip(np.asarray(center, int), 0, np.array(hu.shape) - 1)
-    sp = vol.spacing
-    views = [
-        (
-            f"axial (plane {c[0]})",
-            hu[c[0]],
-            (0, hu.shape[2] * sp[2], hu.shape[1] * sp[1], 0),
-            None if overlay is None else overlay[c[0]],
-        ),
-        (
-            f"coronal (row {c[1]})",
-            hu[:, c[1], :],
-            (0, hu.shape[2] * sp[2], 0, hu.shape[0] * sp[0]),
-            None if overlay is None else overlay[:, c[1], :],
-        ),
-        (
-            f"sagittal (col {c[2]})",
-            hu[:, :, c[2]],
-            (0, hu.shape[1] * sp[1], 0, hu.shape[0] * sp[0]),
-            None if overlay is None else overlay[:, :, c[2]],
-        ),
-    ]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 5.5))
-    for ax, (title, img, extent, lab) in zip(axes, views, strict=True):
-        origin = "upper" if title.startswith("axial") else "lower"
-        ax.imshow(img, cmap="gray", vmin=window[0], vmax=window[1], extent=extent, origin=origin)
-        if lab is not None and np.any(lab):
-            masked = np.ma.masked_equal(lab, 0)
-            ax.imshow(
-                masked,
-                cmap="tab20",
-                alpha=0.45,
-                extent=extent,
-                origin=origin,
-                interpolation="nearest",
-                vmin=1,
-                vmax=20,
-            )
-        ax.set_title(title)
-        ax.set_xlabel("mm")
-        ax.set_ylabel("mm")
-    fig.suptitle(
-        f"{vol.meta.get('series_description', '')} — HU window {window[0]:g}..{window[1]:g}"
-    )
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
-    return Path(path)
+    fig = orthogonal_slices_figure(vol, center, window, overlay, names)
+    return rules.save(fig, path, dpi=DPI)

@@ -169,10 +169,10 @@ def write_segmentation(
         idx = np.argwhere(seg.labels > 0)
         centre = tuple(int(v) for v in np.median(idx, axis=0)) if idx.size else None
         save_orthogonal_slices(
-            volume, out / "overlay_slices.png", center=centre, overlay=seg.labels
+            volume, out / "overlay_slices.png", center=centre, overlay=seg.labels, names=seg.names
         )
         overlay_montage(volume, seg.labels, seg.names, out / "overlay_sagittal.png", axis=2)
         overlay_montage(volume, seg.labels, seg.names, out / "overlay_axial.png", axis=0)
         render_bones(out, bones, out / "bones_3d.png")
-    log.info("segmentation written to %s (%d bones)", out, len(bones))
+    log.info("segmentation written: %d bones", len(bones))
     return bones

@@ -18,6 +18,10 @@ joint_gap_voxels : int
     made (``auto``; default 1), so that the mesher gets bones that do not touch or cross.
     ``labels.nii.gz`` keeps the segmentation as it was; the STLs and volumes in
     ``bones.json`` are those of the gapped labels.
+
+Outputs: ``<bone>.stl``, ``skin.stl``, ``bones.json`` and ``overlay_sagittal.png`` (sagittal
+slices with the labels outlined and named, for a visual check of the bones; ``auto`` and
+``truth``).
 """
 
 from __future__ import annotations
@@ -110,6 +114,7 @@ def _truth(ctx: StageContext, skin_faces: int) -> dict[str, Any]:
     s = mask_surface(skin, vol.affine, target_faces=skin_faces, name="skin")
     s.export(ctx.work / "skin.stl")
     write_json(ctx.work / "bones.json", entries)
+    _picture(vol, labels, {b["label"]: b["name"] for b in truth["bones"]}, ctx)
     log.info("segment: phantom truth labels used (%d bones)", len(entries))
     return {
         "method": "truth",
@@ -138,4 +143,12 @@ def _auto(ctx: StageContext, ct: dict, side: str, gap: int) -> dict[str, Any]:
     else:
         removed = 0
         bones = write_segmentation(seg, vol, ctx.work, figures=False)
+    _picture(vol, seg.labels, seg.names, ctx)
     return {"method": "auto", "bones": [b["name"] for b in bones], "gap_voxels_removed": removed}
+
+
+def _picture(vol, labels: np.ndarray, names: dict, ctx: StageContext) -> None:
+    """``overlay_sagittal.png``: the visual check of the bones."""
+    from biofoot.imaging.segment.figures import overlay_montage
+
+    overlay_montage(vol, labels, names, ctx.work / "overlay_sagittal.png", axis=2)
