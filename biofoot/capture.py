@@ -40,10 +40,7 @@ def library_output(what: str, logger: logging.Logger | None = None) -> Iterator[
         Prefix of the log lines (the library: ``"vtk"``, ``"meshfix"``).
     """
     logger = logger or log
-    try:
-        fds = (sys.stdout.fileno(), sys.stderr.fileno())
-    except (AttributeError, OSError, ValueError):  # no real descriptors (some test runners)
-        fds = (1, 2)
+    fds = (1, 2)  # what C libraries write to, whatever sys.stdout/sys.stderr are now
     for s in (sys.stdout, sys.stderr):
         try:
             s.flush()
@@ -66,3 +63,53 @@ def library_output(what: str, logger: logging.Logger | None = None) -> Iterator[
             for line in text.splitlines():
                 if line.strip():
                     logger.debug("%s: %s", what, line.rstrip())
+
+
+@contextmanager
+def relay_stdout(what: str, logger: logging.Logger | None = None, every: float = 2.0):
+    """Relay what a library prints on stdout (descriptor 1) during the block as log lines, as
+    it is printed: every line at DEBUG, and the latest one at INFO at most every ``every``
+    seconds (Gmsh's progress: ``Meshing 3D...``, ``Optimizing volume 1``...).
+
+    Only stdout is redirected, so the log handler (stderr) cannot feed back into the relay.
+    """
+    import threading
+    import time
+
+    from biofoot import progress
+
+    logger = logger or log
+    fd = 1
+    try:
+        sys.stdout.flush()
+    except (AttributeError, OSError, ValueError):
+        pass
+    _flush_c_stdio()
+    saved = os.dup(fd)
+    r, w = os.pipe()
+    os.dup2(w, fd)
+    os.close(w)
+
+    def pump() -> None:
+        last = 0.0
+        with os.fdopen(r, "r", errors="replace") as src:
+            for line in src:
+                line = line.strip()
+                if not line:
+                    continue
+                logger.debug("%s: %s", what, line)
+                now = time.monotonic()
+                if now - last >= every:
+                    last = now
+                    logger.info("%s: %s", what, line)
+                    progress.touch()
+
+    th = threading.Thread(target=pump, name=f"relay {what}", daemon=True)
+    th.start()
+    try:
+        yield
+    finally:
+        _flush_c_stdio()
+        os.dup2(saved, fd)  # closes the pipe's last write end: the pump sees EOF
+        os.close(saved)
+        th.join(timeout=5.0)

@@ -57,7 +57,8 @@ def summary(result: Result) -> dict[str, Any]:
 
 
 def write_vtu(result: Result, path: str | os.PathLike[str]) -> Path:
-    """Write the mesh and fields as a meshio ``tetra10`` VTU file (atomically)."""
+    """Write the mesh and fields as a meshio ``tetra10`` VTU file (atomically), with the
+    region names as VTK FieldData ``{name: [id, 3]}`` (units: mm, MPa, as in the summary)."""
     import meshio
 
     mesh = result.model.mesh
@@ -79,6 +80,8 @@ def write_vtu(result: Result, path: str | os.PathLike[str]) -> Path:
     )
     with atomic_path(path) as tmp:
         meshio.write(tmp, out, file_format="vtu")
+        # region names for ParaView (FieldData {name: [id, 3]}, as in write_mesh)
+        add_vtu_field_data(tmp, {k: np.array([v, 3]) for k, v in mesh.region_names.items()})
     return Path(path)
 
 

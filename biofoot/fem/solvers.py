@@ -138,8 +138,12 @@ def solve_direct(
     A, b, B, opts: SolverOptions, transfer=None, fixed=None
 ) -> tuple[np.ndarray, SolveInfo]:
     """Sparse LU (SuperLU) on the CSC matrix."""
+    from biofoot.progress import heartbeat
+
     t0 = time.perf_counter()
-    lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A")
+    log.info("direct: factorising %d DOFs (SuperLU)", A.shape[0])
+    with heartbeat("direct factorisation"):
+        lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A")
     t1 = time.perf_counter()
     x = lu.solve(b)
     t2 = time.perf_counter()
@@ -251,9 +255,18 @@ def _solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
 
 
 def _krylov(ml, A, b, opts: SolverOptions, name: str, setup_s: float):
+    from biofoot.progress import Progress
+
     t1 = time.perf_counter()
     res: list[float] = []
-    x = ml.solve(b, tol=opts.tol, maxiter=opts.maxiter, accel="cg", residuals=res)
+    with Progress(f"{name} solve ({A.shape[0]} DOFs)", opts.maxiter, "it") as bar:
+
+        def tick(_x):  # pyamg appends the residual norm before calling back
+            bar.update(1, residual=f"{res[-1] / max(res[0], 1e-300):.1e}" if res else "?")
+
+        x = ml.solve(
+            b, tol=opts.tol, maxiter=opts.maxiter, accel="cg", residuals=res, callback=tick
+        )
     t2 = time.perf_counter()
     it = max(len(res) - 1, 0)
     rr = _relres(A, x, b)
@@ -278,7 +291,15 @@ def solve_cg(
     def cb(_):
         count[0] += 1
 
-    x, info = spla.cg(A, b, rtol=opts.tol, maxiter=opts.maxiter, M=M, callback=cb)
+    from biofoot.progress import Progress
+
+    with Progress(f"cg solve ({A.shape[0]} DOFs)", opts.maxiter, "it") as bar:
+
+        def cb_bar(xk):
+            cb(xk)
+            bar.update(1)
+
+        x, info = spla.cg(A, b, rtol=opts.tol, maxiter=opts.maxiter, M=M, callback=cb_bar)
     t1 = time.perf_counter()
     rr = _relres(A, x, b)
     if info != 0:

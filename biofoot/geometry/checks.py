@@ -100,7 +100,7 @@ def checked_mesh(
         if units == "auto":
             warnings.warn(
                 f"{label}: extents {ext:.4g} (largest) suggest metres; scaling by 1000 to mm "
-                "(pass units='mm' to keep them)",
+                "(--units mm keeps them)",
                 UnitsWarning,
                 stacklevel=3,
             )

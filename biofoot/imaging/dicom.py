@@ -171,7 +171,8 @@ def _choose(series: list[SeriesInfo], choice: str | int | None, path: object) ->
         if len(series) == 1:
             return series[0]
         raise SeriesChoiceError(
-            f"{path}: holds {len(series)} series, choose one with series=<index or UID>: {listing}"
+            f"{path}: holds {len(series)} series, choose one with --series INDEX|UID (in a case "
+            f"file: [stages.ct] series): {listing}"
         )
     if isinstance(choice, int) or (isinstance(choice, str) and choice.isdigit()):
         i = int(choice)
@@ -359,7 +360,7 @@ def read_ct(
     if info.modality.upper() != "CT":
         msg = f"{items[0][0]}: Modality is {info.modality or 'missing'!r}, expected 'CT'"
         if not allow_non_ct:
-            raise DicomError(msg + " (pass allow_non_ct=True to read it anyway)")
+            raise DicomError(msg + " (--allow-non-ct reads it anyway)")
         warnings.warn(msg + "; reading it as CT anyway", DicomWarning, stacklevel=2)
     iop, ps, placed = _check_geometry(items)
     step = _check_spacing(placed, spacing_rtol)

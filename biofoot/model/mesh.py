@@ -162,8 +162,12 @@ def tet_mesh(
             len(vol_region),
             preset.max_size,
         )
+        from biofoot.capture import relay_stdout
+
         try:
-            gmsh.model.mesh.generate(3)
+            gmsh.option.setNumber("General.Terminal", 1)  # progress lines, relayed to the log
+            with relay_stdout("gmsh"):
+                gmsh.model.mesh.generate(3)
         except Exception as exc:
             raise InputError(
                 f"Gmsh failed to mesh the foot ({exc}); surfaces probably intersect or a "

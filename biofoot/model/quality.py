@@ -178,32 +178,34 @@ def check_quality(report: dict) -> None:
         )
 
 
-def quality_png(path, mesh) -> None:
-    """Histograms of the smallest dihedral angle and the scaled Jacobian, and counts per region."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from biofoot.io.atomic import atomic_path
+def quality_figure(mesh):
+    """The figure of :func:`quality_png` (not saved)."""
+    from biofoot.viz import rules
 
     dih = dihedral_angles(mesh.nodes, mesh.elements).min(axis=1)
     sj = scaled_jacobian(mesh.nodes, mesh.elements)
     counts = mesh.counts()
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, ax = rules.new_figure(15, 4.6, ncols=3, dpi=90)
     ax[0].hist(dih, bins=60, range=(0, 75), color="tab:blue")
-    ax[0].set(xlabel="smallest dihedral angle per element (deg)", ylabel="elements", yscale="log")
+    ax[0].set(xlabel="smallest dihedral angle per element (°)", ylabel="elements", yscale="log")
     ax[1].hist(np.clip(sj, -0.1, 1), bins=55, range=(-0.1, 1), color="tab:green")
-    ax[1].set(xlabel="scaled Jacobian", ylabel="elements", yscale="log")
+    ax[1].set(xlabel="scaled Jacobian (1 = regular tet)", ylabel="elements", yscale="log")
     names = list(counts)
-    ax[2].barh(names, [counts[n] for n in names], color="tab:gray")
-    ax[2].set(xlabel="elements", xscale="log")
+    ax[2].barh([n.replace("_", " ") for n in names], [counts[n] for n in names], color="tab:gray")
+    ax[2].set(xlabel="elements per region", xscale="log")
     ax[2].tick_params(axis="y", labelsize=7)
-    fig.suptitle(f"{len(mesh.elements)} tets, {len(mesh.nodes)} nodes")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90)
-    plt.close(fig)
+    fig.suptitle(
+        f"mesh quality: {len(mesh.elements)} tets, {len(mesh.nodes)} nodes; smallest dihedral "
+        f"{dih.min():.2f}°, smallest scaled Jacobian {sj.min():.3f}"
+    )
+    return fig
+
+
+def quality_png(path, mesh) -> None:
+    """Histograms of the smallest dihedral angle and the scaled Jacobian, and counts per region."""
+    from biofoot.viz import rules
+
+    rules.save(quality_figure(mesh), path, dpi=90)
 
 
 def require(ok: bool, message: str) -> None:

@@ -50,8 +50,9 @@ def solve_foot(
     model_dir : Path
         Holds ``mesh.msh``, ``mesh.regions.json`` and ``model.json``.
     out : Path
-        Existing folder for ``fe_case.toml``, ``result.vtu``, ``fe_summary.json``,
-        ``pressure.npz``.
+        Existing folder for ``fe_case.toml``, ``materials.toml`` (a copy of the material set,
+        so the case is self-contained), ``result.vtu``, ``fe_summary.json``, ``pressure.npz``
+        (``pressure_kPa``, ``area_mm2``, ``centroids_mm``, ``facets``, ``units``).
     load : LoadCase
     materials : Path, optional
         Material set (default ``models/foot.toml``).
@@ -71,6 +72,8 @@ def solve_foot(
     springs = springs_from_json(info["springs"])
     fmesh = mesh if mesh is not None else read_mesh(model_dir / "mesh.msh")
     marks = {k: np.asarray(v) for k, v in info["landmarks"].items()}
+    # the material set travels with the case (a moved output folder still solves)
+    mat_copy = write_text(out / "materials.toml", Path(materials or DEFAULT_MATERIALS).read_text())
     doc = fe_case(
         name,
         model_dir / "mesh.msh",
@@ -79,7 +82,7 @@ def solve_foot(
         marks,
         springs,
         load,
-        Path(materials or DEFAULT_MATERIALS),
+        mat_copy,
         out,
     )
     case_path = write_text(out / "fe_case.toml", to_toml(doc))
@@ -102,11 +105,16 @@ def solve_foot(
     np.savez_compressed(
         out / "pressure.npz",
         facets=pp.facets,
-        pressure=pp.pressure,
-        area=pp.area,
-        centroids=pp.centroids,
+        pressure_kPa=np.asarray(pp.pressure) * 1e3,
+        area_mm2=pp.area,
+        centroids_mm=pp.centroids,
+        units=np.array(
+            "pressure_kPa: kPa per facet; area_mm2: mm^2; centroids_mm: patient mm; "
+            "facets: node ids (TET10 face, 6 nodes)"
+        ),
     )
     summary = {
+        "units": {"length": "mm", "force": "N", "stress": "MPa", "pressure": "kPa", "time": "s"},
         "load": load.__dict__
         | {"talar_force_N": load.talar_force_N, "achilles_force_N": load.achilles_force_N},
         "pressure": p_sum,

@@ -15,6 +15,15 @@ version; ``<out>/<stage>/stage.json`` records it, and a stage whose key is uncha
 Every output folder is written to a temporary sibling and moved into place only when the stage
 succeeds, so a failed stage leaves earlier results intact. The case file itself is copied to
 ``<out>/case.toml``.
+
+Messages name final folders, never the temporary ones: a log line or an error raised while a
+stage runs has its temporary folder replaced by ``<out>/<stage>``. An exception that is not a
+:class:`~biofoot.errors.BiofootError` (a bug, a missing package) is re-raised as it is, with a
+note naming the stage, so the CLI reports it as an internal error.
+
+Paths in a stage summary (``stage.json``) are written relative to the output root when they
+lie inside it (:func:`portable`), so an output folder can be moved; :func:`resolve` turns them
+back into paths.
 """
 
 from __future__ import annotations
@@ -24,14 +33,15 @@ import json
 import logging
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from biofoot import __version__
+from biofoot import __version__, progress
 from biofoot.config import Table
-from biofoot.errors import BiofootError, ConfigError, StageError
+from biofoot.errors import BiofootError, ConfigError
 from biofoot.io.atomic import atomic_dir, write_json
 
 log = logging.getLogger(__name__)
@@ -66,6 +76,64 @@ class StageContext:
 
 
 StageFn = Callable[[StageContext, Table], dict[str, Any]]
+
+
+def portable(summary: Any, out_root: Path) -> Any:
+    """``summary`` with the paths under :data:`PATH_KEYS` that lie inside ``out_root`` made
+    relative to it (others stay absolute)."""
+    root = Path(out_root).resolve()
+    if isinstance(summary, list):
+        return [portable(v, out_root) for v in summary]
+    if not isinstance(summary, dict):
+        return summary
+    out = {}
+    for k, v in summary.items():
+        if k in PATH_KEYS and isinstance(v, str) and v:
+            p = Path(v).resolve()
+            v = str(p.relative_to(root)) if p.is_relative_to(root) else str(p)
+        out[k] = portable(v, out_root)
+    return out
+
+
+def resolve(path: str | Path, out_root: Path) -> Path:
+    """A path from a stage summary: relative ones are relative to the output root."""
+    p = Path(path)
+    return p if p.is_absolute() else Path(out_root) / p
+
+
+class _Rewrite(logging.Filter):
+    """Replace the temporary folder of a running stage by its final folder in log records."""
+
+    def __init__(self, old: str, new: str):
+        super().__init__()
+        self.old, self.new = old, new
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        msg = record.getMessage()
+        if self.old in msg:
+            record.msg, record.args = msg.replace(self.old, self.new), None
+        return True
+
+
+@contextmanager
+def _final_paths(work: Path, final: Path) -> Iterator[None]:
+    """While a stage runs: log lines name ``final`` instead of ``work``; an exception's message
+    too (its type is kept)."""
+    f = _Rewrite(str(work), str(final))
+    handlers = list(logging.getLogger().handlers)
+    for h in handlers:
+        h.addFilter(f)
+    try:
+        yield
+    except Exception as exc:
+        if exc.args and any(isinstance(a, str) and str(work) in a for a in exc.args):
+            exc.args = tuple(
+                a.replace(str(work), str(final)) if isinstance(a, str) else a for a in exc.args
+            )
+        raise
+    finally:
+        for h in handlers:
+            h.removeFilter(f)
 
 
 def _key(name: str, options: dict[str, Any], upstream_keys: list[str]) -> str:
@@ -155,16 +223,18 @@ def run_case(
                 prev = {}
             if prev.get("key") == key:
                 log.info("[%d/%d] %s: up to date, reusing %s", i, len(order), stage, final)
-                upstream[stage], results[stage] = final, prev.get("summary", {})
+                summary = _absolute(prev.get("summary", {}), out_root)
+                upstream[stage], results[stage] = final, summary
                 keys.append(key)
                 continue
         log.info("[%d/%d] %s: running", i, len(order), stage)
         t0 = time.perf_counter()
         table = Table(options, where=f"{case_file} [stages.{stage}]", base=case_file.parent)
         try:
-            with atomic_dir(final) as work:
+            with atomic_dir(final) as work, _final_paths(work, final):
                 ctx = StageContext(stage, case_file, out_root, work, dict(upstream), dict(results))
-                summary = registry[stage](ctx, table) or {}
+                with progress.heartbeat(f"[{i}/{len(order)}] {stage}"):
+                    summary = registry[stage](ctx, table) or {}
                 table.done()
                 elapsed = time.perf_counter() - t0
                 write_json(
@@ -174,15 +244,36 @@ def run_case(
                         "key": key,
                         "version": __version__,
                         "seconds": round(elapsed, 3),
-                        "summary": summary,
+                        "summary": portable(summary, out_root),
                     },
                 )
         except BiofootError:
             raise
-        except Exception as exc:
-            raise StageError(f"stage '{stage}' failed: {type(exc).__name__}: {exc}") from exc
+        except Exception as exc:  # a bug or a broken installation: stays an internal error
+            exc.add_note(f"in stage '{stage}'")
+            raise
         log.info("[%d/%d] %s: done in %.1f s -> %s", i, len(order), stage, elapsed, final)
         upstream[stage], results[stage] = final, summary
         keys.append(key)
-    write_json(out_root / "summary.json", {"case": name, "version": __version__, "stages": results})
+    write_json(
+        out_root / "summary.json",
+        {"case": name, "version": __version__, "stages": portable(results, out_root)},
+    )
     return results
+
+
+def _absolute(summary: Any, out_root: Path) -> Any:
+    """Stage summary read back from ``stage.json``: the known path keys made absolute again
+    (relative to the output root, wherever it is now)."""
+    if isinstance(summary, dict):
+        return {
+            k: str(resolve(v, out_root).resolve())
+            if k in PATH_KEYS and isinstance(v, str) and v
+            else _absolute(v, out_root)
+            for k, v in summary.items()
+        }
+    return summary
+
+
+#: Keys of stage summaries that hold paths (see :func:`portable`).
+PATH_KEYS = ("dicom_dir",)

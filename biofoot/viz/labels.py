@@ -43,7 +43,10 @@ def draw_labels(ax, lab: np.ndarray, extent, colours: dict, *, alpha: float = TI
     tint[..., 3] *= alpha
     edge = find_boundaries(lab, mode="inner") & (lab > 0)
     tint[edge, 3] = 1.0
+    lim = ax.get_xlim(), ax.get_ylim()
     ax.imshow(tint, origin="lower", extent=extent, interpolation="nearest")
+    ax.set_xlim(lim[0])  # imshow resets the limits (an inverted axis would flip back)
+    ax.set_ylim(lim[1])
 
 
 def name_labels(ax, lab: np.ndarray, extent, names: dict, colours: dict, renderer=None) -> list:

@@ -13,6 +13,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("ct_dir", metavar="CT_DIR", help="folder of DICOM files")
     p.add_argument("--series", default=None, help="series index or SeriesInstanceUID")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument(
+        "--allow-non-ct", action="store_true", help="read a series whose modality is not CT"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     if len(series) > 1 and args.series is None:
         out.write("choose a series with --series INDEX|UID for details\n")
         return 0
-    vol = read_ct(args.ct_dir, series=args.series)
+    vol = read_ct(args.ct_dir, series=args.series, allow_non_ct=args.allow_non_ct)
     summary = volume_summary(vol)
     out.write(json.dumps(summary, indent=2) + "\n" if args.json else format_summary(summary))
     return 0

@@ -28,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "TotalSegmentator; resampled onto the CT grid by its affine)",
     )
     p.add_argument("--series", default=None, help="series number or UID if CT_DIR holds several")
+    p.add_argument(
+        "--allow-non-ct", action="store_true", help="read a series whose modality is not CT"
+    )
     p.add_argument("--bone-hu", type=float, default=None, help="bone threshold (HU, default 250)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG pictures")
     p.add_argument(
@@ -57,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     series = args.series
     if series is not None and series.isdigit():
         series = int(series)
-    vol = read_ct(args.ct_dir, series=series)
+    vol = read_ct(args.ct_dir, series=series, allow_non_ct=args.allow_non_ct)
     seeds = None
     if args.seeds:
         seeds, seed_side = read_seeds(args.seeds)

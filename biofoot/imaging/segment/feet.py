@@ -135,5 +135,5 @@ def split_feet(volume: Volume, *, bone_hu: float = BONE_HU) -> list[Foot]:
             Foot(f.box, f.mask, f.x_mm, side)
             for f, side in zip(feet, ("right", "left"), strict=True)
         ]
-    log.info("feet: %d found (%s)", len(feet), ", ".join(str(f.side) for f in feet))
+    log.debug("feet: %d found", len(feet))
     return feet

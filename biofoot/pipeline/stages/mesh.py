@@ -73,5 +73,5 @@ def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     model = build_foot_model(bones, skin, opts)
     summary = write_model(model, ctx.work)
     summary["preset"] = opts.preset
-    summary["source"] = str(src)
+    summary["source"] = src.name  # the stage whose surfaces were meshed
     return summary

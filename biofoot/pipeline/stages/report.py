@@ -9,6 +9,7 @@ stage ``solve`` and ``model.json`` of stage ``mesh``; writes ``displacement_x.pn
 from __future__ import annotations
 
 import json
+import shutil
 from types import SimpleNamespace
 from typing import Any
 
@@ -21,6 +22,74 @@ from biofoot.pipeline.runner import StageContext
 
 #: Stages whose summaries carry fallback notes.
 _NOTE_STAGES = ("segment", "rebuild")
+#: Pictures of earlier stages copied next to the report: (stage, file, caption).
+_UPSTREAM_PICTURES = (
+    ("segment", "overlay_sagittal.png", "Segmentation: sagittal slices, labels outlined and named"),
+    ("mesh", "quality.png", "Mesh quality: smallest dihedral angle, scaled Jacobian, elements"),
+)
+#: What each solver name means (the requested name can resolve to another).
+SOLVER_TEXT = {
+    "amg": "algebraic multigrid (p-multigrid for TET10 meshes, smoothed aggregation otherwise)",
+    "auto": "sparse direct up to 8000 DOFs, else amg",
+    "pmg": "p-multigrid preconditioned conjugate gradients (TET10 smoothed by Gauss-Seidel, "
+    "linear level by smoothed aggregation)",
+    "sa": "smoothed-aggregation AMG preconditioned conjugate gradients",
+    "direct": "sparse direct LU (SuperLU)",
+    "cg": "Jacobi-preconditioned conjugate gradients",
+}
+
+
+def pp_from(solve):
+    """The pressure map of stage ``solve`` (``pressure.npz``), pressure in MPa."""
+    pz = np.load(solve / "pressure.npz")
+    kpa = pz["pressure_kPa"] if "pressure_kPa" in pz else pz["pressure"] * 1e3
+    return SimpleNamespace(facets=pz["facets"], pressure=kpa / 1e3)
+
+
+def _materials_table(solve, fe_case_text: str, mesh_sum: dict):
+    import tomllib
+
+    from biofoot.post.report import Table
+
+    regions = tomllib.loads(fe_case_text).get("regions", {})
+    mats = {}
+    if (solve / "materials.toml").is_file():
+        mats = tomllib.loads((solve / "materials.toml").read_text()).get("materials", {})
+    counts = mesh_sum.get("per_region", {})
+    rows = []
+    for region, mat in regions.items():
+        m = mats.get(mat, {})
+        rows.append(
+            (
+                region.replace("_", " "),
+                mat,
+                m.get("E", "?"),
+                m.get("nu", "?"),
+                counts.get(region, ""),
+            )
+        )
+    return Table(("region", "material", "E (MPa)", "ν", "elements"), rows)
+
+
+def _solver_table(summary: dict):
+    from biofoot.post.report import Table
+
+    s = summary["solver"]
+    asked = summary["load"].get("solver", s["name"])
+    ran = s["name"]
+    rows = [
+        ("solver requested", asked, "", SOLVER_TEXT.get(asked, "")),
+        ("solver that ran", ran, "", SOLVER_TEXT.get(ran, "")),
+        ("iterations", s.get("iterations"), "", ""),
+        ("final relative residual", s.get("residual"), "", "||b - A x|| / ||b||"),
+        ("degrees of freedom", s.get("dofs"), "", ""),
+        ("elements", s.get("elements"), "", "TET10"),
+        ("peak memory", s.get("peak_rss_mb"), "MB", ""),
+    ]
+    for k, v in s.get("times_s", {}).items():
+        rows.append((f"time: {k}", v, "s", ""))
+    rows.append(("time: total solve stage", s.get("total_s"), "s", ""))
+    return Table(("quantity", "value", "unit", "note"), rows)
 
 
 def report_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
@@ -28,7 +97,7 @@ def report_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
 
     from biofoot.model.frame import frame_from_dict
     from biofoot.post.figures import displacement_pngs, pressure_png, von_mises_png
-    from biofoot.post.report import write_report
+    from biofoot.post.report import Table, quantities, write_report
 
     solve, mesh_dir = ctx.upstream.get("solve"), ctx.upstream.get("mesh")
     if solve is None or mesh_dir is None:
@@ -48,17 +117,22 @@ def report_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
         if v not in ("soft_tissue", "insole", "cartilage") and not v.startswith("capsule")
     ]
     images = {}
-    files = displacement_pngs(mesh, u, frame, ctx.work)
-    images["Displacement x (mm), patient x = medial for a right foot"] = files["displacement_x"]
-    images["Displacement z (mm), patient z = up"] = files["displacement_z"]
-    images["von Mises stress in the bones (MPa)"] = von_mises_png(
+    images["Plantar pressure on the insole top (kPa), heel at the left"] = pressure_png(
+        pp_from(solve), mesh.nodes, frame, ctx.work, summary["pressure"]
+    )
+    images["von Mises stress in the bones (MPa), medial view"] = von_mises_png(
         mesh, np.asarray(res.point_data["von_mises"]), frame, ctx.work, bone_ids
     )
-    pz = np.load(solve / "pressure.npz")
-    pp = SimpleNamespace(facets=pz["facets"], pressure=pz["pressure"])
-    images["Plantar pressure on the insole top (kPa)"] = pressure_png(
-        pp, mesh.nodes, frame, ctx.work, summary["pressure"]
-    )
+    files = displacement_pngs(mesh, u, frame, ctx.work)
+    images["Displacement x (mm); patient x = left, i.e. medial for a right foot"] = files[
+        "displacement_x"
+    ]
+    images["Displacement z (mm); patient z = up"] = files["displacement_z"]
+    for stage, name, cap in _UPSTREAM_PICTURES:
+        src = ctx.upstream.get(stage)
+        if src is not None and (src / name).is_file():
+            shutil.copyfile(src / name, ctx.work / f"{stage}_{name}")
+            images[cap] = f"{stage}_{name}"
     notes = []
     for st in _NOTE_STAGES:
         r = ctx.results.get(st, {})
@@ -69,23 +143,27 @@ def report_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
         if r.get("raw_fallback"):
             notes.append(f"stage {st}: raw STL kept for {', '.join(r['raw_fallback'])}")
     mesh_sum = ctx.results.get("mesh", {})
+    fe_case_text = (solve / "fe_case.toml").read_text()
     tables = {
         "Plantar pressure and force balance": summary["pressure"],
-        "Foot measures (mm)": {k: v for k, v in summary["measures"].items()},
-        "Spring forces (N, tension > 0)": summary["springs_N"],
-        "Load case": summary["load"],
-        "Mesh": {k: v for k, v in mesh_sum.items() if not isinstance(v, dict)}
-        | {"per_region": json.dumps(mesh_sum.get("per_region", {}))},
-        "Solver": {
-            k: (json.dumps(v) if isinstance(v, dict) else v) for k, v in summary["solver"].items()
-        },
+        "Foot measures": summary["measures"],
+        "Spring forces": Table(
+            ("spring", "force (N)", "state"),
+            [(k, v, "tension" if v > 0 else "slack") for k, v in summary["springs_N"].items()],
+        ),
+        "Load case": {k: v for k, v in summary["load"].items() if k != "solver"},
+        "Materials by region": _materials_table(solve, fe_case_text, mesh_sum),
+        "Solver": _solver_table(summary),
+        "Mesh": quantities(mesh_sum, skip=("per_region", "timings_s", "source")),
     }
     inputs = {
         "case file": (ctx.out_root / "case.toml").read_text()
         if (ctx.out_root / "case.toml").is_file()
         else ""
     }
-    inputs["generated FE case (fe_case.toml)"] = (solve / "fe_case.toml").read_text()
+    inputs["generated FE case (fe_case.toml)"] = fe_case_text
+    if (solve / "materials.toml").is_file():
+        inputs["material set (materials.toml)"] = (solve / "materials.toml").read_text()
     write_report(
         ctx.work / "report.html",
         f"biofoot foot model — {ctx.out_root.name}",
@@ -97,7 +175,7 @@ def report_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     full = {"case": ctx.out_root.name, **summary, "mesh": mesh_sum, "notes": notes}
     write_json(ctx.work / "summary.json", full)
     return {
-        "report": str((ctx.out_root / ctx.name / "report.html").resolve()),
+        "report": f"{ctx.name}/report.html",  # relative to the output root
         "peak_pressure_kPa": summary["pressure"]["peak_pressure_kPa"],
         "navicular_drop_mm": summary["measures"]["navicular_drop_mm"],
     }
