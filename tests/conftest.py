@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import logging
+import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -39,3 +42,55 @@ def phantom_dicom(phantom, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("phantom") / "dicom"
     write_ct(phantom.volume, out, uid_seed="test-phantom")
     return out
+
+
+#: What no CLI message may contain: a temporary stage folder (``.solve.srvm2esc``), a tempfile
+#: folder, or a Python keyword-argument spelling (``allow_non_ct=True``, ``series=<...>``).
+BAD_MESSAGE = re.compile(
+    r"/\.[A-Za-z0-9_]+\.[A-Za-z0-9_]{8}(/|\b)|/tmp/tmp[A-Za-z0-9_]{8}"
+    r"|\b[a-z_]+=(True|False|<|'|\")"
+)
+#: Every error and warning line the CLI printed during the test session.
+CLI_MESSAGES: list[str] = []
+
+
+def _bad(text: str) -> list[str]:
+    return [ln for ln in text.splitlines() if BAD_MESSAGE.search(ln)]
+
+
+@pytest.fixture(scope="session")
+def bad_spellings():
+    """The message check: lines of a text that name temp folders or Python API spellings."""
+    return _bad
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _record_cli_messages():
+    """Record every error and warning line the CLI prints, for :func:`pytest_sessionfinish`."""
+    import biofoot.cli.main as cli
+
+    error, fmt = cli._error, cli._Formatter.format
+
+    def record_error(command, text):
+        CLI_MESSAGES.append(f"biofoot {command}: error: {text}")
+        error(command, text)
+
+    def record_format(self, record):
+        out = fmt(self, record)
+        if record.levelno >= logging.WARNING:
+            CLI_MESSAGES.append(out)
+        return out
+
+    cli._error, cli._Formatter.format = record_error, record_format
+    yield
+    cli._error, cli._Formatter.format = error, fmt
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Fail the run when any CLI message of the whole suite names a temp folder or a Python
+    API spelling instead of a CLI flag (issue 19)."""
+    bad = [b for m in CLI_MESSAGES for b in _bad(m)]
+    if bad:
+        sys.stderr.write("\nCLI messages naming temp folders or API spellings:\n")
+        sys.stderr.write("".join(f"  {b}\n" for b in bad))
+        session.exitstatus = 1

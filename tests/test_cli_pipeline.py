@@ -10,7 +10,7 @@ import pytest
 
 from biofoot import __version__
 from biofoot.cli.main import _commands, build_parser, main
-from biofoot.errors import ConfigError, StageError
+from biofoot.errors import ConfigError
 from biofoot.pipeline.runner import run_case
 
 
@@ -95,8 +95,9 @@ def test_failed_stage_leaves_earlier_outputs_intact(tmp_path):
     from biofoot.pipeline.stages import STAGES
 
     reg = dict(STAGES, read=broken)
-    with pytest.raises(StageError, match="stage 'read' failed: RuntimeError: disk on fire"):
+    with pytest.raises(RuntimeError, match="disk on fire") as e:  # a bug stays a bug
         run_case(case, out, stages=reg, force=True)
+    assert e.value.__notes__ == ["in stage 'read'"]
     assert (out / "read" / "summary.json").read_text() == before
     assert not (out / "read" / "partial.txt").exists()
 

@@ -76,12 +76,13 @@ def _add_common(p: argparse.ArgumentParser, default: object) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    codes = "; ".join(f"{k} {v}" for k, v in EXIT_CODES.items())
+    codes = "".join(f"\n  {k:>3}  {v}" for k, v in EXIT_CODES.items())
     parser = argparse.ArgumentParser(
         prog="biofoot",
         description="biofoot: the human foot from CT imaging to FE mechanics to fit "
         "(units: mm, N, MPa).",
-        epilog=f"exit codes: {codes}",
+        epilog=f"exit codes:{codes}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"biofoot {__version__}")
     _add_common(parser, 0)

@@ -12,7 +12,12 @@ HELP = "build the foot FE mesh (bones, soft tissue, cartilage, insole) and sprin
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("seg_dir", metavar="SEG_DIR", help="folder with <bone>.stl, skin.stl")
     p.add_argument("--out", required=True, help="output folder (mesh.vtu, mesh.msh, model.json)")
-    p.add_argument("--preset", default="coarse", choices=("tiny", "coarse", "standard"))
+    p.add_argument(
+        "--preset",
+        default="coarse",
+        choices=("tiny", "coarse", "standard"),
+        help="mesh size: tiny ~10k, coarse ~40k (default), standard ~200k tets",
+    )
     p.add_argument("--insole-thickness", type=float, default=8.0, help="mm (default 8)")
     p.add_argument("--contact-depth", type=float, default=1.5, help="mm (default 1.5)")
     p.add_argument("--tilt", type=float, default=0.0, help="support plane tilt, degrees")

@@ -15,7 +15,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("out_dir", metavar="OUT_DIR", help="output folder (dicom/, truth.json, ...)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--spacing", type=float, default=1.0, help="voxel size in mm (default 1.0)")
-    p.add_argument("--side", choices=("right", "left"), default="right")
+    p.add_argument(
+        "--side", choices=("right", "left"), default="right", help="which foot (default right)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,12 +18,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--out", default=None, help="output folder (default out/scan/<manifest>)")
     f.add_argument("--root", default=None, help="data folder overriding the manifest's root")
     g = sub.add_parser("patterns", help="write fringe / Gray-code patterns as PNG files")
-    g.add_argument("out", metavar="OUT_DIR")
-    g.add_argument("--size", type=int, nargs=2, default=(1280, 800), metavar=("W", "H"))
-    g.add_argument("--counts", type=float, nargs="+", default=(1, 3, 9, 36, 72))
-    g.add_argument("--steps", type=int, default=4)
-    g.add_argument("--gamma", type=float, default=2.4)
-    g.add_argument("--direction", choices=("vertical", "horizontal"), default="vertical")
+    g.add_argument("out", metavar="OUT_DIR", help="folder for the pattern PNGs")
+    g.add_argument(
+        "--size",
+        type=int,
+        nargs=2,
+        default=(1280, 800),
+        metavar=("W", "H"),
+        help="projector resolution in pixels (default 1280 800)",
+    )
+    g.add_argument(
+        "--counts",
+        type=float,
+        nargs="+",
+        default=(1, 3, 9, 36, 72),
+        help="fringe periods across the image, one pattern set each (default 1 3 9 36 72)",
+    )
+    g.add_argument("--steps", type=int, default=4, help="phase steps per count (default 4)")
+    g.add_argument(
+        "--gamma", type=float, default=2.4, help="projector gamma pre-compensation (default 2.4)"
+    )
+    g.add_argument(
+        "--direction",
+        choices=("vertical", "horizontal"),
+        default="vertical",
+        help="fringe direction (default vertical)",
+    )
     g.add_argument("--gray-bits", type=int, default=0, help="also write Gray code + inverses")
 
 
