@@ -19,7 +19,8 @@ _CSS = (
     "table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #bbb;padding:3px 8px;"
     "text-align:left;vertical-align:top}th{background:#f0f0f0}td.num{text-align:right;"
     "font-variant-numeric:tabular-nums}img{max-width:100%;height:auto;border:1px solid #ddd}"
-    "figure{margin:0 0 1.2em 0}figcaption{font-size:90%;color:#444}"
+    ".pics{display:grid;grid-template-columns:1fr 1fr;gap:10px}.pics figure:first-child"
+    "{grid-column:1/3}figure{margin:0}figcaption{font-size:90%;color:#444}"
     "pre{background:#f6f6f6;padding:8px;overflow-x:auto;font-size:12px}"
     ".notes li{color:#8a4b00}"
 )
@@ -140,12 +141,13 @@ def write_report(
             "<ul class='notes'>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>"
         )
     if images:
-        parts.append("<h2>Pictures</h2>")
-    for cap, img in images.items():
-        parts.append(
-            f"<figure><img src='{html.escape(str(img))}' alt='{html.escape(cap)}'>"
-            f"<figcaption>{html.escape(cap)}</figcaption></figure>"
-        )
+        parts.append("<h2>Pictures</h2><div class='pics'>")
+        for cap, img in images.items():
+            parts.append(
+                f"<figure><img src='{html.escape(str(img))}' alt='{html.escape(cap)}'>"
+                f"<figcaption>{html.escape(cap)}</figcaption></figure>"
+            )
+        parts.append("</div>")
     for section, rows in summary.items():
         parts.append(f"<h2>{html.escape(section)}</h2>")
         if isinstance(rows, Table | dict):
