@@ -220,3 +220,37 @@ def test_relocate_slivers_moves_only_free_nodes_and_removes_the_sliver():
     keep = np.arange(len(p)) != centre
     assert np.array_equal(fixed[keep], bad[keep])  # boundary nodes never move
     assert bad[centre, 2] == 0.01  # the input is not modified
+
+
+def test_a_moved_output_folder_re_solves(model_dir, solved, tmp_path):
+    """fe_case.toml refers to the mesh and its own copy of the material set by paths relative to
+    the output folder, so the folder can be moved (to another depth) and solved again."""
+    import json
+    import shutil
+
+    from biofoot.cli.main import main
+
+    moved = tmp_path / "a" / "b" / "c" / "foot"
+    shutil.copytree(model_dir, moved, ignore=shutil.ignore_patterns("rigid", "no_fascia"))
+    text = (moved / "soft" / "fe_case.toml").read_text()
+    assert 'set = "materials.toml"' in text and str(tmp_path.parent) not in text
+    assert (
+        main(["-q", "solve", str(moved / "soft" / "fe_case.toml"), "--out", str(tmp_path / "r")])
+        == 0
+    )
+    again = json.loads((tmp_path / "r" / "summary.json").read_text())
+    u = np.linalg.norm(solved["soft"].result.displacement, axis=1).max()
+    assert again["max_displacement_mm"] == pytest.approx(u, rel=1e-6)
+    # the result names its regions for ParaView, and the pressure file says its units
+    import meshio
+
+    res = meshio.read(tmp_path / "r" / "result.vtu")
+    assert set(res.field_data) == set(model_dir_regions(moved))
+    pz = np.load(moved / "soft" / "pressure.npz")
+    assert "pressure_kPa" in pz and "kPa" in str(pz["units"])
+
+
+def model_dir_regions(d):
+    import json
+
+    return json.loads((d / "mesh.regions.json").read_text()).values()
