@@ -158,7 +158,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     _setup_logging(verbose, getattr(args, "quiet", 0), command)
     try:
-        return int(args._run(args) or 0)
+        with progress.heartbeat(f"biofoot {command}"):
+            return int(args._run(args) or 0)
     except (BiofootError, OSError, MemoryError) as exc:
         if verbose:
             log.error("traceback", exc_info=exc)

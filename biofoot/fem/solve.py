@@ -100,6 +100,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
     """Solve the linear-elastic model; tension-only springs by an active-set iteration."""
     times = {}
     t = time.perf_counter()
+    log.info("assembly: %d elements, %d DOFs", model.mesh.n_elements, model.n_dofs)
     K = stiffness(model)
     times["assembly"] = time.perf_counter() - t
     n_dofs = model.n_dofs
@@ -129,6 +130,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
         C = red.T[fixed[on_slave]]
         penalty = RIGID_PENALTY * scale
     name = choose(solver or model.solver.name, B.shape[0])
+    log.info("solver %s: setting up (assembly took %.1f s)", name, times["assembly"])
     # TET10 without rigid reduction: the p-multigrid route has the linear field as coarse level
     transfer = None
     if red is None and model.mesh.elements.shape[1] == 10 and name in ("amg", "pmg"):

@@ -240,6 +240,7 @@ def solve_pmg(
         t0 = time.perf_counter()
         ml = pmg_hierarchy(A, B, transfer, fixed, opts.nullspace)
         t1 = time.perf_counter()
+        log.info("pmg: hierarchy of %d levels in %.1f s", len(ml.levels), t1 - t0)
         return _krylov(ml, A, b, opts, "pmg", t1 - t0)
 
 
