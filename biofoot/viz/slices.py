@@ -17,6 +17,10 @@ from biofoot.viz.orient import AXES, VIEWS, show_slice, to_patient_axes
 BONE_HU = 300
 #: Default HU display window (bone and soft tissue).
 WINDOW_HU = (-400.0, 1400.0)
+#: HU above which a voxel is inside the body (air -1000, fat -100), for the picture's crop.
+BODY_HU = -400
+#: Margin (mm) around the body in the slice pictures.
+BODY_MARGIN_MM = 10.0
 #: Resolution of the slice pictures (dots per inch).
 DPI = 90
 
@@ -43,9 +47,12 @@ def orthogonal_slices_figure(
     fig, axes = rules.new_figure(16, 6.4 if overlay is None else 7.6, ncols=3, dpi=DPI)
     rng = rules.ColourRange(window[0], window[1], float(hu.min()), float(hu.max()), "window")
     panels = []
+    lo_mm, hi_mm = _body_box(grid)
     for ax, view in zip(axes, ("axial", "coronal", "sagittal"), strict=True):
-        cut = VIEWS[view][0]
+        cut, h, v, inv = VIEWS[view]
         show_slice(ax, grid, view, int(at[cut]), cmap="gray", vmin=window[0], vmax=window[1])
+        ax.set_xlim(lo_mm[h], hi_mm[h])  # the body, not the empty field of view
+        ax.set_ylim((hi_mm[v], lo_mm[v]) if inv else (lo_mm[v], hi_mm[v]))
         ax.set_title(f"{view}, {AXES[cut]} = {grid.coord(cut, int(at[cut])):.1f} mm")
         if lab_grid is not None:
             lab = lab_grid.slice(view, int(at[cut]))
@@ -66,6 +73,21 @@ def orthogonal_slices_figure(
         for ax, lab, ext in panels:
             vl.name_labels(ax, lab, ext, names, colours, renderer=r)
     return fig
+
+
+def _body_box(grid, margin_mm: float = BODY_MARGIN_MM):
+    """Patient-mm box (lo, hi) of the voxels above :data:`BODY_HU` plus ``margin_mm`` (the
+    whole grid when there are none)."""
+    step = max(1, round(2.0 / float(min(grid.spacing))))  # a 2 mm sample is enough
+    sub = np.asarray(grid.data[::step, ::step, ::step])
+    idx = np.argwhere(sub > BODY_HU) * step
+    n = np.array(grid.data.shape) - 1
+    i0, i1 = (idx.min(axis=0), idx.max(axis=0)) if len(idx) else (np.zeros(3, int), n)
+    lo = grid.origin + i0 * grid.spacing - margin_mm
+    hi = grid.origin + np.minimum(i1 + step, n) * grid.spacing + margin_mm
+    edge_lo = grid.origin - grid.spacing / 2
+    edge_hi = grid.origin + (n + 0.5) * grid.spacing
+    return np.maximum(lo, edge_lo), np.minimum(hi, edge_hi)
 
 
 def save_orthogonal_slices(
