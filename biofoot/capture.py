@@ -67,11 +67,12 @@ def library_output(what: str, logger: logging.Logger | None = None) -> Iterator[
 
 @contextmanager
 def relay_stdout(what: str, logger: logging.Logger | None = None, every: float = 2.0):
-    """Relay what a library prints on stdout (descriptor 1) during the block as log lines, as
-    it is printed: every line at DEBUG, and the latest one at INFO at most every ``every``
+    """Relay what a library prints (descriptors 1 and 2) during the block as log lines, as it
+    is printed: every line at DEBUG, and the latest stdout line at INFO at most every ``every``
     seconds (Gmsh's progress: ``Meshing 3D...``, ``Optimizing volume 1``...).
 
-    Only stdout is redirected, so the log handler (stderr) cannot feed back into the relay.
+    The log handlers writing to stderr are pointed at a copy of the original descriptor 2 for
+    the duration, so log lines are not fed back into the relay.
     """
     import threading
     import time
@@ -79,18 +80,23 @@ def relay_stdout(what: str, logger: logging.Logger | None = None, every: float =
     from biofoot import progress
 
     logger = logger or log
-    fd = 1
-    try:
-        sys.stdout.flush()
-    except (AttributeError, OSError, ValueError):
-        pass
+    for st in (sys.stdout, sys.stderr):
+        try:
+            st.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
     _flush_c_stdio()
-    saved = os.dup(fd)
-    r, w = os.pipe()
-    os.dup2(w, fd)
-    os.close(w)
+    saved = {fd: os.dup(fd) for fd in (1, 2)}
+    handlers = [
+        h
+        for h in logging.getLogger().handlers
+        if isinstance(h, logging.StreamHandler) and _fd_of(h.stream) == 2
+    ]
+    err = os.fdopen(os.dup(saved[2]), "w", buffering=1)
+    old_streams = [h.setStream(err) for h in handlers]
+    threads = []
 
-    def pump() -> None:
+    def pump(r: int, fd: int) -> None:
         last = 0.0
         with os.fdopen(r, "r", errors="replace") as src:
             for line in src:
@@ -99,17 +105,33 @@ def relay_stdout(what: str, logger: logging.Logger | None = None, every: float =
                     continue
                 logger.debug("%s: %s", what, line)
                 now = time.monotonic()
-                if now - last >= every:
+                if fd == 1 and now - last >= every:
                     last = now
                     logger.info("%s: %s", what, line)
                     progress.touch()
 
-    th = threading.Thread(target=pump, name=f"relay {what}", daemon=True)
-    th.start()
+    for fd in (1, 2):
+        r, w = os.pipe()
+        os.dup2(w, fd)
+        os.close(w)
+        threads.append(threading.Thread(target=pump, args=(r, fd), daemon=True))
+        threads[-1].start()
     try:
         yield
     finally:
         _flush_c_stdio()
-        os.dup2(saved, fd)  # closes the pipe's last write end: the pump sees EOF
-        os.close(saved)
-        th.join(timeout=5.0)
+        for fd in (1, 2):
+            os.dup2(saved[fd], fd)  # closes the pipe's last write end: the pump sees EOF
+            os.close(saved[fd])
+        for th in threads:
+            th.join(timeout=5.0)
+        for h, old in zip(handlers, old_streams, strict=True):
+            h.setStream(old)
+        err.close()
+
+
+def _fd_of(stream) -> int | None:
+    try:
+        return stream.fileno()
+    except (AttributeError, OSError, ValueError):
+        return None

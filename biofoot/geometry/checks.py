@@ -141,7 +141,10 @@ def _fix_intersections(mesh, label: str):
     import trimesh
 
     fixer = pymeshfix.MeshFix(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32))
-    fixer.repair(joincomp=False, remove_smallest_components=True)
+    from biofoot.capture import library_output
+
+    with library_output("meshfix"):
+        fixer.repair(joincomp=False, remove_smallest_components=True)
     out = trimesh.Trimesh(np.asarray(fixer.points), np.asarray(fixer.faces), process=True)
     if not out.is_watertight or self_intersections(out.vertices, out.faces):
         raise InputError(f"{label}: self-intersecting surface could not be repaired")

@@ -208,7 +208,10 @@ def repair(mesh, name: str = ""):
     if not mesh.is_watertight or not mesh.is_winding_consistent:
         import pymeshfix
 
-        v, f = pymeshfix.clean_from_arrays(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+        from biofoot.capture import library_output
+
+        with library_output("meshfix"):  # "MeshFix could not fix everything": to the debug log
+            v, f = pymeshfix.clean_from_arrays(np.asarray(mesh.vertices), np.asarray(mesh.faces))
         mesh = trimesh.Trimesh(v, f, process=True)
     if mesh.body_count > 1:
         parts = mesh.split(only_watertight=False)
