@@ -47,7 +47,7 @@ def overlay_montage_figure(
     # crop every panel to the labelled box (+ 8 voxels)
     box = np.argwhere(lab_grid.data > 0)
     lo = np.maximum(box.min(axis=0) - 8, 0) if box.size else np.zeros(3, int)
-    hi = box.max(axis=0) + 9 if box.size else np.array(grid.data.shape)
+    hi = np.minimum(box.max(axis=0) + 9, grid.data.shape) if box.size else np.array(grid.data.shape)
     colours = vl.label_colours(np.unique(labels))
     ncol = 3
     nrow = int(np.ceil(n_slices / ncol))
