@@ -160,7 +160,7 @@ def views_figure(
     colour bar for ``values`` (when given) and the title; returns (fig, colour bar or None)."""
     n = len(views)
     aspect = max(v[0].shape[0] / v[0].shape[1] for v in views)
-    height = min(max((width_in - 1.5) * aspect / n + (1.0 if n == 1 else 2.0), 3.0), 9.0)
+    height = min(max((width_in - 1.5) * aspect / n + (1.0 if n == 1 else 2.6), 3.0), 9.0)
     fig, axes = rules.new_figure(width_in, height, ncols=n)
     axes = np.atleast_1d(axes)
     for ax, (img, cam, sub) in zip(axes, views, strict=True):
