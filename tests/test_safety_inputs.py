@@ -182,9 +182,10 @@ def test_phantom_spacing_zero_is_a_clean_error(tmp_path, capsys):
 
 
 def test_manifest_numbers_are_checked_against_their_ranges(tmp_path):
+    from biofoot.scan.manifest import load_manifest
+
     from biofoot import fuzz
     from biofoot.errors import ConfigError
-    from biofoot.scan.manifest import load_manifest
 
     c = fuzz.make_corpus(tmp_path)
     c["manifest"].write_text(c["manifest"].read_text().replace("pixel_mm = 0.5", "pixel_mm = -2"))

@@ -14,6 +14,7 @@ from biofoot.io.atomic import write_json, write_text
 from biofoot.scan import calibio, cloud
 from biofoot.scan.fpp.decode import decode, read_images
 from biofoot.scan.fpp.manifest import Manifest, load_manifest
+from biofoot.viz import rules
 
 log = logging.getLogger(__name__)
 
@@ -64,8 +65,17 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Pat
         grid, mask, depth, rejected, extra = _METHODS[m.method](m, clock)
         pc = cloud.from_grid(grid, mask)
         cloud.write_ply(out / "points.ply", pc)
-        lo, hi = cloud.write_depth_png(out / "depth.png", depth, mask)
-        extra["depth_range"] = [lo, hi]  # colour range of depth.png (1st-99th percentile)
+        frame = extra.get("frame", "camera")
+        what = "height above the reference plane" if "reference" in frame else f"depth z ({frame})"
+        cloud.write_depth_png(
+            out / "depth.png",
+            depth,
+            mask,
+            title=f"{Path(m.path).stem}: {m.method}, {int(mask.sum())} of {mask.size} px measured",
+            quantity=what.replace(" (", ", ").replace(")", ""),
+        )
+        rng = rules.colour_range(depth[np.asarray(mask, bool) & np.isfinite(depth)])
+        extra["depth_range"] = [rng.vmin, rng.vmax]  # colour range of depth.png, mm
         clock.lap("write")
         summary.update(
             pixels=int(mask.size),
