@@ -1,4 +1,5 @@
-# biofoot: the two commands of the README. Both create or reuse .venv and install what they need.
+# biofoot: the two commands of the README. Both create or reuse .venv and install what they need,
+# at the versions in constraints.txt (the ones the tests passed with).
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
@@ -6,10 +7,10 @@ STAMP  := $(VENV)/.biofoot-installed
 
 .PHONY: test demo lint format install clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -121,6 +121,7 @@ def build_foot_model(bones: dict, skin, opts: MeshOptions | None = None) -> Foot
     mesh = tet_mesh(b, sole, preset=size, cartilage_gap_mm=opts.cartilage_gap)
     times["tet_mesh"] = time.perf_counter() - t
     quality = quality_report(mesh, opts.thresholds)
+    quality["repair"] = mesh.meta.get("repair", {})
     check_quality(quality)
     springs = foot_springs(b, frame)
     log.info(

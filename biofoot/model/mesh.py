@@ -24,13 +24,15 @@ import numpy as np
 
 from biofoot.errors import InputError
 from biofoot.model.insole import SoleCut
-from biofoot.model.quality import relocate_slivers
+from biofoot.model.quality import push_slivers, relocate_slivers
 
 log = logging.getLogger(__name__)
 
 SOFT_TISSUE = "soft_tissue"
 INSOLE = "insole"
 CARTILAGE = "cartilage"
+#: Seed of the bone-surface samples that find joint gaps (bone k uses seed + k).
+CARTILAGE_SAMPLE_SEED = 0
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,7 @@ def tet_mesh(
     preset: SizePreset,
     capsules: dict | None = None,
     cartilage_gap_mm: float = 0.0,
+    what: str = "the foot",
 ) -> FootMesh:
     """Mesh the foot: bones, capsules, soft tissue and insole as one conforming tet mesh.
 
@@ -117,70 +120,76 @@ def tet_mesh(
     FootMesh
         Linear tets; the FE engine promotes them to TET10.
     """
-    import gmsh
+    from biofoot.model.mesher import GmshJob, mesh_in_child
 
     closed = {**bones, **(capsules or {})}
     V, surfaces, insoles = _surface_sets(sole, closed)
     names = {1: SOFT_TISSUE, 2: INSOLE}
-    gmsh.initialize(readConfigFiles=False, interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.option.setNumber("General.NumThreads", 1)
-        gmsh.model.add("foot")
-        tags, used = {}, np.zeros(len(V), bool)
-        for k, (key, f) in enumerate(surfaces.items(), start=1):
-            gmsh.model.addDiscreteEntity(2, k)
-            tags[key] = k
-            new = np.unique(f)
-            new = new[~used[new]]
-            used[new] = True
-            if len(new):
-                gmsh.model.mesh.addNodes(2, k, (new + 1).tolist(), V[new].ravel().tolist())
-            gmsh.model.mesh.addElementsByType(k, 2, [], (f + 1).ravel().tolist())
-        geo = gmsh.model.geo
-        holes = [geo.addSurfaceLoop([tags[("closed", n)]]) for n in closed]
-        prints = [tags[("print", i)] for i in range(len(insoles))]
-        outer = geo.addSurfaceLoop([tags[("skin", 0)], *prints])
-        geo.addVolume([outer, *holes], 1)
-        vol_region = {1: 1}
-        for i in range(len(insoles)):
-            loop = geo.addSurfaceLoop([tags[("insole", i)], tags[("print", i)]])
-            geo.addVolume([loop], 1000 + i)
-            vol_region[1000 + i] = 2
-        for k, (name, loop) in enumerate(zip(closed, holes, strict=True), start=10):
-            geo.addVolume([loop], k)
-            vol_region[k] = k
-            names[k] = name
-        geo.synchronize()
-        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
-        gmsh.option.setNumber("Mesh.MeshSizeMax", preset.max_size)
-        gmsh.option.setNumber("Mesh.Optimize", 1)
-        gmsh.option.setNumber("Mesh.OptimizeNetgen", 1)
-        log.info(
-            "gmsh: %d surface triangles, %d volumes, max size %.1f mm",
-            sum(len(f) for f in surfaces.values()),
-            len(vol_region),
-            preset.max_size,
-        )
-        try:
-            gmsh.model.mesh.generate(3)
-        except Exception as exc:
-            raise InputError(
-                f"Gmsh failed to mesh the foot ({exc}); surfaces probably intersect or a "
-                "bone pokes out of the skin"
-            ) from exc
-        nodes, elem, region = _collect(gmsh, vol_region)
-    finally:
-        gmsh.finalize()
+    keys = list(surfaces)
+    tags = {key: k for k, key in enumerate(keys, start=1)}
+    prints = [tags[("print", i)] for i in range(len(insoles))]
+    holes = [[tags[("closed", n)]] for n in closed]
+    volumes = [(1, [[tags[("skin", 0)], *prints], *holes], "soft tissue")]
+    vol_region = {1: 1}
+    for i in range(len(insoles)):
+        loop = [tags[("insole", i)], tags[("print", i)]]
+        volumes.append((1000 + i, [loop], f"insole block {i}"))
+        vol_region[1000 + i] = 2
+    for k, name in enumerate(closed, start=10):
+        volumes.append((k, [[tags[("closed", name)]]], _label(("closed", name), bones)))
+        vol_region[k] = k
+        names[k] = name
+    job = GmshJob(
+        V,
+        [(_label(key, bones), surfaces[key]) for key in keys],
+        volumes,
+        preset.max_size,
+        what=what,
+    )
+    log.info(
+        "gmsh: %d surface triangles, %d volumes, max size %.1f mm",
+        sum(len(f) for f in surfaces.values()),
+        len(volumes),
+        preset.max_size,
+    )
+    nodes, elem, vtag = mesh_in_child(job)
+    lut = np.zeros(max(vol_region) + 1, np.int64)
+    lut[list(vol_region)] = list(vol_region.values())
+    region = lut[vtag]
     if len(elem) == 0:
         raise InputError("Gmsh produced no tetrahedra: check that the surfaces are closed")
     elem = _orient(nodes, elem)
     nodes, moved = relocate_slivers(nodes, elem, region)
     if moved:
         log.info("sliver repair: %d interior node move(s)", moved)
+    nodes, pushed, max_move = push_slivers(nodes, elem, frozen=_insole_outside(elem, region))
+    if pushed:
+        log.info("sliver repair: %d surface node move(s), largest %.3f mm", pushed, max_move)
     if cartilage_gap_mm > 0:
         region, names = mark_cartilage(nodes, elem, region, names, bones, cartilage_gap_mm)
-    return FootMesh(nodes, elem, region, names, {"mesher": "gmsh", "preset": preset.__dict__})
+    repair = {
+        "interior_moves": int(moved),
+        "surface_moves": int(pushed),
+        "surface_max_move_mm": round(max_move, 4),
+    }
+    meta = {"mesher": "gmsh", "preset": preset.__dict__, "repair": repair}
+    return FootMesh(nodes, elem, region, names, meta)
+
+
+def _insole_outside(elem: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Node ids on the outer boundary of the insole (its planar bottom and sides stay put)."""
+
+    def faces(t):
+        return np.sort(
+            np.concatenate([t[:, [0, 1, 2]], t[:, [0, 1, 3]], t[:, [0, 2, 3]], t[:, [1, 2, 3]]]),
+            axis=1,
+        )
+
+    uf, cnt = np.unique(faces(elem), axis=0, return_counts=True)
+    # an outer face of the insole is in both the outer boundary and the insole's faces
+    both = np.concatenate([uf[cnt == 1], np.unique(faces(elem[region == 2]), axis=0)])
+    u2, c2 = np.unique(both, axis=0, return_counts=True)
+    return np.unique(u2[c2 == 2])
 
 
 def _surface_sets(sole: SoleCut, closed: dict):
@@ -232,27 +241,16 @@ def _face_keys(f: np.ndarray) -> list[tuple[int, int, int]]:
     return [tuple(t) for t in np.sort(f, axis=1).tolist()]
 
 
-def _collect(gmsh, vol_region: dict):
-    """Nodes (n, 3), linear tets (m, 4) and region ids (m,) from the Gmsh model."""
-    tags, coords, _ = gmsh.model.mesh.getNodes()
-    pts = np.asarray(coords).reshape(-1, 3)
-    pos = np.zeros(int(np.max(tags)) + 1, np.int64)
-    pos[np.asarray(tags, np.int64)] = np.arange(len(tags))
-    elems, regions = [], []
-    for _, vtag in gmsh.model.getEntities(3):
-        types, _, conn = gmsh.model.mesh.getElements(3, vtag)
-        for t, c in zip(types, conn, strict=True):
-            if t == 4:  # 4-node tetrahedron
-                e = pos[np.asarray(c, np.int64).reshape(-1, 4)]
-                elems.append(e)
-                regions.append(np.full(len(e), vol_region[vtag], np.int64))
-    if not elems:
-        return pts, np.zeros((0, 4), np.int64), np.zeros(0, np.int64)
-    elem = np.vstack(elems)
-    used = np.unique(elem)
-    remap = -np.ones(len(pts), np.int64)
-    remap[used] = np.arange(len(used))
-    return pts[used], remap[elem], np.concatenate(regions)
+def _label(key: tuple, bones: dict) -> str:
+    """Readable name of a discrete surface key (for Gmsh's messages)."""
+    kind, ident = key
+    if kind == "skin":
+        return "the skin around the footprint"
+    if kind == "print":
+        return f"footprint patch {ident} (skin on the insole)"
+    if kind == "insole":
+        return f"insole block {ident} (sides and bottom)"
+    return f"bone {ident!r}" if ident in bones else f"capsule {ident!r}"
 
 
 def _orient(nodes: np.ndarray, elem: np.ndarray) -> np.ndarray:
@@ -272,13 +270,17 @@ def mark_cartilage(nodes, elem, region, names, bones, gap_mm):
     surfaces are given: an element whose centroid is closer than ``gap_mm`` to two different
     bones (distance to densely sampled bone surface points) becomes ``cartilage``.
     """
+    import trimesh
     from scipy.spatial import cKDTree
 
     soft = np.flatnonzero(region == 1)
     c = nodes[elem[soft]].mean(axis=1)
     pts, owner = [], []
     for k, m in enumerate(bones.values()):
-        s = np.asarray(m.sample(max(2000, int(m.area / 1.0))))
+        # seeded: the same bones give the same cartilage (an unseeded sample changed the
+        # cartilage count run to run: 10,641 vs 10,629 tets on the VHF foot)
+        count = max(2000, int(m.area / 1.0))
+        s = np.asarray(trimesh.sample.sample_surface(m, count, seed=CARTILAGE_SAMPLE_SEED + k)[0])
         pts.append(s)
         owner.append(np.full(len(s), k))
     tree = cKDTree(np.vstack(pts))

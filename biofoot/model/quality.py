@@ -118,6 +118,104 @@ def relocate_slivers(
     return nodes, moved
 
 
+#: Tets whose smallest dihedral angle is below this (deg) get the boundary-node repair of
+#: :func:`push_slivers` (5x the default threshold: only elements at risk of failing it).
+PUSH_BELOW_DEG = 0.1
+#: Largest move of a boundary node by :func:`push_slivers` (mm): a twentieth of the 1 mm CT
+#: voxel, far below the segmentation's own uncertainty.
+PUSH_MAX_MM = 0.05
+#: Trial steps of :func:`push_slivers`, fractions of :data:`PUSH_MAX_MM`.
+PUSH_STEPS = (0.1, 0.2, 0.4, 0.7, 1.0)
+
+
+def push_slivers(
+    nodes: np.ndarray,
+    tets: np.ndarray,
+    below_deg: float = PUSH_BELOW_DEG,
+    max_move_mm: float = PUSH_MAX_MM,
+    passes: int = 3,
+    frozen: np.ndarray | None = None,
+) -> tuple[np.ndarray, int, float]:
+    """Repair slivers whose nodes all lie on surfaces by tiny moves off the sliver's plane.
+
+    A sliver on a surface (typically two nearly coplanar surface triangles of a bone or the
+    skin and the flat tet Delaunay puts over their shared edge) has no free node for
+    :func:`relocate_slivers`. Each of its nodes is tried at a few distances up to
+    ``max_move_mm`` along the normal of the opposite face (the direction that thickens the
+    tet); the move giving the best smallest dihedral angle over the node's star is kept if it
+    improves it and inverts nothing. The node is shared by every region around it, so the
+    mesh stays conforming; a surface moves by at most ``max_move_mm``. Deterministic (nodes
+    visited in increasing id order).
+
+    Parameters
+    ----------
+    nodes : (n, 3) float
+        mm.
+    tets : (m, 4) int
+        Positively oriented linear tets.
+    frozen : (k,) int, optional
+        Node ids that must not move (e.g. on a planar support face).
+
+    Returns
+    -------
+    nodes : (n, 3) float
+        Repaired copy.
+    moved : int
+        Node moves kept.
+    max_move : float
+        Largest distance (mm) a node ended from where it started.
+    """
+    start = np.asarray(nodes, float)
+    nodes = start.copy()
+    t4 = np.asarray(tets)[:, :4]
+    m = len(t4)
+    star_of = sp.csr_matrix(
+        (np.ones(4 * m, bool), (t4.ravel(), np.repeat(np.arange(m), 4))), shape=(len(nodes), m)
+    )
+    locked = np.zeros(len(nodes), bool)
+    if frozen is not None:
+        locked[np.asarray(frozen, np.int64)] = True
+    moved = 0
+    for _ in range(passes):
+        bad = np.flatnonzero(dihedral_angles(nodes, t4).min(axis=1) < below_deg)
+        if len(bad) == 0:
+            break
+        for e in bad:
+            if dihedral_angles(nodes, t4[[e]]).min() >= below_deg:
+                continue  # fixed by an earlier move
+            for j in range(4):
+                v = int(t4[e, j])
+                if locked[v]:
+                    continue
+                opp = t4[e, [k for k in range(4) if k != j]]
+                n = np.cross(nodes[opp[1]] - nodes[opp[0]], nodes[opp[2]] - nodes[opp[0]])
+                norm = np.linalg.norm(n)
+                if norm == 0:
+                    continue
+                # (opp0, opp1, opp2) ordered as in a positive tet: +n points to the node's side
+                if np.dot(n, nodes[v] - nodes[opp[0]]) < 0:
+                    n = -n
+                n /= norm
+                star = star_of.indices[star_of.indptr[v] : star_of.indptr[v + 1]]
+                old = nodes[v].copy()
+                best, best_q = None, dihedral_angles(nodes, t4[star]).min()
+                for f in PUSH_STEPS:
+                    cand = old + f * max_move_mm * n
+                    if np.linalg.norm(cand - start[v]) > max_move_mm:
+                        continue
+                    nodes[v] = cand
+                    if scaled_jacobian(nodes, t4[star]).min() > 0:
+                        q = dihedral_angles(nodes, t4[star]).min()
+                        if q > best_q:
+                            best, best_q = cand, q
+                nodes[v] = old if best is None else best
+                moved += best is not None
+                if dihedral_angles(nodes, t4[[e]]).min() >= below_deg:
+                    break
+    max_move = float(np.linalg.norm(nodes - start, axis=1).max(initial=0.0))
+    return nodes, moved, max_move
+
+
 @dataclass(frozen=True)
 class QualityThresholds:
     """Limits a mesh must meet to be solved (degrees, dimensionless).

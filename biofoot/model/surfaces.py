@@ -271,7 +271,7 @@ def interior_point(mesh, others=(), rng_seed: int = 0, n: int = 400) -> np.ndarr
     """
     import trimesh
 
-    pts = trimesh.sample.volume_mesh(mesh, n)
+    pts = trimesh.sample.volume_mesh(mesh, n, seed=rng_seed)
     if len(pts) == 0:
         raise InputError(f"{mesh.metadata.get('name', 'surface')}: no interior point found")
     depth = _signed_distance(mesh, pts)

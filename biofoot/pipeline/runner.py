@@ -84,6 +84,7 @@ def run_case(
     force: bool = False,
     overrides: dict[str, dict[str, Any]] | None = None,
     stages: dict[str, StageFn] | None = None,
+    until: str | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Run every stage of a case that is not already up to date.
 
@@ -99,6 +100,8 @@ def run_case(
         ``{stage: {option: value}}`` replacing options of the case file (CLI ``--set``).
     stages : dict, optional
         Stage registry; default :data:`biofoot.pipeline.stages.STAGES`.
+    until : str, optional
+        Stop after this stage (CLI ``--until``); later stages are left as they are.
 
     Returns
     -------
@@ -133,6 +136,13 @@ def run_case(
             raise ConfigError(
                 f"--set: stage '{s}' is not in this case's stages ({', '.join(order)})"
             )
+
+    if until is not None:
+        if until not in order:
+            raise ConfigError(
+                f"--until: stage '{until}' is not in this case's stages ({', '.join(order)})"
+            )
+        order = order[: order.index(until) + 1]
 
     out_root = Path(out) if out is not None else Path("out") / name
     out_root.mkdir(parents=True, exist_ok=True)

@@ -16,6 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="output folder (default out/<case name>)")
     p.add_argument("--force", action="store_true", help="re-run every stage")
     p.add_argument(
+        "--until", default=None, metavar="STAGE", help="stop after this stage (e.g. mesh)"
+    )
+    p.add_argument(
         "--set",
         action="append",
         default=[],
@@ -46,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
 
     from biofoot.pipeline.runner import run_case
 
-    results = run_case(args.case, args.out, force=args.force, overrides=parse_set(args.set))
+    results = run_case(
+        args.case, args.out, force=args.force, overrides=parse_set(args.set), until=args.until
+    )
     logging.getLogger(__name__).info("case finished: %d stage(s)", len(results))
     return 0
