@@ -29,6 +29,26 @@ BATCH = 65536
 #: a Jacobian determinant below this fraction of (mean edge length)^3 is degenerate
 DEGENERATE_REL = 1e-9
 
+#: smallest accepted ratio of the Jacobian determinant's minimum to its maximum over an
+#: element's nodes and quadrature points (1 on a straight-edged TET10; 0 with a mid-edge node
+#: at the quarter point; 0.05 with it 0.262 of the edge from its corner)
+JACOBIAN_RATIO_MIN = 0.05
+#: reference coordinates of the 10 TET10 nodes (corners, then mid-edges in meshio order)
+TET10_REFERENCE_NODES = np.array(
+    [
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [0.5, 0.0, 0.0],
+        [0.5, 0.5, 0.0],
+        [0.0, 0.5, 0.0],
+        [0.0, 0.0, 0.5],
+        [0.5, 0.0, 0.5],
+        [0.0, 0.5, 0.5],
+    ]
+)
+
 IA, IB = np.triu_indices(10)  # the 55 node pairs a <= b of one element
 
 
@@ -79,11 +99,23 @@ def check_elements(nodes: np.ndarray, elements: np.ndarray) -> np.ndarray:
     """Jacobian determinants (m, nq) at the quadrature points; raise on bad elements.
 
     Inverted (det < 0) and degenerate (det ~ 0) elements are an InputError with their ids.
+    On a curved TET10 the Jacobian varies inside the element and can vanish where no
+    quadrature point is: a mid-edge node at the quarter point makes it zero at a corner (and
+    the stresses there 500x too large) while the 4 quadrature points see nothing wrong. So
+    the determinant is also evaluated at the 10 nodes, and an element whose smallest value
+    over nodes and quadrature points is below :data:`JACOBIAN_RATIO_MIN` times its largest is
+    refused, naming it.
     """
     _, dN, _ = reference_basis()
+    _, dN_nodes = basis_at(TET10_REFERENCE_NODES)
     out = np.zeros((len(elements), dN.shape[0]))
+    ratio = np.ones(len(elements))
     for s in range(0, len(elements), BATCH):
-        out[s : s + BATCH] = np.linalg.det(jacobians(nodes[elements[s : s + BATCH]], dN))
+        x = nodes[elements[s : s + BATCH]]
+        out[s : s + BATCH] = np.linalg.det(jacobians(x, dN))
+        if elements.shape[1] == 10:
+            at = np.hstack([out[s : s + BATCH], np.linalg.det(jacobians(x, dN_nodes))])
+            ratio[s : s + BATCH] = at.min(axis=1) / np.maximum(at.max(axis=1), 1e-300)
     edge = np.linalg.norm(nodes[elements[:, 1]] - nodes[elements[:, 0]], axis=1)
     scale = np.maximum(np.mean(edge), 1e-300) ** 3
     inverted = np.flatnonzero(np.any(out < -DEGENERATE_REL * scale, axis=1))
@@ -97,6 +129,15 @@ def check_elements(nodes: np.ndarray, elements: np.ndarray) -> np.ndarray:
         raise InputError(
             f"{len(degenerate)} degenerate element(s) (zero volume); element ids "
             f"{degenerate[:10].tolist()}"
+        )
+    distorted = np.flatnonzero(ratio < JACOBIAN_RATIO_MIN)
+    if len(distorted):
+        e = int(distorted[0])
+        raise InputError(
+            f"{len(distorted)} TET10 element(s) whose Jacobian vanishes or changes sign inside "
+            f"(min/max det J over nodes and quadrature points < {JACOBIAN_RATIO_MIN}; a "
+            f"mid-edge node near the quarter point?); element ids {distorted[:10].tolist()}, "
+            f"element {e}: ratio {ratio[e]:.3g}"
         )
     return out
 

@@ -43,6 +43,8 @@ def summary(result: Result) -> dict[str, Any]:
         "peak_rss_mb": round(result.peak_rss_mb, 1),
         "applied_force_N": applied.tolist(),
         "reactions_N": {k: v.tolist() for k, v in result.reactions.items()},
+        "reaction_total_N": np.asarray(result.reaction_total).tolist(),
+        "reaction_shared_dofs": result.reaction_shared_dofs,
         "spring_forces_N": result.spring_forces,
         "spring_active": result.spring_active,
         "anchor_displacement_mm": {

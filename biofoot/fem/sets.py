@@ -33,7 +33,13 @@ KINDS = (
     "nearest",
     "intersection",
     "union",
+    "difference",
+    "surface",
 )
+#: what a geometric kind (plane, box, sphere, surface) selects
+ENTITIES = ("facets", "nodes", "edges")
+#: default distance (mm) for ``kind = "surface"``: points this close to the surface file
+SURFACE_TOL = 1e-2
 
 
 @dataclass(frozen=True)
@@ -99,7 +105,22 @@ def select(
     kind = spec.string("kind", choices=KINDS)
     where = f"{spec.where}: "
     p = mesh.nodes
-    if kind in ("plane", "box", "sphere", "boundary"):
+    entity = "facets"
+    if kind in ("plane", "box", "sphere", "surface"):
+        entity = spec.string("entity", "facets", choices=ENTITIES)
+    if entity != "facets":
+        reg = spec.string("region", None)
+        own = np.ones(mesh.n_elements, bool)
+        if reg is not None:
+            own = mesh.region == mesh.region_id(reg, where)
+        if entity == "nodes":
+            ids = np.unique(mesh.elements[own])
+            sel = Selection(name, ids[_inside(kind, spec, p[ids][:, None, :])[:, 0]])
+        else:  # edges: corner, mid-edge node, corner all inside
+            e = np.unique(_edges(mesh.elements[own]), axis=0)
+            keep = np.all(_inside(kind, spec, p[e]), axis=1)
+            sel = Selection(name, np.unique(e[keep]))
+    elif kind in ("plane", "box", "sphere", "boundary", "surface"):
         reg = spec.string("region", None)
         rid = None if reg is None else mesh.region_id(reg, where)
         cand = region_boundary(mesh, ft, rid)
@@ -110,6 +131,7 @@ def select(
             corners = p[ft.faces[cand, :3]]  # (f, 3, 3)
             pts = corners.mean(axis=1, keepdims=True) if test == "centroid" else corners
             keep = np.all(_inside(kind, spec, pts), axis=1)
+        keep &= _facing(spec, p, ft.faces[cand])
         sel = selection_from_facets(name, ft.faces[cand[keep]])
     elif kind == "interface":
         regs = spec.raw("regions")
@@ -147,7 +169,7 @@ def select(
     elif kind == "nearest":
         at = np.asarray(spec.vector("at", 3))
         sel = Selection(name, np.array([int(np.argmin(np.linalg.norm(p - at, axis=1)))]))
-    else:  # intersection / union
+    else:  # intersection / union / difference
         names = spec.raw("sets")
         if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
             raise ConfigError(f"{where}'sets' must be a list of set names, got {names!r}")
@@ -167,23 +189,85 @@ def _lookup(name: str, defined: dict[str, Selection], where: str) -> Selection:
 
 
 def _combine(name: str, parts: list[Selection], kind: str) -> Selection:
+    """Union, intersection or difference (first minus all the others) of sets.
+
+    All facet sets: the result is a facet set (facets compared by their corner nodes). Any node
+    set among them: the node sets of all of them are combined.
+    """
     if all(s.is_facets for s in parts):
         keys = [np.sort(s.facets[:, :3], axis=1) for s in parts]
         allf = np.vstack([s.facets for s in parts])
         allk = np.vstack(keys)
-        _, first, counts = np.unique(allk, axis=0, return_index=True, return_counts=True)
+        _, first, inv, counts = np.unique(
+            allk, axis=0, return_index=True, return_inverse=True, return_counts=True
+        )
         # a facet appears once per set it is in (facets are unique within a set)
-        keep = first if kind == "union" else first[counts == len(parts)]
+        if kind == "union":
+            keep = first
+        elif kind == "intersection":
+            keep = first[counts == len(parts)]
+        else:
+            n0 = len(keys[0])
+            in_rest = np.zeros(len(first), bool)
+            in_rest[inv.ravel()[n0:]] = True
+            keep = first[(first < n0) & ~in_rest]
         return selection_from_facets(name, allf[np.sort(keep)])
-    op = np.union1d if kind == "union" else np.intersect1d
+    op = {"union": np.union1d, "intersection": np.intersect1d, "difference": np.setdiff1d}[kind]
     nodes = parts[0].nodes
     for s in parts[1:]:
         nodes = op(nodes, s.nodes)
     return Selection(name, nodes)
 
 
+def _edges(elements: np.ndarray) -> np.ndarray:
+    """Element edges (6m, 3) as (corner, mid-edge node, corner), corners sorted."""
+    from biofoot.fem.mesh import TET10_EDGES
+
+    ends = np.sort(elements[:, TET10_EDGES], axis=2)  # (m, 6, 2)
+    mid = elements[:, 4:10]
+    return np.stack([ends[:, :, 0], mid, ends[:, :, 1]], axis=2).reshape(-1, 3)
+
+
+def _facing(spec: Table, p: np.ndarray, facets: np.ndarray) -> np.ndarray:
+    """Mask (f,) of facets (f, 6) whose normal is within ``facing_angle`` of ``facing``."""
+    direction = spec.vector("facing", 3, None)
+    angle = spec.number("facing_angle", 30.0, check=lambda v: 0 <= v <= 180, expect="in 0..180 deg")
+    if direction is None:
+        return np.ones(len(facets), bool)
+    d = np.asarray(direction, float)
+    if np.linalg.norm(d) == 0:
+        raise ConfigError(f"{spec.where}: 'facing' must not be zero")
+    c = p[facets[:, :3]]
+    n = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+    cos = n @ d / np.maximum(np.linalg.norm(n, axis=1) * np.linalg.norm(d), 1e-300)
+    return cos >= np.cos(np.radians(angle))
+
+
+def _surface_distance(spec: Table, pts: np.ndarray) -> np.ndarray:
+    """Unsigned distance (...,) mm of points (..., 3) to the surface file of ``spec``."""
+    import trimesh
+
+    from biofoot.geometry.deviation import signed_distance
+
+    path = spec.path("file", must_exist=True)
+    try:
+        surf = trimesh.load_mesh(path, process=True)
+    except Exception as exc:  # trimesh raises many kinds on a bad file
+        raise InputError(f"{spec.where}: cannot read surface {path}: {exc}") from exc
+    if not isinstance(surf, trimesh.Trimesh) or len(surf.faces) == 0:
+        raise InputError(f"{spec.where}: {path} holds no triangle surface")
+    scale = spec.number("scale", 1.0, check=lambda v: v > 0, expect="> 0")
+    flat = pts.reshape(-1, 3)
+    d = signed_distance(np.asarray(surf.vertices) * scale, np.asarray(surf.faces), flat)
+    return np.abs(d).reshape(pts.shape[:-1])
+
+
 def _inside(kind: str, spec: Table, pts: np.ndarray) -> np.ndarray:
-    """Boolean (f, k) of points (f, k, 3) inside the plane slab / box / sphere of ``spec``."""
+    """Boolean (f, k) of points (f, k, 3) inside the plane slab / box / sphere of ``spec``, or
+    within ``distance`` of its surface file."""
+    if kind == "surface":
+        tol = spec.number("distance", SURFACE_TOL, check=lambda v: v > 0, expect="> 0 mm")
+        return _surface_distance(spec, pts) <= tol
     if kind == "plane":
         point = np.asarray(spec.vector("point", 3))
         normal = np.asarray(spec.vector("normal", 3))

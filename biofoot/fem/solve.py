@@ -46,6 +46,8 @@ class Result:
     times: dict[str, float] = field(default_factory=dict)
     peak_rss_mb: float = 0.0
     active_set_iterations: int = 1
+    reaction_total: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) N
+    reaction_shared_dofs: dict[str, int] = field(default_factory=dict)
 
     @property
     def von_mises(self) -> np.ndarray:
@@ -78,6 +80,43 @@ def stiffness(model: Model) -> sp.bsr_matrix:
     """
     active = None if model.rigid_body is None else model.rigid_body < 0
     return assemble_stiffness(_points(model), model.mesh.elements, model.E, model.nu, active)
+
+
+def set_reactions(
+    bc_dofs: dict[str, np.ndarray], fixed: np.ndarray, r_fixed: np.ndarray
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """Reaction (3,) N per constrained set, each prescribed DOF counted once.
+
+    A DOF in several sets (two fixed sets meeting at an edge, e.g. NAFEMS LE10's faces) belongs
+    to the first set that constrains it (case order); the per-set reactions then sum to the
+    total reaction, which balances the applied loads.
+
+    Parameters
+    ----------
+    bc_dofs : dict
+        set name -> constrained DOF ids (k,) of that set.
+    fixed : (f,) int
+        Sorted prescribed DOF ids.
+    r_fixed : (f,) float
+        Reaction at each prescribed DOF, N.
+
+    Returns
+    -------
+    reactions : dict
+        set name -> (3,) N.
+    shared : dict
+        set name -> number of its DOFs already counted under an earlier set (only sets with any).
+    """
+    taken = np.zeros(len(fixed), bool)
+    reactions, shared = {}, {}
+    for set_name, dofs in bc_dofs.items():
+        pos = np.searchsorted(fixed, dofs)
+        mine = ~taken[pos]
+        taken[pos] = True
+        reactions[set_name] = np.bincount(dofs[mine] % 3, r_fixed[pos[mine]], minlength=3)
+        if not mine.all():
+            shared[set_name] = int((~mine).sum())
+    return reactions, shared
 
 
 def _constrain_and_solve(A, f, fixed, uc, B, name, model, scale, transfer=None):
@@ -176,16 +215,14 @@ def solve(model: Model, solver: str | None = None) -> Result:
         log.info("tension-only springs: %d active, re-solving", int(active.sum()))
         del A
     t = time.perf_counter()
-    reactions = {}
-    for set_name, dofs in model.bc_dofs.items():
-        r = np.zeros(3)
-        pos = np.searchsorted(fixed, dofs)
-        np.add.at(r, dofs % 3, r_fixed[pos])
-        reactions[set_name] = r
+    reactions, shared = set_reactions(model.bc_dofs, fixed, r_fixed)
     n = model.mesh.n_nodes
     u = x[: 3 * n].reshape(n, 3)
+    total = np.bincount(fixed % 3, r_fixed, minlength=3)
     for sup in model.supports:
-        reactions[sup.name] = reactions.get(sup.name, np.zeros(3)) + sup.reaction(u)
+        r_sup = sup.reaction(u)
+        reactions[sup.name] = reactions.get(sup.name, np.zeros(3)) + r_sup
+        total = total + r_sup
     post = recover(model.mesh.nodes, model.mesh.elements, u, model.E, model.nu)
     # K x = f + r, so u^T K u / 2 = (u.f + u_c.r_c) / 2 without keeping K
     # elastic supports store energy too: u^T (K + S) u / 2 = (u.f + u_c.r_c) / 2
@@ -218,4 +255,6 @@ def solve(model: Model, solver: str | None = None) -> Result:
         times,
         peak_rss_mb(),
         n_iter,
+        total,
+        shared,
     )
