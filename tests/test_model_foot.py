@@ -220,3 +220,20 @@ def test_relocate_slivers_moves_only_free_nodes_and_removes_the_sliver():
     keep = np.arange(len(p)) != centre
     assert np.array_equal(fixed[keep], bad[keep])  # boundary nodes never move
     assert bad[centre, 2] == 0.01  # the input is not modified
+
+
+def test_the_same_surfaces_give_the_same_foot_mesh_bit_for_bit(model):
+    # Gmsh in a fresh child with pinned seeds/threads, seeded cartilage sampling, deterministic
+    # repairs: a second mesh of the same surfaces is identical (cartilage included)
+    from biofoot.model.mesh import PRESETS, tet_mesh
+
+    again = tet_mesh(
+        model.bones,
+        model.sole,
+        preset=PRESETS["tiny"],
+        cartilage_gap_mm=MeshOptions().cartilage_gap,
+    )
+    for a, b in ((model.mesh.nodes, again.nodes), (model.mesh.elements, again.elements)):
+        assert a.tobytes() == b.tobytes()
+    assert model.mesh.region.tobytes() == again.region.tobytes()
+    assert again.counts()["cartilage"] > 0

@@ -120,3 +120,21 @@ def test_push_slivers_thickens_a_surface_sliver_within_the_move_limit():
     assert np.array_equal(nodes[0], [0.0, 0.0, 0.0])  # the input is not modified
     frozen, n_frozen, _ = push_slivers(nodes, tets, frozen=np.arange(4))
     assert n_frozen == 0 and np.array_equal(frozen, nodes)
+
+
+def test_unfold_removes_triangles_folded_onto_each_other_in_a_flat_cap():
+    from biofoot.model.surfaces import FOLD_DEG, unfold
+
+    # a cap vertex dragged in-plane across its neighbours: watertight, yet overlapping itself
+    # (the VHF loft tibia's trim cap, which Gmsh refused: "overlapping facets")
+    box = trimesh.creation.box((10.0, 10.0, 10.0)).subdivide().subdivide()
+    v = np.asarray(box.vertices, float).copy()
+    v[int(np.argmin(np.linalg.norm(v - [0.0, 0.0, 5.0], axis=1)))] = [3.2, 0.4, 5.0]
+    folded = trimesh.Trimesh(v, box.faces, process=False)
+    assert folded.is_watertight
+    assert (folded.face_adjacency_angles > np.radians(FOLD_DEG)).sum() > 0
+    out = unfold(folded, "cap")
+    assert out.is_watertight and (out.face_adjacency_angles > np.radians(FOLD_DEG)).sum() == 0
+    assert out.volume == pytest.approx(1000.0, rel=1e-9)  # a flat fold holds no volume
+    smooth = trimesh.creation.icosphere(subdivisions=2, radius=5.0)
+    assert unfold(smooth) is smooth  # nothing to do: the same object back

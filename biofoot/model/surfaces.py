@@ -26,6 +26,8 @@ SHRINK_STEP, MAX_SHRINK = 0.01, 0.08
 TOUCH_MM = 0.1
 #: Fewest faces a resampled surface keeps (small bones stay closed and smooth).
 MIN_FACES = 160
+#: Two adjacent triangles whose normals differ by more than this (deg) fold onto each other.
+FOLD_DEG = 150.0
 
 
 def read_surfaces(folder: str | Path) -> tuple[dict, object]:
@@ -93,7 +95,41 @@ def resample(mesh, edge_mm: float, name: str = ""):
     out = mesh
     if len(mesh.faces) > target:
         out = mesh.simplify_quadric_decimation(face_count=target)
-    return repair(out, name=name)
+    return unfold(repair(out, name=name), name)
+
+
+def unfold(mesh, name: str = ""):
+    """Remove folded-over triangles (two neighbours turned back onto each other).
+
+    A watertight surface can still overlap itself where two adjacent triangles fold by more
+    than :data:`FOLD_DEG` (a trim cap through nearly collinear loft vertices: the VHF tibia of
+    ``cases/vhf_right_loft.toml``); Gmsh refuses it ("Invalid boundary mesh (overlapping
+    facets)"). Such a surface goes through MeshFix's self-intersection removal, kept when that
+    leaves fewer folds; others are returned unchanged.
+    """
+    import pymeshfix
+    import trimesh
+
+    from biofoot.imaging.surfaces import repair
+
+    folds = int((mesh.face_adjacency_angles > np.radians(FOLD_DEG)).sum())
+    if folds == 0:
+        return mesh
+    v, f = pymeshfix.clean_from_arrays(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+    out = repair(trimesh.Trimesh(v, f, process=True), name=name)
+    left = int((out.face_adjacency_angles > np.radians(FOLD_DEG)).sum())
+    if left >= folds:
+        log.info("%s: %d folded triangle pair(s) that MeshFix does not remove, kept", name, folds)
+        return mesh
+    log.info(
+        "%s: %d folded triangle pair(s) removed by MeshFix (%d left), volume %.1f -> %.1f mm^3",
+        name or "surface",
+        folds,
+        left,
+        mesh.volume,
+        out.volume,
+    )
+    return out
 
 
 def _signed_distance(mesh, points: np.ndarray) -> np.ndarray:

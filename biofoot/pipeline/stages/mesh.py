@@ -15,7 +15,7 @@ cartilage_gap : float
 tilt_deg : float
     Rotate the support plane about the medial axis (+ lifts the forefoot: heel strike).
 min_dihedral_deg, min_scaled_jacobian : float
-    Quality thresholds; a mesh below them is an error.
+    Quality thresholds; a mesh still below them after the sliver repairs is an error.
 
 Input: the STLs of stage ``rebuild`` (or ``segment`` when there is no rebuild stage).
 Outputs: ``mesh.vtu``, ``mesh.msh`` (+ ``mesh.regions.json``), ``model.json`` (frame,
