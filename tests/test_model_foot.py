@@ -254,3 +254,20 @@ def model_dir_regions(d):
     import json
 
     return json.loads((d / "mesh.regions.json").read_text()).values()
+
+
+def test_the_same_surfaces_give_the_same_foot_mesh_bit_for_bit(model):
+    # Gmsh in a fresh child with pinned seeds/threads, seeded cartilage sampling, deterministic
+    # repairs: a second mesh of the same surfaces is identical (cartilage included)
+    from biofoot.model.mesh import PRESETS, tet_mesh
+
+    again = tet_mesh(
+        model.bones,
+        model.sole,
+        preset=PRESETS["tiny"],
+        cartilage_gap_mm=MeshOptions().cartilage_gap,
+    )
+    for a, b in ((model.mesh.nodes, again.nodes), (model.mesh.elements, again.elements)):
+        assert a.tobytes() == b.tobytes()
+    assert model.mesh.region.tobytes() == again.region.tobytes()
+    assert again.counts()["cartilage"] > 0

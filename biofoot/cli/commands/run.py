@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "output (only the files the run writes are replaced)",
     )
     p.add_argument(
+        "--until", default=None, metavar="STAGE", help="stop after this stage (e.g. mesh)"
+    )
+    p.add_argument(
         "--set",
         action="append",
         default=[],
@@ -51,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
 
     from biofoot.pipeline.runner import run_case
 
-    results = run_case(args.case, args.out, force=args.force, overrides=parse_set(args.set))
+    results = run_case(
+        args.case, args.out, force=args.force, overrides=parse_set(args.set), until=args.until
+    )
     logging.getLogger(__name__).info("case finished: %d stage(s)", len(results))
     return 0
