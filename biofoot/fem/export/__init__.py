@@ -1,0 +1,77 @@
+"""Export a :class:`~biofoot.fem.model.Model` for other solvers: Abaqus/CalculiX ``.inp`` and
+FEBio ``.feb`` (schema and validation figures: docs/fe_case.md, "Export").
+
+What is written is biofoot's discrete model, so another solver reproduces biofoot's numbers:
+the TET10 mesh (meshio node order = Abaqus C3D10 = FEBio tet10 order), one section/domain per
+region, the *assembled* consistent nodal loads (so pressures, patch forces and gravity arrive
+exactly as biofoot integrated them), prescribed DOFs, springs between reference nodes tied to
+their patches by distributing couplings (``u_ref = sum w_i u_i``, biofoot's area weights) and
+elastic supports as spring pairs to fixed ground nodes.
+
+>>> from biofoot.fem.export import export_model
+>>> export_model(model, "foot.inp")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from biofoot.errors import InputError
+from biofoot.fem.export._common import Deck, deck_of
+from biofoot.fem.export._feb import feb_text
+from biofoot.fem.export._inp import inp_text
+from biofoot.fem.model import Model
+
+
+class UnsupportedFeatureError(InputError):
+    """The model uses a feature the target format cannot express (the message names it)."""
+
+
+#: format name -> (file suffix, writer(deck) -> text)
+FORMATS = {"inp": (".inp", inp_text), "feb": (".feb", feb_text)}
+
+
+def export_model(
+    model: Model,
+    path: str | os.PathLike[str],
+    fmt: str | None = None,
+    *,
+    spring_active: dict[str, bool] | None = None,
+) -> Path:
+    """Write ``model`` as an input deck of another solver (atomically); returns the path.
+
+    Parameters
+    ----------
+    model : Model
+    path : path
+        Output file; ``fmt`` defaults to its suffix (``.inp`` or ``.feb``).
+    fmt : {"inp", "feb"}, optional
+    spring_active : dict, optional
+        Spring name -> active, e.g. ``Result.spring_active`` of a biofoot solve: tension-only
+        springs are then written as linear springs in that state (inactive ones left out).
+        Without it, ``inp`` writes them as nonlinear springs with zero force in compression
+        (CalculiX iterates), and ``feb`` refuses (FEBio has no linear-analysis tension-only
+        spring): :class:`UnsupportedFeatureError`.
+
+    Raises
+    ------
+    UnsupportedFeatureError
+        A feature of the model that the format lacks, named.
+    """
+    from biofoot.io.atomic import write_text
+
+    path = Path(path)
+    fmt = fmt or path.suffix.lstrip(".").lower()
+    if fmt not in FORMATS:
+        known = ", ".join(sorted(FORMATS))
+        raise InputError(f"{path}: unknown export format {fmt!r}; expected one of {known}")
+    deck = deck_of(model, spring_active)
+    try:
+        text = FORMATS[fmt][1](deck)
+    except NotImplementedError as exc:
+        raise UnsupportedFeatureError(f"{fmt} export of model {model.name!r}: {exc}") from None
+    return write_text(path, text)
+
+
+__all__ = ["FORMATS", "Deck", "UnsupportedFeatureError", "deck_of", "export_model"]

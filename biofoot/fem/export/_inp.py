@@ -1,0 +1,107 @@
+"""Abaqus / CalculiX input deck (``.inp``) of a :class:`~biofoot.fem.export.Deck`.
+
+Keywords used (CalculiX 2.x manual, Abaqus Keywords Reference): ``*NODE``, ``*ELEMENT``
+(``C3D10``, ``SPRINGA``), ``*NSET``, ``*MATERIAL`` / ``*ELASTIC``, ``*SOLID SECTION``,
+``*RIGID BODY``, ``*EQUATION`` (the distributing couplings), ``*SPRING`` (linear, or
+``NONLINEAR`` force-elongation pairs for tension-only springs), ``*STEP`` / ``*STATIC``,
+``*BOUNDARY``, ``*CLOAD``, ``*NODE PRINT`` / ``*NODE FILE`` / ``*EL FILE``.
+
+C3D10 node order equals meshio's ``tetra10``: corners 1-4, then the mid-edge nodes of edges
+1-2, 2-3, 3-1, 1-4, 2-4, 3-4. Abaqus allows at most 16 entries per data line; CalculiX reads
+lines of up to 132 characters, so long lists are wrapped at 8 entries.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from biofoot.fem.export._common import Deck, safe_name
+
+#: entries per data line of a list (Abaqus: at most 16 per line)
+PER_LINE = 8
+#: elongation range (multiples of the spring length) of a tension-only spring's force curve
+TENSION_RANGE = 10.0
+
+
+def _real(x: float) -> str:
+    """A float CalculiX reads as real (never as an integer: see *SPRING in its manual)."""
+    return f"{float(x):.9E}"
+
+
+def _wrap(items: list[str], per_line: int = PER_LINE) -> list[str]:
+    return [", ".join(items[i : i + per_line]) for i in range(0, len(items), per_line)]
+
+
+def inp_text(deck: Deck) -> str:
+    """The whole deck as text (one static step)."""
+    slaves = set()
+    for rname in deck.rigid:
+        slaves.update(np.unique(deck.elements[deck.blocks[rname]]).tolist())
+    if slaves and np.isin(deck.fixed // 3, list(slaves)).any():
+        raise NotImplementedError(
+            "prescribed DOFs on nodes of a rigid region (biofoot holds them by a penalty on "
+            "the body; a rigid-body MPC cannot take them)"
+        )
+    L = [
+        "** biofoot export: linear-elastic static model, units mm, N, MPa",
+        "*HEADING",
+        f"biofoot model {deck.name}",
+        "*NODE, NSET=NALL",
+    ]
+    L += [f"{i + 1}, {x:.12g}, {y:.12g}, {z:.12g}" for i, (x, y, z) in enumerate(deck.nodes)]
+    L.append("*NSET, NSET=NMESH, GENERATE")
+    L.append(f"1, {deck.n_mesh_nodes}, 1")
+    for rname, idx in deck.blocks.items():
+        L.append(f"*ELEMENT, TYPE=C3D10, ELSET=E_{safe_name(rname)}")
+        conn = deck.elements[idx] + 1
+        L += [f"{e + 1}, " + ", ".join(map(str, c)) for e, c in zip(idx, conn, strict=True)]
+    n_el = len(deck.elements)
+    for k, s in enumerate(deck.springs):
+        L.append(f"*ELEMENT, TYPE=SPRINGA, ELSET=S_{safe_name(s.name)}")
+        L.append(f"{n_el + k + 1}, {s.a + 1}, {s.b + 1}")
+    for name, node in deck.landmarks.items():
+        L += [f"*NSET, NSET=L_{safe_name(name)}", str(node + 1)]
+    for mat, (E, nu) in deck.materials.items():
+        L += [f"*MATERIAL, NAME={safe_name(mat)}", "*ELASTIC", f"{_real(E)}, {_real(nu)}"]
+    for rname, mat in deck.section.items():
+        L.append(f"*SOLID SECTION, ELSET=E_{safe_name(rname)}, MATERIAL={safe_name(mat)}")
+    for rname, ref in deck.rigid.items():
+        L.append(f"*RIGID BODY, ELSET=E_{safe_name(rname)}, REF NODE={ref + 1}")
+    for c in deck.couplings:
+        # CalculiX eliminates the first term's DOF: the reference node (in nothing else)
+        L.append(f"** distributing coupling {c.name}: reference node {c.ref + 1}")
+        for dof in (1, 2, 3):
+            L += ["*EQUATION", str(len(c.nodes) + 1)]
+            terms = [f"{c.ref + 1}, {dof}, {_real(1.0)}"] + [
+                f"{n + 1}, {dof}, {_real(-w)}" for n, w in zip(c.nodes, c.weights, strict=True)
+            ]
+            L += _wrap(terms, 4)  # 4 terms (12 entries) per line
+    for s in deck.springs:
+        if s.tension_only:
+            length = float(np.linalg.norm(deck.nodes[s.b] - deck.nodes[s.a]))
+            e_hi = TENSION_RANGE * length
+            L += [f"*SPRING, ELSET=S_{safe_name(s.name)}, NONLINEAR", ""]
+            L += [
+                f"{_real(0.0)}, {_real(-0.9 * length)}",
+                f"{_real(0.0)}, {_real(0.0)}",
+                f"{_real(s.k * e_hi)}, {_real(e_hi)}",
+            ]
+        else:
+            L += [f"*SPRING, ELSET=S_{safe_name(s.name)}", "", _real(s.k)]
+    L += ["*STEP", "*STATIC", "*BOUNDARY"]
+    if len(deck.ground):
+        L += [f"{g + 1}, 1, 3, {_real(0.0)}" for g in deck.ground]
+    for d, v in zip(deck.fixed, deck.fixed_values, strict=True):
+        L.append(f"{d // 3 + 1}, {d % 3 + 1}, {d % 3 + 1}, {_real(v)}")
+    nz = np.argwhere(deck.forces != 0.0)
+    if len(nz):
+        L.append("*CLOAD")
+        L += [f"{i + 1}, {c + 1}, {_real(deck.forces[i, c])}" for i, c in nz]
+    L += [
+        "*NODE PRINT, NSET=NMESH",
+        "U",
+        "*NODE FILE, NSET=NMESH",
+        "U, S",
+        "*END STEP",
+    ]
+    return "\n".join(L) + "\n"
