@@ -34,7 +34,8 @@ def feb_text(deck: Deck) -> str:
     if bad:
         raise NotImplementedError(
             f"tension-only spring(s) {', '.join(bad[:5])}: FEBio has no tension-only linear "
-            "spring; export with the active set of a solve (spring_active=result.spring_active)"
+            "spring; export the solved state (biofoot export --active-set, or "
+            "spring_active=result.spring_active)"
         )
     L = [
         '<?xml version="1.0" encoding="ISO-8859-1"?>',

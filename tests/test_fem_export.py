@@ -1,0 +1,229 @@
+"""Export to CalculiX/Abaqus (.inp) and FEBio (.feb): structure, round trips, ccx agreement."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import meshio
+import numpy as np
+import pytest
+
+from biofoot import fem
+from biofoot.fem.export import UnsupportedFeatureError, export_model
+from biofoot.fem.export.ccx import ccx_binary, run_ccx
+
+CASE = """
+[case]
+name = "export_block"
+[mesh.box]
+lengths = [20.0, 20.0, 20.0]
+divisions = [3, 3, 3]
+origin = [-10.0, -10.0, 0.0]
+inclusion_center = [0.0, 0.0, 10.0]
+inclusion_radius = 5.0
+[materials.inline.soft]
+E = 0.45
+nu = 0.45
+[materials.inline.bone]
+E = 7300.0
+nu = 0.3
+[regions]
+matrix = "soft"
+inclusion = "bone"
+[sets.bottom]
+kind = "plane"
+point = [0.0, 0.0, 0.0]
+normal = [0.0, 0.0, 1.0]
+[sets.top]
+kind = "plane"
+point = [0.0, 0.0, 20.0]
+normal = [0.0, 0.0, 1.0]
+[sets.side]
+kind = "plane"
+point = [10.0, 0.0, 0.0]
+normal = [1.0, 0.0, 0.0]
+[sets.insertion]
+kind = "sphere"
+region = "inclusion"
+center = [0.0, 0.0, 15.0]
+radius = 4.0
+test = "centroid"
+[anchors.pull]
+at = [0.0, 5.0, 40.0]
+fix = "all"
+[[spring]]
+name = "tendon"
+a = "insertion"
+b = "pull"
+stiffness = 5.0
+tension_only = {tension}
+[[bc]]
+set = "bottom"
+fix = "all"
+[[bc]]
+set = "side"
+support = {{ stiffness = 0.5, free = [0.0, 0.6, 0.8] }}
+[[load]]
+kind = "pressure"
+set = "top"
+pressure = 0.01
+[[load]]
+kind = "force"
+set = "insertion"
+force = [0.3, 0.0, -0.5]
+"""
+
+
+def _model(tmp_path, tension: bool = False):
+    p = tmp_path / "case.toml"
+    p.write_text(CASE.format(tension="true" if tension else "false"))
+    return fem.build_model(fem.read_case(p))
+
+
+@pytest.fixture(scope="module")
+def block(tmp_path_factory):
+    m = _model(tmp_path_factory.mktemp("export"))
+    return m, fem.solve(m, solver="direct")
+
+
+def test_inp_reads_back_with_meshio_in_c3d10_order(block, tmp_path):
+    m, _ = block
+    nodes0 = m.mesh.nodes.copy()
+    path = export_model(m, tmp_path / "block.inp")
+    # meshio knows no SPRINGA: read the deck without the spring element lines
+    lines = path.read_text().splitlines()
+    keep = [
+        ln
+        for i, ln in enumerate(lines)
+        if "TYPE=SPRINGA" not in ln and "TYPE=SPRINGA" not in lines[i - 1]
+    ]
+    (tmp_path / "solid.inp").write_text("\n".join(keep) + "\n")
+    back = meshio.read(tmp_path / "solid.inp", file_format="abaqus")
+    tets = np.vstack([c.data for c in back.cells if c.type == "tetra10"])
+    assert np.allclose(back.points[: m.mesh.n_nodes], m.mesh.nodes, rtol=1e-11, atol=1e-9)
+    # meshio's abaqus reader maps C3D10 to its tetra10 order: the same connectivity comes back
+    assert np.array_equal(np.sort(tets, axis=0), np.sort(m.mesh.elements, axis=0))
+    assert np.array_equal(m.mesh.nodes, nodes0)  # input untouched
+    text = path.read_text()
+    assert text.count("*SOLID SECTION") == len(m.mesh.region_names)
+    assert text.count("*EQUATION") == 3  # the insertion patch: one coupling, x y z
+    # the exported nodal loads sum to the applied load
+    cload = text.split("*CLOAD\n")[1].split("*NODE PRINT")[0].strip().splitlines()
+    tot = np.zeros(3)
+    for line in cload:
+        _, dof, val = line.split(",")
+        tot[int(dof) - 1] += float(val)
+    assert np.allclose(tot, m.f.reshape(-1, 3).sum(axis=0), rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.skipif(ccx_binary() is None, reason="CalculiX (ccx) not installed")
+def test_ccx_runs_the_deck_unmodified_and_agrees(block, tmp_path):
+    m, r = block
+    c = run_ccx(export_model(m, tmp_path / "block.inp"), m.mesh.n_nodes)
+    u = r.displacement
+    # same discrete model, two linear solvers: agreement to solver round-off
+    assert np.abs(c["displacement"] - u).max() <= 1e-6 * np.abs(u).max()
+
+
+@pytest.mark.skipif(ccx_binary() is None, reason="CalculiX (ccx) not installed")
+def test_ccx_tension_only_spring_as_nonlinear_spring(tmp_path):
+    # the tendon pulls up-and-sideways while the block is pressed: it goes slack in compression
+    m = _model(tmp_path, tension=True)
+    r = fem.solve(m, solver="direct")
+    c = run_ccx(export_model(m, tmp_path / "t.inp"), m.mesh.n_nodes)
+    assert np.abs(c["displacement"] - r.displacement).max() <= 1e-6 * np.abs(r.displacement).max()
+
+
+@pytest.mark.skipif(ccx_binary() is None, reason="CalculiX (ccx) not installed")
+def test_ccx_nafems_le10_coarse(tmp_path):
+    from biofoot.fem.nafems import LE10_SIGMA_YY_D, le10_mesh, le10_model, node_at_d
+
+    mesh = le10_mesh(size=400.0, size_at_d=120.0)
+    m = le10_model(mesh, solver="direct")
+    r = fem.solve(m)
+    d = node_at_d(mesh)
+    c = run_ccx(export_model(m, tmp_path / "le10.inp"), mesh.n_nodes)
+    # ccx's nodal stress (extrapolated and averaged like biofoot's) at D agrees with biofoot's
+    assert c["stress"][d, 1] == pytest.approx(r.stress[d, 1], rel=5e-3)
+    # and this coarse mesh is already within 5 % of the NAFEMS value (1 % in the benchmark)
+    assert c["stress"][d, 1] == pytest.approx(LE10_SIGMA_YY_D, rel=0.05)
+
+
+#: FEBio 4.0 user manual: the sections and the child tags / attributes this writer uses
+FEB_SCHEMA = {
+    "Module": ({"type"}, set()),
+    "Control": (set(), {"analysis", "time_steps", "step_size", "solver"}),
+    "Material": (set(), {"material"}),
+    "Mesh": (set(), {"Nodes", "Elements", "NodeSet", "DiscreteSet"}),
+    "MeshDomains": (set(), {"SolidDomain"}),
+    "MeshData": (set(), {"NodeData"}),
+    "Boundary": (set(), {"bc"}),
+    "Loads": (set(), {"nodal_load"}),
+    "Discrete": (set(), {"discrete_material", "discrete"}),
+    "LoadData": (set(), {"load_controller"}),
+    "Output": (set(), {"plotfile"}),
+}
+FEB_BC = {
+    "zero displacement": {"x_dof", "y_dof", "z_dof"},
+    "prescribed displacement": {"dof", "value", "relative"},
+    "linear constraint": {"node", "dof", "child_dof"},
+}
+
+
+def test_feb_is_well_formed_febio_4(block, tmp_path):
+    m, r = block
+    root = ET.parse(export_model(m, tmp_path / "b.feb", spring_active=r.spring_active)).getroot()
+    assert root.tag == "febio_spec" and root.get("version") == "4.0"
+    for sec in root:
+        attrs, children = FEB_SCHEMA[sec.tag]
+        assert attrs <= set(sec.attrib), sec.tag
+        assert {c.tag for c in sec} <= children, sec.tag
+    mats = {e.get("name"): e for e in root.find("Material")}
+    assert {e.get("type") for e in mats.values()} == {"isotropic elastic"}
+    assert float(mats["bone"].find("E").text) == 7300.0
+    assert float(mats["soft"].find("v").text) == 0.45
+    nodes = root.find("Mesh/Nodes")
+    xyz = np.array([[float(v) for v in n.text.split(",")] for n in nodes])
+    assert [int(n.get("id")) for n in nodes] == list(range(1, len(xyz) + 1))
+    assert np.allclose(xyz[: m.mesh.n_nodes], m.mesh.nodes, rtol=1e-11, atol=1e-9)
+    conn = {}
+    for block_el in root.findall("Mesh/Elements"):
+        assert block_el.get("type") == "tet10"
+        for e in block_el:
+            conn[int(e.get("id")) - 1] = [int(i) - 1 for i in e.text.split(",")]
+    assert np.array_equal(np.array([conn[i] for i in range(len(conn))]), m.mesh.elements)
+    domains = {d.get("name"): d.get("mat") for d in root.find("MeshDomains")}
+    assert domains == {"matrix": "soft", "inclusion": "bone"}
+    sets = {s.get("name"): s for s in root.find("Mesh").findall("NodeSet")}
+    fixed = set()
+    for bc in root.find("Boundary"):
+        assert {c.tag for c in bc} <= FEB_BC[bc.get("type")]
+        if bc.get("type") == "zero displacement" and bc.get("name") != "ground":
+            comps = [i for i, a in enumerate("xyz") if bc.find(f"{a}_dof").text == "1"]
+            ids = [int(i) - 1 for i in sets[bc.get("node_set")].text.split(",")]
+            fixed |= {3 * n + c for n in ids for c in comps}
+        if bc.get("type") == "linear constraint":  # the coupling weights average the patch
+            w = np.array([float(c.find("value").text) for c in bc.findall("child_dof")])
+            n = np.array([int(c.find("node").text) - 1 for c in bc.findall("child_dof")])
+            assert w.sum() == pytest.approx(1.0)
+            assert np.allclose(w @ xyz[n], m.springs[0].a.point, atol=1e-9)
+    assert fixed == set(m.fixed_dofs.tolist())
+    f = np.array([[float(v) for v in n.text.split(",")] for n in root.find("MeshData/NodeData")])
+    assert np.allclose(f.sum(axis=0), m.f.reshape(-1, 3).sum(axis=0), atol=1e-10)
+    load = root.find("Loads/nodal_load")
+    assert load.get("type") == "nodal_force" and load.find("value").get("type") == "map"
+    springs = root.findall("Mesh/DiscreteSet/delem")
+    # the tendon + two ground springs per side node (the support leaves one direction free)
+    side = m.supports[0].nodes
+    assert len(springs) == 1 + 2 * len(side)
+
+
+def test_feb_refuses_tension_only_springs_naming_them(tmp_path):
+    m = _model(tmp_path, tension=True)
+    with pytest.raises(UnsupportedFeatureError, match="tension-only spring.*tendon"):
+        export_model(m, tmp_path / "t.feb")
+
+
+def test_unknown_format_is_named(block, tmp_path):
+    with pytest.raises(ValueError, match="unknown export format 'vtk'"):
+        export_model(block[0], tmp_path / "x.vtk")
