@@ -220,7 +220,7 @@ def test_feb_is_well_formed_febio_4(block, tmp_path):
 
 def test_feb_refuses_tension_only_springs_naming_them(tmp_path):
     m = _model(tmp_path, tension=True)
-    with pytest.raises(UnsupportedFeatureError, match="tension-only spring.*tendon"):
+    with pytest.raises(UnsupportedFeatureError, match=r"tension-only spring.*tendon"):
         export_model(m, tmp_path / "t.feb")
 
 
