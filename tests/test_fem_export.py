@@ -70,13 +70,13 @@ pressure = 0.01
 [[load]]
 kind = "force"
 set = "insertion"
-force = [0.3, 0.0, -0.5]
+force = [0.3, 0.0, {fz}]
 """
 
 
-def _model(tmp_path, tension: bool = False):
+def _model(tmp_path, tension: bool = False, fz: float = -0.5):
     p = tmp_path / "case.toml"
-    p.write_text(CASE.format(tension="true" if tension else "false"))
+    p.write_text(CASE.format(tension="true" if tension else "false", fz=fz))
     return fem.build_model(fem.read_case(p))
 
 
@@ -126,11 +126,13 @@ def test_ccx_runs_the_deck_unmodified_and_agrees(block, tmp_path):
 
 
 @pytest.mark.skipif(ccx_binary() is None, reason="CalculiX (ccx) not installed")
-def test_ccx_tension_only_spring_as_nonlinear_spring(tmp_path):
-    # the tendon pulls up-and-sideways while the block is pressed: it goes slack in compression
-    m = _model(tmp_path, tension=True)
+def test_ccx_tension_only_spring_in_its_solved_state(tmp_path):
+    # the inclusion pushed up towards the anchor: the tendon shortens and goes slack
+    m = _model(tmp_path, tension=True, fz=10.0)
     r = fem.solve(m, solver="direct")
-    c = run_ccx(export_model(m, tmp_path / "t.inp"), m.mesh.n_nodes)
+    assert not r.spring_active["tendon"]
+    deck = export_model(m, tmp_path / "t.inp", spring_active=r.spring_active)
+    c = run_ccx(deck, m.mesh.n_nodes)
     assert np.abs(c["displacement"] - r.displacement).max() <= 1e-6 * np.abs(r.displacement).max()
 
 
@@ -218,10 +220,11 @@ def test_feb_is_well_formed_febio_4(block, tmp_path):
     assert len(springs) == 1 + 2 * len(side)
 
 
-def test_feb_refuses_tension_only_springs_naming_them(tmp_path):
+@pytest.mark.parametrize("fmt", ["inp", "feb"])
+def test_tension_only_springs_without_a_solved_state_are_refused(tmp_path, fmt):
     m = _model(tmp_path, tension=True)
-    with pytest.raises(UnsupportedFeatureError, match=r"tension-only spring.*tendon"):
-        export_model(m, tmp_path / "t.feb")
+    with pytest.raises(UnsupportedFeatureError, match=rf"{fmt} export.*tension-only.*tendon"):
+        export_model(m, tmp_path / f"t.{fmt}")
 
 
 def test_unknown_format_is_named(block, tmp_path):

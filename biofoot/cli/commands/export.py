@@ -18,7 +18,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--active-set",
         action="store_true",
-        help="solve first and write tension-only springs in the solved state (linear springs)",
+        help="solve first and write tension-only springs in the solved state (linear springs; "
+        "the default when the model has tension-only springs)",
     )
 
 
@@ -30,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
 
     case = fem.read_case(args.model)
     model = fem.build_model(case)
-    active = fem.solve(model).spring_active if args.active_set else None
+    need = args.active_set or any(s.tension_only for s in model.springs)
+    active = fem.solve(model).spring_active if need else None
     out = Path(args.out) if args.out else Path(args.model).with_suffix(f".{args.fmt}")
     export_model(model, out, args.fmt, spring_active=active)
     sys.stdout.write(

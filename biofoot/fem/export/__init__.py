@@ -50,9 +50,9 @@ def export_model(
     spring_active : dict, optional
         Spring name -> active, e.g. ``Result.spring_active`` of a biofoot solve: tension-only
         springs are then written as linear springs in that state (inactive ones left out).
-        Without it, ``inp`` writes them as nonlinear springs with zero force in compression
-        (CalculiX iterates), and ``feb`` refuses (FEBio has no linear-analysis tension-only
-        spring): :class:`UnsupportedFeatureError`.
+        Without it, a model with tension-only springs is refused
+        (:class:`UnsupportedFeatureError`): neither a linear CalculiX step nor FEBio has a
+        tension-only linear spring.
 
     Raises
     ------

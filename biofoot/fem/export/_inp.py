@@ -2,8 +2,8 @@
 
 Keywords used (CalculiX 2.x manual, Abaqus Keywords Reference): ``*NODE``, ``*ELEMENT``
 (``C3D10``, ``SPRINGA``), ``*NSET``, ``*MATERIAL`` / ``*ELASTIC``, ``*SOLID SECTION``,
-``*RIGID BODY``, ``*EQUATION`` (the distributing couplings), ``*SPRING`` (linear, or
-``NONLINEAR`` force-elongation pairs for tension-only springs), ``*STEP`` / ``*STATIC``,
+``*RIGID BODY``, ``*EQUATION`` (the distributing couplings), ``*SPRING`` (linear; tension-only
+springs are written in the state a biofoot solve found), ``*STEP`` / ``*STATIC``,
 ``*BOUNDARY``, ``*CLOAD``, ``*NODE PRINT`` / ``*NODE FILE`` / ``*EL FILE``.
 
 C3D10 node order equals meshio's ``tetra10``: corners 1-4, then the mid-edge nodes of edges
@@ -19,8 +19,6 @@ from biofoot.fem.export._common import Deck, safe_name
 
 #: entries per data line of a list (Abaqus: at most 16 per line)
 PER_LINE = 8
-#: elongation range (multiples of the spring length) of a tension-only spring's force curve
-TENSION_RANGE = 10.0
 
 
 def _real(x: float) -> str:
@@ -34,6 +32,15 @@ def _wrap(items: list[str], per_line: int = PER_LINE) -> list[str]:
 
 def inp_text(deck: Deck) -> str:
     """The whole deck as text (one static step)."""
+    bad = [s.name for s in deck.springs if s.tension_only]
+    if bad:
+        # a NONLINEAR *SPRING is not iterated in a linear *STATIC step (ccx 2.x keeps the
+        # tangent at zero elongation), and NLGEOM would change the model
+        raise NotImplementedError(
+            f"tension-only spring(s) {', '.join(bad[:5])}: a linear static step has no "
+            "tension-only spring; export the solved state (biofoot export --active-set, or "
+            "spring_active=result.spring_active)"
+        )
     slaves = set()
     for rname in deck.rigid:
         slaves.update(np.unique(deck.elements[deck.blocks[rname]]).tolist())
@@ -77,17 +84,7 @@ def inp_text(deck: Deck) -> str:
             ]
             L += _wrap(terms, 4)  # 4 terms (12 entries) per line
     for s in deck.springs:
-        if s.tension_only:
-            length = float(np.linalg.norm(deck.nodes[s.b] - deck.nodes[s.a]))
-            e_hi = TENSION_RANGE * length
-            L += [f"*SPRING, ELSET=S_{safe_name(s.name)}, NONLINEAR", ""]
-            L += [
-                f"{_real(0.0)}, {_real(-0.9 * length)}",
-                f"{_real(0.0)}, {_real(0.0)}",
-                f"{_real(s.k * e_hi)}, {_real(e_hi)}",
-            ]
-        else:
-            L += [f"*SPRING, ELSET=S_{safe_name(s.name)}", "", _real(s.k)]
+        L += [f"*SPRING, ELSET=S_{safe_name(s.name)}", "", _real(s.k)]
     L += ["*STEP", "*STATIC", "*BOUNDARY"]
     if len(deck.ground):
         L += [f"{g + 1}, 1, 3, {_real(0.0)}" for g in deck.ground]
