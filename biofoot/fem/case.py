@@ -102,7 +102,7 @@ def read_case(path: str | os.PathLike[str]) -> Case:
     ot = top.table("output", {})
     write_vtu = ot.boolean("vtu", True)
     ot.done()
-    rest = {k: top.raw(k, None) for k in ("sets", "anchors", "spring", "bc", "load")}
+    rest = {k: top.raw(k, None) for k in ("sets", "anchors", "spring", "bc", "load", "contact")}
     rest["box"] = box
     rest["region_ids"] = region_ids
     top.done()
@@ -245,6 +245,7 @@ def build_model(case: Case | str | os.PathLike[str], mesh: TetMesh | None = None
         _add_load(t, f, mesh, lookup, E, dens)
     if not np.all(np.isfinite(f)):
         raise InputError(f"{case.path}: the assembled loads are not finite")
+    contacts = tuple(_contact(t, mesh, lookup) for t in _list_of_tables(case, "contact"))
     return Model(
         mesh,
         E,
@@ -263,6 +264,7 @@ def build_model(case: Case | str | os.PathLike[str], mesh: TetMesh | None = None
         rigid_body,
         tuple(rigid_names),
         tuple(supports),
+        contacts,
     )
 
 
@@ -365,3 +367,33 @@ def _support(t, sel) -> Support:
         m = k * (np.eye(3) - np.outer(n, n))
     t.done()
     return Support(sel.name, np.asarray(sel.nodes, np.int64), m)
+
+
+def _contact(t: Table, mesh: TetMesh, lookup):
+    """``[[contact]]``: a slave facet set on a rigid plane or a flat master facet set."""
+    from biofoot.fem import contact as c
+
+    name = t.string("name", "contact")
+    slave = lookup(t.string("slave"), t.where)
+    master_name = t.string("master", None)
+    master = None if master_name is None else lookup(master_name, t.where)
+    for s in (slave, master):
+        if s is not None and not s.is_facets:
+            raise InputError(f"{t.where}: contact needs facet sets; {s.name!r} is a node set")
+    pos = {"check": lambda v: v > 0, "expect": "> 0"}
+    out = c.build_contact(
+        name,
+        mesh.nodes,
+        slave.facets,
+        np.array(t.vector("point", 3)),
+        np.array(t.vector("normal", 3)),
+        master=None if master is None else master.facets,
+        stiffness=t.number("stiffness", c.PENALTY_MPA_PER_MM, **pos),
+        tangential=t.string("tangential", "frictionless", choices=c.TANGENTIAL),
+        max_gap=t.number("max_gap", c.MAX_GAP_MM, check=lambda v: v >= 0, expect=">= 0 mm"),
+        max_height=t.number("max_height", None, **pos),
+        max_iter=t.number("max_iter", c.MAX_ITER, integer=True, **pos),
+        place=t.boolean("place", True),
+    )
+    t.done()
+    return out

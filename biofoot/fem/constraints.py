@@ -85,12 +85,15 @@ def part_labels(model: Model) -> tuple[int, np.ndarray]:
     return len(parts), out
 
 
-def check_constrained(model: Model, stiffness_scale: float) -> None:
+def check_constrained(
+    model: Model, stiffness_scale: float, extra: sp.spmatrix | None = None
+) -> None:
     """Raise InputError naming the free rigid-body modes of any part or anchor.
 
     A part's rigid modes cost no elastic energy, so a mode is free when neither a prescribed
     DOF nor a spring restrains it: the smallest eigenvalues of ``R^T (S + a P) R`` (springs S,
-    prescribed-DOF projector P, rigid modes R of all parts and anchors) are checked.
+    prescribed-DOF projector P, rigid modes R of all parts and anchors) are checked;
+    ``extra`` (n_dofs, n_dofs) is any further stiffness (e.g. contact in its first state).
     """
     mesh = model.mesh
     nparts, lab = part_labels(model)
@@ -133,6 +136,8 @@ def check_constrained(model: Model, stiffness_scale: float) -> None:
         Rs = R[(3 * sup.nodes[:, None] + np.arange(3)).ravel()]
         Ms = sp.kron(sp.eye(len(sup.nodes)), sp.csr_matrix(sup.matrix), format="csr")
         H += np.asarray((Rs.T @ (Ms @ Rs)).todense())
+    if extra is not None:
+        H += np.asarray((R.T @ (extra @ R)).todense())
     Rc = R[model.fixed_dofs].toarray()
     H += stiffness_scale * Rc.T @ Rc
     w, V = np.linalg.eigh(H)

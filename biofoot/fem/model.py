@@ -113,6 +113,7 @@ class Model:
     rigid_body: np.ndarray | None = None  # (m,) body index per element, -1 deformable
     rigid_names: tuple[str, ...] = ()
     supports: tuple[Support, ...] = ()
+    contacts: tuple = ()  # of biofoot.fem.contact.Contact
 
     @property
     def n_dofs(self) -> int:

@@ -12,6 +12,7 @@ import scipy.sparse as sp
 
 from biofoot.fem.assembly import assemble_stiffness
 from biofoot.fem.constraints import bsr_rows, check_constrained, eliminate, set_zero_diagonal
+from biofoot.fem.contact import ContactError, contact_summary, update_active
 from biofoot.fem.model import Model
 from biofoot.fem.post import principal, recover, von_mises
 from biofoot.fem.rigid import reduced_modes, reduction
@@ -46,6 +47,7 @@ class Result:
     times: dict[str, float] = field(default_factory=dict)
     peak_rss_mb: float = 0.0
     active_set_iterations: int = 1
+    contact: dict = field(default_factory=dict)  # name -> contact_summary(...)
 
     @property
     def von_mises(self) -> np.ndarray:
@@ -80,7 +82,9 @@ def stiffness(model: Model) -> sp.bsr_matrix:
     return assemble_stiffness(_points(model), model.mesh.elements, model.E, model.nu, active)
 
 
-def _constrain_and_solve(A, f, fixed, uc, B, name, model, scale, transfer=None):
+def _constrain_and_solve(
+    A, f, fixed, uc, B, name, model, scale, transfer=None, cache=None, x0=None
+):
     """Solve ``A x = f`` with ``x[fixed] = uc``; returns x, info and the reactions (fixed,)."""
     rows = np.unique(fixed // 3)
     Arows = bsr_rows(A, rows)
@@ -90,7 +94,10 @@ def _constrain_and_solve(A, f, fixed, uc, B, name, model, scale, transfer=None):
     eliminate(A, fixed)
     A = set_zero_diagonal(A, fixed, scale)
     b[fixed] = A.diagonal()[fixed] * uc
-    x, info = SOLVERS[name](A, b, B, model.solver, transfer, fixed)
+    if name in ("amg", "pmg") and transfer is not None:
+        x, info = SOLVERS[name](A, b, B, model.solver, transfer, fixed, cache, x0)
+    else:
+        x, info = SOLVERS[name](A, b, B, model.solver, transfer, fixed)
     x[fixed] = uc
     rf = (Arows @ x).reshape(-1, 3) - f.reshape(-1, 3)[rows]
     return x, info, rf[np.searchsorted(rows, fixed // 3), fixed % 3]
@@ -115,7 +122,13 @@ def solve(model: Model, solver: str | None = None) -> Result:
         uc = np.concatenate([uc, np.zeros(keep.sum())])
         order = np.argsort(fixed)
         fixed, uc = fixed[order], uc[order]
-    check_constrained(Model(**{**model.__dict__, "fixed_dofs": fixed, "fixed_values": uc}), scale)
+    c_active = [c.initial_active() for c in model.contacts]
+    Kc0 = sum(c.system(a, n_dofs)[0] for c, a in zip(model.contacts, c_active, strict=True))
+    check_constrained(
+        Model(**{**model.__dict__, "fixed_dofs": fixed, "fixed_values": uc}),
+        scale,
+        Kc0 if model.contacts else None,
+    )
     points = _points(model)
     B = rigid_modes(points)
     red = None
@@ -139,17 +152,29 @@ def solve(model: Model, solver: str | None = None) -> Result:
     times["setup"] = times["solve"] = 0.0
     n_iter = 0
     S_supports = sum(sup.sparse(n_dofs) for sup in model.supports) if model.supports else None
-    for n_iter in range(1, MAX_ACTIVE_SET_ITER + 1):  # noqa: B007 (used after the loop)
+    f0 = f
+    max_iter = (
+        max(c.max_iter for c in model.contacts) if model.contacts else MAX_ACTIVE_SET_ITER
+    )
+    seen: dict[bytes, int] = {}
+    cache: dict = {}  # preconditioner kept across the active-set iterations
+    x_prev = None
+    for n_iter in range(1, max_iter + 1):
         S = spring_matrix([s for s, a in zip(model.springs, active, strict=True) if a], n_dofs)
         if S_supports is not None:
             S = S + S_supports
+        f = f0
+        for c, a in zip(model.contacts, c_active, strict=True):
+            Kc, fc = c.system(a, n_dofs)
+            S, f = S + Kc, f + fc
         # without springs K itself is constrained in place (no copy of the largest array)
-        extra = model.springs or model.supports
+        extra = model.springs or model.supports or model.contacts
         A = sp.bsr_matrix(K + S.tobsr(blocksize=(3, 3)), blocksize=(3, 3)) if extra else K
         if red is None:
             x, info, r_fixed = _constrain_and_solve(
-                A, f, fixed, uc, B, name, model, scale, transfer
+                A, f, fixed, uc, B, name, model, scale, transfer, cache, x_prev
             )
+            x_prev = x
         else:
             # reduced system; prescribed DOFs on rigid nodes by a penalty on their body
             Ar = (red.T.T @ (A @ red.T) + penalty * (C.T @ C)).tocsr()
@@ -170,11 +195,34 @@ def solve(model: Model, solver: str | None = None) -> Result:
         for i, s in enumerate(model.springs):
             if s.tension_only:
                 new[i] = elong[i] > 0
-        if np.array_equal(new, active) or not any(s.tension_only for s in model.springs):
+        c_new = [update_active(c, x, a) for c, a in zip(model.contacts, c_active, strict=True)]
+        same = np.array_equal(new, active) and all(
+            np.array_equal(a, b) for a, b in zip(c_new, c_active, strict=True)
+        )
+        if same or not (model.contacts or any(s.tension_only for s in model.springs)):
             break
-        active = new
-        log.info("tension-only springs: %d active, re-solving", int(active.sum()))
+        state = np.packbits(np.concatenate([new, *c_new])).tobytes()
+        if state in seen:
+            raise ContactError(
+                f"active set cycles: the state of iteration {n_iter} repeats iteration "
+                f"{seen[state]} (tension-only springs and contact points switch back and "
+                "forth); try a smaller contact stiffness or stick contact"
+            )
+        seen[np.packbits(np.concatenate([active, *c_active])).tobytes()] = n_iter
+        active, c_active = new, c_new
+        log.info(
+            "active set %d: %d springs, %s contact points active, re-solving",
+            n_iter,
+            int(active.sum()),
+            "/".join(str(int(a.sum())) for a in c_active) or "no",
+        )
         del A
+    else:
+        if model.contacts or any(s.tension_only for s in model.springs):
+            raise ContactError(
+                f"active set not converged after {max_iter} iterations (springs and contact "
+                "points still switching)"
+            )
     t = time.perf_counter()
     reactions = {}
     for set_name, dofs in model.bc_dofs.items():
@@ -197,6 +245,13 @@ def solve(model: Model, solver: str | None = None) -> Result:
         float(np.einsum("ni,ij,nj->", u[p.nodes], p.matrix, u[p.nodes])) for p in model.supports
     )
     times["post"] = time.perf_counter() - t
+    contact = {
+        c.name: contact_summary(c, x, a, n_iter)
+        for c, a in zip(model.contacts, c_active, strict=True)
+    }
+    for c, a in zip(model.contacts, c_active, strict=True):
+        g = c.gaps(x)[a]
+        e_springs += 0.5 * float(c.stiffness * (c.area[a] * g**2).sum())
     forces = {
         s.name: float(s.stiffness * e) if a else 0.0
         for s, e, a in zip(model.springs, elong, active, strict=True)
@@ -218,4 +273,5 @@ def solve(model: Model, solver: str | None = None) -> Result:
         times,
         peak_rss_mb(),
         n_iter,
+        contact,
     )

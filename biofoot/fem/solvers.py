@@ -160,11 +160,11 @@ def _one_blas_thread():
 
 
 def solve_amg(
-    A, b, B, opts: SolverOptions, transfer=None, fixed=None
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None, cache=None, x0=None
 ) -> tuple[np.ndarray, SolveInfo]:
     """p-multigrid (:func:`solve_pmg`) for TET10 systems with a transfer, else :func:`solve_sa`."""
     if transfer is not None:
-        return solve_pmg(A, b, B, opts, transfer, fixed)
+        return solve_pmg(A, b, B, opts, transfer, fixed, cache, x0)
     return solve_sa(A, b, B, opts)
 
 
@@ -226,17 +226,38 @@ def pmg_hierarchy(A, B, transfer: P1Transfer, fixed=None, nullspace: bool = True
 
 
 def solve_pmg(
-    A, b, B, opts: SolverOptions, transfer=None, fixed=None
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None, cache=None, x0=None
 ) -> tuple[np.ndarray, SolveInfo]:
     """p-multigrid preconditioned CG (see the module docstring); needs a :class:`P1Transfer`;
-    ``fixed`` are the eliminated DOFs of ``A``."""
+    ``fixed`` are the eliminated DOFs of ``A``.
+
+    ``cache`` (a dict kept by the caller across the solves of one model: load cases,
+    active-set iterations) keeps the hierarchy: a later system with the same eliminated DOFs
+    reuses its coarse levels (only the top-level matrix and smoother are replaced), which stays
+    a symmetric positive definite preconditioner of the new matrix; ``x0`` warm-starts CG.
+    """
     if transfer is None:
         raise StageError("solver 'pmg' needs a TET10 mesh (no P1 transfer for this system)")
     with _one_blas_thread():
         t0 = time.perf_counter()
-        ml = pmg_hierarchy(A, B, transfer, fixed, opts.nullspace)
+        key = None if fixed is None else hash(np.asarray(fixed).tobytes())
+        if cache is not None and cache.get("pmg_key") == key and "pmg" in cache:
+            from pyamg.relaxation.smoothing import change_smoothers
+
+            ml = cache["pmg"]
+            ml.levels[0].A = sp.csr_matrix(A)
+            change_smoothers(
+                ml,
+                presmoother=("gauss_seidel", {"sweep": "forward"}),
+                postsmoother=("gauss_seidel", {"sweep": "backward"}),
+            )
+            log.info("pmg: reusing the coarse levels of the previous solve")
+        else:
+            ml = pmg_hierarchy(A, B, transfer, fixed, opts.nullspace)
+            if cache is not None:
+                cache["pmg"], cache["pmg_key"] = ml, key
         t1 = time.perf_counter()
-        return _krylov(ml, A, b, opts, "pmg", t1 - t0)
+        return _krylov(ml, A, b, opts, "pmg", t1 - t0, x0)
 
 
 def _solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
@@ -250,10 +271,10 @@ def _solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
     return _krylov(ml, A, b, opts, "sa", t1 - t0)
 
 
-def _krylov(ml, A, b, opts: SolverOptions, name: str, setup_s: float):
+def _krylov(ml, A, b, opts: SolverOptions, name: str, setup_s: float, x0=None):
     t1 = time.perf_counter()
     res: list[float] = []
-    x = ml.solve(b, tol=opts.tol, maxiter=opts.maxiter, accel="cg", residuals=res)
+    x = ml.solve(b, x0=x0, tol=opts.tol, maxiter=opts.maxiter, accel="cg", residuals=res)
     t2 = time.perf_counter()
     it = max(len(res) - 1, 0)
     rr = _relres(A, x, b)

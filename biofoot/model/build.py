@@ -27,18 +27,34 @@ log = logging.getLogger(__name__)
 REQUIRED_BONES = ("calcaneus", "talus", "tibia", "navicular", "cuboid", *METATARSALS)
 
 
+#: how the foot stands: "contact" (unilateral contact with a separate insole slab under the
+#: uncut sole), "ground" (contact with a rigid ground plane, no insole) or "bonded" (the sole cut
+#: ``contact_depth`` above the plane and glued to the insole: the seed's model)
+SUPPORTS = ("contact", "ground", "bonded")
+#: the contact insole extends this far (mm) beyond the foot's outline on the support plane
+INSOLE_MARGIN_MM = 10.0
+
+
 @dataclass(frozen=True)
 class MeshOptions:
-    """Options of the mesh stage (mm, degrees)."""
+    """Options of the mesh stage (mm, degrees); ``contact_depth`` is used by
+    ``support = "bonded"`` only."""
 
     preset: str = "coarse"
     insole_thickness: float = 8.0
+    support: str = "contact"
     contact_depth: float = 1.5
     min_gap: float = 1.0
     cartilage_gap: float = 2.5
     tilt_deg: float = 0.0
     thresholds: QualityThresholds = field(default_factory=QualityThresholds)
     size: SizePreset | None = None
+
+    def __post_init__(self) -> None:
+        if self.support not in SUPPORTS:
+            from biofoot.errors import ConfigError
+
+            raise ConfigError(f"support must be one of {SUPPORTS}, got {self.support!r}")
 
     @property
     def size_preset(self) -> SizePreset:
@@ -108,17 +124,27 @@ def build_foot_model(bones: dict, skin, opts: MeshOptions | None = None) -> Foot
     log.info("bones kept %.1f mm apart (%.1f s total)", opts.min_gap, times["surfaces"])
     # the frame comes from the full-resolution surfaces (decimation moves the sole)
     frame = tilted(foot_frame(bones, skin), s, opts.tilt_deg)
-    sole = cut_sole(
-        s,
-        frame.origin,
-        frame.up,
-        contact_depth=opts.contact_depth,
-        thickness=opts.insole_thickness,
-        edge=size.skin_edge / 2.0,  # a finer footprint: the pressure map's resolution
-    )
-    _check_bones_above(b, frame, opts.contact_depth)
+    if opts.support == "bonded":
+        sole = cut_sole(
+            s,
+            frame.origin,
+            frame.up,
+            contact_depth=opts.contact_depth,
+            thickness=opts.insole_thickness,
+            edge=size.skin_edge / 2.0,  # a finer footprint: the pressure map's resolution
+        )
+        _check_bones_above(b, frame, opts.contact_depth)
+    else:
+        sole = uncut_sole(s, frame, opts.insole_thickness)
     t = time.perf_counter()
     mesh = tet_mesh(b, sole, preset=size, cartilage_gap_mm=opts.cartilage_gap)
+    if opts.support == "contact":
+        mesh = with_insole(mesh, frame, sole, opts.insole_thickness, size.skin_edge)
+    elif opts.support == "ground":
+        from dataclasses import replace
+
+        used = set(np.unique(mesh.region).tolist())
+        mesh = replace(mesh, region_names={k: v for k, v in mesh.region_names.items() if k in used})
     times["tet_mesh"] = time.perf_counter() - t
     quality = quality_report(mesh, opts.thresholds)
     check_quality(quality)
@@ -130,6 +156,61 @@ def build_foot_model(bones: dict, skin, opts: MeshOptions | None = None) -> Foot
         len(springs),
     )
     return FootModel(mesh, frame, springs, b, sole, quality, times)
+
+
+def uncut_sole(skin, frame: FootFrame, thickness: float) -> SoleCut:
+    """The whole skin and no bonded insole (contact models): a :class:`SoleCut` whose insole
+    arrays are empty; ``plane_point`` is the lowest skin point on the support normal."""
+    v = np.asarray(skin.vertices, float)
+    h = frame.height(v)
+    low = frame.origin + float(h.min()) * frame.up
+    return SoleCut(
+        v,
+        np.asarray(skin.faces, np.int64),
+        np.zeros((0, 3)),
+        np.zeros((0, 3), np.int64),
+        0.0,
+        low,
+        frame.up,
+        float(thickness),
+    )
+
+
+def with_insole(mesh, frame: FootFrame, sole: SoleCut, thickness: float, edge: float):
+    """``mesh`` plus a separate insole slab (region ``insole``, no shared nodes) whose top face
+    lies in the support plane through the lowest skin point and reaches
+    :data:`INSOLE_MARGIN_MM` beyond the foot's outline; structured tets of about ``edge`` mm."""
+    from dataclasses import replace
+
+    from biofoot.fem.mesh import box_mesh
+    from biofoot.model.mesh import INSOLE
+
+    loc = frame.to_local(sole.skin_vertices)  # (forward, medial, up) about the frame origin
+    lo = loc[:, :2].min(axis=0) - INSOLE_MARGIN_MM
+    hi = loc[:, :2].max(axis=0) + INSOLE_MARGIN_MM
+    top = float(loc[:, 2].min())
+    div = np.maximum(np.ceil((hi - lo) / edge).astype(int), 1)
+    nz = max(int(np.ceil(thickness / edge)), 2)
+    p, t = box_mesh(
+        (float(hi[0] - lo[0]), float(hi[1] - lo[1]), float(thickness)),
+        (int(div[0]), int(div[1]), nz),
+        (float(lo[0]), float(lo[1]), top - thickness),
+    )
+    basis = np.stack([frame.forward, frame.medial, frame.up])  # rows
+    world = frame.origin + p @ basis
+    if np.linalg.det(basis) < 0:  # a left-handed frame mirrors the tets: re-orient
+        t = t[:, [0, 2, 1, 3]]
+    used = set(np.unique(mesh.region).tolist())
+    names = {k: v for k, v in mesh.region_names.items() if k in used}
+    rid = max(names) + 1
+    names[rid] = INSOLE
+    return replace(
+        mesh,
+        nodes=np.vstack([mesh.nodes, world]),
+        elements=np.vstack([mesh.elements, t + len(mesh.nodes)]),
+        region=np.concatenate([mesh.region, np.full(len(t), rid)]),
+        region_names=names,
+    )
 
 
 #: Bones cut by the top of the CT are trimmed this far (mm) below the skin's top cut.
@@ -215,6 +296,8 @@ def write_model(model: FootModel, out: Path) -> dict:
             for s in model.springs
         ],
         "insole_thickness_mm": model.sole.thickness,
+        "support": "bonded" if model.sole.footprint_area > 0 else _support_kind(model.mesh),
+        "support_point": model.sole.plane_point.tolist(),
         "footprint_area_mm2": model.sole.footprint_area,
         "regions": {str(k): v for k, v in model.mesh.region_names.items()},
     }
@@ -228,6 +311,12 @@ def write_model(model: FootModel, out: Path) -> dict:
         "footprint_area_mm2": round(model.sole.footprint_area, 1),
         "timings_s": {k: round(v, 2) for k, v in model.timings.items()},
     }
+
+
+def _support_kind(mesh) -> str:
+    from biofoot.model.mesh import INSOLE
+
+    return "contact" if INSOLE in mesh.region_names.values() else "ground"
 
 
 def springs_from_json(items: list[dict]) -> list[SpringSpec]:

@@ -33,6 +33,8 @@ REGION_MATERIALS = {SOFT_TISSUE: "soft_tissue", CARTILAGE: "cartilage"}
 LEG_TOP_MM = 4.0
 #: Stiffness (N/mm per node) of the sliding elastic support of the leg's top cut.
 LEG_SUPPORT_N_PER_MM = 10.0
+#: Skin points higher than this above the support (mm) are left out of the contact search.
+CONTACT_MAX_HEIGHT_MM = 25.0
 #: Bones the loads need.
 LOAD_BONES = ("talus", "calcaneus")
 
@@ -65,6 +67,10 @@ class LoadCase:
     talar_patch_mm, achilles_patch_mm, spring_patch_mm : float
         Radii of the patches loads and springs act on.
     solver : str
+    tangential : str
+        Contact models: ``"frictionless"`` or ``"stick"`` (no slip where in contact).
+    contact_stiffness : float
+        Contact penalty, MPa/mm (:data:`biofoot.fem.contact.PENALTY_MPA_PER_MM`).
     """
 
     ground_reaction_N: float = 350.0
@@ -78,6 +84,8 @@ class LoadCase:
     achilles_patch_mm: float = 9.0
     spring_patch_mm: float = 7.0
     solver: str = "amg"
+    tangential: str = "frictionless"
+    contact_stiffness: float = 100.0
 
     @classmethod
     def from_table(cls, t: Table) -> LoadCase:
@@ -100,6 +108,8 @@ class LoadCase:
             achilles_patch_mm=t.number("achilles_patch_mm", d.achilles_patch_mm, **pos),
             spring_patch_mm=t.number("spring_patch_mm", d.spring_patch_mm, **pos),
             solver=t.string("solver", d.solver, choices=SOLVER_NAMES),
+            tangential=t.string("tangential", d.tangential, choices=("frictionless", "stick")),
+            contact_stiffness=t.number("contact_stiffness", d.contact_stiffness, **pos),
         )
 
     @property
@@ -174,6 +184,8 @@ def fe_case(
     load: LoadCase,
     materials_file: Path,
     case_dir: Path,
+    support: str = "bonded",
+    support_point: np.ndarray | None = None,
 ) -> dict:
     """The FE case as a dict ready for :func:`to_toml` (paths relative to ``case_dir``).
 
@@ -182,7 +194,10 @@ def fe_case(
 
     Sets: ``insole_bottom`` (fixed), ``talar_dome`` (talar load), ``achilles`` (Achilles
     force), ``insole_top`` (interface insole / soft tissue, for the pressure map) and one patch
-    per spring end.
+    per spring end. ``support = "contact"`` / ``"ground"`` (mesh stage, see
+    :data:`biofoot.model.build.SUPPORTS`): a ``[[contact]]`` of the skin (``skin`` = outer
+    boundary of the soft tissue) with the insole top (a separate slab) or a rigid ground
+    plane through ``support_point``.
     """
     import os
 
@@ -199,22 +214,54 @@ def fe_case(
             regions[rname] = "capsule"
         else:
             regions[rname] = "bone"
-    # the insole bottom lies ``insole_thickness`` below the footprint; take it from the mesh
-    ref = mesh.nodes[np.unique(mesh.elements[mesh.region == mesh.region_id(INSOLE)])]
-    bottom_h = float(np.min(frame.height(ref)))
-    bottom = frame.origin + bottom_h * up
     sets: dict = {
-        "insole_bottom": {
-            "kind": "plane",
-            "point": bottom.tolist(),
-            "normal": up.tolist(),
-            "tol": 1e-3,
-        },
-        "insole_top": {"kind": "interface", "regions": [INSOLE, SOFT_TISSUE]},
         "talar_dome": _patch("talus", landmarks["talar_dome"], load.talar_patch_mm),
         "achilles": _patch("calcaneus", landmarks["achilles_insertion"], load.achilles_patch_mm),
     }
-    bcs = [{"set": "insole_bottom", "fix": "all"}]
+    bcs = []
+    contacts = []
+    if support != "ground":
+        # the insole bottom lies ``insole_thickness`` below its top; take it from the mesh
+        ins = mesh.region == mesh.region_id(INSOLE)
+        ref = mesh.nodes[np.unique(mesh.elements[ins])]
+        hs = frame.height(ref)
+        sets["insole_bottom"] = {
+            "kind": "plane",
+            "point": (frame.origin + float(hs.min()) * up).tolist(),
+            "normal": up.tolist(),
+            "tol": 1e-3,
+            "region": INSOLE,
+        }
+        bcs.append({"set": "insole_bottom", "fix": "all"})
+        top_point = frame.origin + float(hs.max()) * up
+        if support == "bonded":
+            sets["insole_top"] = {"kind": "interface", "regions": [INSOLE, SOFT_TISSUE]}
+        else:
+            sets["insole_top"] = {
+                "kind": "plane",
+                "point": top_point.tolist(),
+                "normal": up.tolist(),
+                "tol": 1e-3,
+                "region": INSOLE,
+            }
+    else:
+        top_point = np.asarray(support_point, float)
+    if support != "bonded":
+        sets["outer"] = {"kind": "boundary"}
+        sets["soft_boundary"] = {"kind": "boundary", "region": SOFT_TISSUE}
+        sets["skin"] = {"kind": "intersection", "sets": ["outer", "soft_boundary"]}
+        c = {
+            "name": "plantar",
+            "slave": "skin",
+            "point": top_point.tolist(),
+            "normal": up.tolist(),
+            "stiffness": load.contact_stiffness,
+            "tangential": load.tangential,
+            "max_height": CONTACT_MAX_HEIGHT_MM,
+        }
+        if support == "contact":
+            c["master"] = "insole_top"
+        contacts.append(c)
     spring_tables = []
     if load.leg_support:
         top = float(mesh.nodes[:, 2].max())
@@ -271,6 +318,10 @@ def fe_case(
     }
     if spring_tables:
         doc["spring"] = spring_tables
+    if contacts:
+        doc["contact"] = contacts
+    if not bcs:
+        del doc["bc"]
     return doc
 
 

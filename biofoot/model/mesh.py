@@ -195,6 +195,13 @@ def _surface_sets(sole: SoleCut, closed: dict):
 
     V, F = sole.skin_vertices, sole.skin_faces
     nt = len(sole.insole_vertices) // 2
+    if nt == 0:  # no bonded insole (contact models): the whole skin, closed
+        surfaces, parts, off = {("skin", 0): F}, [V], len(V)
+        for name, m in closed.items():
+            surfaces[("closed", name)] = np.asarray(m.faces, np.int64) + off
+            parts.append(np.asarray(m.vertices, float))
+            off += len(m.vertices)
+        return np.vstack(parts), surfaces, []
     d, idx = cKDTree(V).query(sole.insole_vertices[:nt])
     if d.max() > 1e-6:
         raise InputError("insole footprint does not match the clipped skin (internal error)")

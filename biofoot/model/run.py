@@ -63,7 +63,7 @@ def solve_foot(
     from biofoot.model.build import springs_from_json
     from biofoot.model.mesh import read_mesh
     from biofoot.post.measures import foot_measures
-    from biofoot.post.pressure import plantar_pressure, pressure_summary
+    from biofoot.post.pressure import contact_pressure, plantar_pressure, pressure_summary
 
     t0 = time.perf_counter()
     info = json.loads((model_dir / "model.json").read_text())
@@ -81,6 +81,8 @@ def solve_foot(
         load,
         Path(materials or DEFAULT_MATERIALS),
         out,
+        info.get("support", "bonded"),
+        np.asarray(info.get("support_point", frame.origin)),
     )
     case_path = write_text(out / "fe_case.toml", to_toml(doc))
     case = fem.read_case(case_path)
@@ -95,7 +97,11 @@ def solve_foot(
     fe_sum = fem.write_result(result, out)
     if (out / "summary.json").is_file():  # the engine's summary: keep it beside ours
         (out / "summary.json").replace(out / "fe_summary.json")
-    pp = plantar_pressure(result, frame.up)
+    pp = (
+        contact_pressure(result, "plantar")
+        if result.contact
+        else plantar_pressure(result, frame.up)
+    )
     applied = model.f.reshape(-1, 3).sum(axis=0)
     p_sum = pressure_summary(pp, frame, float(-(applied @ frame.up)))
     measures = foot_measures(model.mesh, result.displacement, frame)
@@ -112,6 +118,7 @@ def solve_foot(
         "pressure": p_sum,
         "measures": measures,
         "springs_N": {k: round(v, 3) for k, v in result.spring_forces.items()},
+        "contact": result.contact,
         "solver": {
             "dofs": fe_sum["dofs"],
             "elements": fe_sum["elements"],

@@ -120,6 +120,32 @@ def plantar_pressure(
     )
 
 
+def contact_pressure(result, name: str) -> PlantarPressure:
+    """Pressure on the skin facets of a solved contact pair (MPa, from the contact forces).
+
+    Each slave facet's pressure is the area-weighted mean of the contact pressure at its
+    quadrature points (``p_q = -k g_q`` where the gap is closed); ``node_force`` holds the
+    force per point, and ``total_force`` their exact sum (N).
+    """
+    c = next(k for k in result.model.contacts if k.name == name)
+    x = np.concatenate([result.displacement.ravel(), result.anchor_displacement.ravel()])
+    active = c.gaps(x) < 0.0
+    p = c.pressure(x, active)
+    force = c.area * p
+    nf = len(c.facets)
+    area = np.bincount(c.facet_of, c.area, nf)
+    fsum = np.bincount(c.facet_of, force, nf)
+    nodes = result.model.mesh.nodes
+    return PlantarPressure(
+        c.facets,
+        nodes[c.facets[:, :3]].mean(axis=1),
+        area,
+        fsum / np.maximum(area, 1e-300),
+        force,
+        float(force.sum()),
+    )
+
+
 def zone_masks(pp: PlantarPressure, frame) -> dict[str, np.ndarray]:
     """Boolean facet masks of the heel and forefoot zones (fractions of footprint length)."""
     s = (pp.centroids - frame.origin) @ frame.forward

@@ -6,8 +6,14 @@ preset : "tiny" | "coarse" | "standard"
     Mesh size (see :data:`biofoot.model.mesh.PRESETS`).
 insole_thickness : float
     Insole slab thickness (mm, default 8).
+support : "contact" | "ground" | "bonded"
+    How the foot stands (default "contact"): in unilateral contact with a separate insole slab
+    whose top passes through the lowest skin point, on a rigid ground plane, or glued to an
+    insole under a sole cut ``contact_depth`` above the plane (the footprint is then chosen,
+    not computed).
 contact_depth : float
-    The sole is cut this far above the support plane (mm, default 1.5): the footprint.
+    ``support = "bonded"`` only: the sole is cut this far above the support plane (mm,
+    default 1.5).
 min_gap : float
     Smallest gap kept between bone surfaces (mm, default 1).
 cartilage_gap : float
@@ -32,7 +38,7 @@ from biofoot.pipeline.runner import StageContext
 
 
 def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
-    from biofoot.model.build import MeshOptions, build_foot_model, write_model
+    from biofoot.model.build import SUPPORTS, MeshOptions, build_foot_model, write_model
     from biofoot.model.mesh import PRESETS
     from biofoot.model.quality import QualityThresholds
     from biofoot.model.surfaces import read_surfaces
@@ -56,6 +62,7 @@ def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     opts = MeshOptions(
         preset=opt.string("preset", d.preset, choices=tuple(PRESETS)),
         insole_thickness=opt.number("insole_thickness", d.insole_thickness, **pos),
+        support=opt.string("support", d.support, choices=SUPPORTS),
         contact_depth=opt.number("contact_depth", d.contact_depth, **pos),
         min_gap=opt.number("min_gap", d.min_gap, **pos),
         cartilage_gap=opt.number(

@@ -1,0 +1,131 @@
+"""Unilateral contact (biofoot.fem.contact): analytic pressure, the active set, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from biofoot import fem
+from biofoot.fem.contact import ContactError, build_contact
+from biofoot.fem.mesh import TetMesh, box_mesh
+from biofoot.fem.model import Model, SolverOptions, Support, add_facet_traction, add_set_force
+from biofoot.fem.sets import Selection, face_table, region_boundary
+
+
+def _block(z0=0.0, div=(5, 5, 3), size=(20.0, 20.0, 10.0)):
+    p, t = box_mesh(size, div, (-size[0] / 2, -size[1] / 2, z0))
+    mesh = TetMesh.from_arrays(p, t, None, {"block": 0})
+    ft = face_table(mesh)
+    bnd = ft.faces[region_boundary(mesh, ft, None)]
+    c = mesh.nodes[bnd[:, :3]]
+    bottom = bnd[np.all(np.abs(c[..., 2] - z0) < 1e-9, axis=1)]
+    top = bnd[np.all(np.abs(c[..., 2] - z0 - size[2]) < 1e-9, axis=1)]
+    return mesh, bottom, top
+
+
+def _model(mesh, f, contacts, supports=()):
+    return Model(
+        mesh,
+        np.full(mesh.n_elements, 1.0),
+        np.full(mesh.n_elements, 0.3),
+        load=f,
+        contacts=tuple(contacts),
+        supports=tuple(supports),
+        solver=SolverOptions("direct"),
+    )
+
+
+def _hold(mesh, top):
+    """A weak sideways support of the top nodes (frictionless contact leaves x, y free)."""
+    return Support("hold", np.unique(top), 1e-6 * np.diag([1.0, 1.0, 0.0]))
+
+
+def test_frictionless_block_on_rigid_ground_carries_uniform_pressure():
+    mesh, bottom, top = _block()
+    f = np.zeros(3 * mesh.n_nodes)
+    add_facet_traction(f, mesh.nodes, top, None, pressure=0.01)  # 10 kPa down
+    con = build_contact("ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1))
+    s = fem.solve(_model(mesh, f, [con], [_hold(mesh, top)])).contact["ground"]
+    # a frictionless base under a uniform pressure: exactly uniform contact pressure
+    assert s["peak_pressure_kPa"] == pytest.approx(10.0, rel=1e-4)
+    assert s["min_pressure_kPa"] == pytest.approx(10.0, rel=1e-4)
+    assert s["normal_force_N"] == pytest.approx(4.0, rel=1e-9)
+    assert s["area_mm2"] == pytest.approx(400.0, rel=1e-9)
+    assert s["max_penetration_active_mm"] == pytest.approx(0.01 / 100.0, rel=1e-3)  # p / k
+
+
+def _eccentric(pull: float):
+    """A tall block pushed down near one edge (and pulled up at the other)."""
+    mesh, bottom, _ = _block(z0=0.3, div=(8, 2, 4), size=(40.0, 10.0, 20.0))
+    f = np.zeros(3 * mesh.n_nodes)
+    on_top = np.abs(mesh.nodes[:, 2] - 20.3) < 1e-9
+    push = Selection("push", np.flatnonzero(on_top & (mesh.nodes[:, 0] > 14.0)))
+    add_set_force(f, mesh.nodes, push, np.array([0.0, 0.0, -2.0]))
+    if pull:
+        up = Selection("pull", np.flatnonzero(on_top & (mesh.nodes[:, 0] < -14.0)))
+        add_set_force(f, mesh.nodes, up, np.array([0.0, 0.0, pull]))
+    return mesh, bottom, f
+
+
+def test_eccentric_load_lifts_part_of_the_base_and_the_active_set_converges():
+    mesh, bottom, f = _eccentric(pull=0.0)
+    con = build_contact("ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1), tangential="stick")
+    s = fem.solve(_model(mesh, f, [con])).contact["ground"]
+    assert s["active_set_iterations"] > 1
+    assert 0 < s["active_points"] < s["points"]  # the far side lifted off
+    assert s["min_pressure_kPa"] >= -1.0  # no tension
+    assert s["max_penetration_inactive_mm"] <= 0.05
+    assert s["normal_force_N"] == pytest.approx(2.0, rel=5e-3)  # = the applied load
+    # the block was placed on the ground (it started 0.3 mm above) and the centre of
+    # pressure lies under the push (x > 14 mm) within the base
+    assert 10.0 < s["centre_of_pressure_mm"][0] < 20.0
+
+
+def test_a_body_that_never_reaches_the_support_is_refused():
+    mesh, bottom, _ = _block(z0=3.0)
+    with pytest.raises(ContactError, match=r"never reaches the support.*3\.00 mm.*max_gap"):
+        build_contact("ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1), max_gap=2.0)
+
+
+def test_a_load_outside_the_base_makes_the_active_set_fail_clearly():
+    # the pull moves the resultant outside the base: no contact state can balance it
+    mesh, bottom, f = _eccentric(pull=0.5)
+    con = build_contact(
+        "ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1), tangential="stick", max_iter=8
+    )
+    with pytest.raises(ContactError, match=r"active set (cycles|not converged after 8)"):
+        fem.solve(_model(mesh, f, [con]))
+
+
+def test_block_on_a_deformable_insole_master_surface():
+    # two stacked blocks, not sharing nodes: the upper one pressed onto the lower (fixed bottom)
+    up, up_bottom, up_top = _block(z0=5.0, div=(4, 4, 2), size=(10.0, 10.0, 5.0))
+    lo, lo_bottom, lo_top = _block(z0=0.0, div=(5, 5, 2), size=(14.0, 14.0, 5.0))
+    n_up = up.n_nodes
+    nodes = np.vstack([up.nodes, lo.nodes])
+    el = np.vstack([up.elements, lo.elements + n_up])
+    region = np.r_[np.zeros(up.n_elements, int), np.ones(lo.n_elements, int)]
+    mesh = TetMesh(nodes, el, region, {"foot": 0, "insole": 1})
+    f = np.zeros(3 * mesh.n_nodes)
+    add_facet_traction(f, nodes, up_top, None, pressure=0.02)
+    con = build_contact(
+        "sole", nodes, up_bottom, (0, 0, 5.0), (0, 0, 1), master=lo_top + n_up, tangential="stick"
+    )
+    fixed = (3 * (np.unique(lo_bottom) + n_up)[:, None] + np.arange(3)).ravel()
+    m = Model(
+        mesh,
+        np.full(mesh.n_elements, 1.0),
+        np.full(mesh.n_elements, 0.3),
+        fixed_dofs=np.sort(fixed),
+        fixed_values=np.zeros(len(fixed)),
+        load=f,
+        contacts=(con,),
+        solver=SolverOptions("direct"),
+    )
+    r = fem.solve(m)
+    s = r.contact["sole"]
+    assert s["normal_force_N"] == pytest.approx(2.0, rel=1e-6)  # 0.02 MPa x 100 mm^2
+    assert s["max_slip_mm"] < 1e-3
+    # the insole is compressed under the block: its top moves down
+    top_nodes = np.unique(lo_top) + n_up
+    assert r.displacement[top_nodes, 2].min() < -1e-3
