@@ -230,3 +230,19 @@ def test_tension_only_springs_without_a_solved_state_are_refused(tmp_path, fmt):
 def test_unknown_format_is_named(block, tmp_path):
     with pytest.raises(ValueError, match="unknown export format 'vtk'"):
         export_model(block[0], tmp_path / "x.vtk")
+
+
+@pytest.mark.parametrize("fmt", ["inp", "feb"])
+def test_contact_pairs_are_refused_by_name(block, tmp_path, fmt):
+    from dataclasses import replace
+
+    from biofoot.fem.contact import build_contact
+    from biofoot.fem.sets import face_table, region_boundary
+
+    m, _ = block
+    ft = face_table(m.mesh)
+    bnd = ft.faces[region_boundary(m.mesh, ft, None)]
+    bottom = bnd[np.all(np.abs(m.mesh.nodes[bnd[:, :3], 2]) < 1e-9, axis=1)]
+    con = build_contact("sole", m.mesh.nodes, bottom, (0, 0, 0), (0, 0, 1))
+    with pytest.raises(UnsupportedFeatureError, match=r"contact pair\(s\) sole"):
+        export_model(replace(m, contacts=(con,)), tmp_path / f"c.{fmt}")

@@ -153,9 +153,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
     n_iter = 0
     S_supports = sum(sup.sparse(n_dofs) for sup in model.supports) if model.supports else None
     f0 = f
-    max_iter = (
-        max(c.max_iter for c in model.contacts) if model.contacts else MAX_ACTIVE_SET_ITER
-    )
+    max_iter = max(c.max_iter for c in model.contacts) if model.contacts else MAX_ACTIVE_SET_ITER
     seen: dict[bytes, int] = {}
     cache: dict = {}  # preconditioner kept across the active-set iterations
     x_prev = None

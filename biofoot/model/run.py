@@ -64,6 +64,12 @@ def solve_foot(
     from biofoot.model.mesh import read_mesh
     from biofoot.post.measures import foot_measures
     from biofoot.post.pressure import contact_pressure, plantar_pressure, pressure_summary
+    from biofoot.post.results import (
+        bone_stress,
+        centre_of_pressure,
+        pressure_zones,
+        strain_report,
+    )
 
     t0 = time.perf_counter()
     info = json.loads((model_dir / "model.json").read_text())
@@ -105,6 +111,13 @@ def solve_foot(
     applied = model.f.reshape(-1, 3).sum(axis=0)
     p_sum = pressure_summary(pp, frame, float(-(applied @ frame.up)))
     measures = foot_measures(model.mesh, result.displacement, frame)
+    bones = [n for n, m in model.region_material.items() if m == "bone"]
+    readout = {
+        "zones": pressure_zones(pp, model.mesh, frame),
+        "centre_of_pressure": centre_of_pressure(pp, frame),
+        "bone_von_mises": bone_stress(result, bones),
+        "strain": strain_report(result),
+    }
     np.savez_compressed(
         out / "pressure.npz",
         facets=pp.facets,
@@ -119,6 +132,7 @@ def solve_foot(
         "measures": measures,
         "springs_N": {k: round(v, 3) for k, v in result.spring_forces.items()},
         "contact": result.contact,
+        **readout,
         "solver": {
             "dofs": fe_sum["dofs"],
             "elements": fe_sum["elements"],

@@ -62,6 +62,18 @@ class Deck:
     springs: tuple[Spring, ...]
     ground: np.ndarray  # (g,) ground nodes (all components fixed)
     landmarks: dict[str, int]  # name -> node (spring-end reference nodes, anchors)
+    contacts: tuple[str, ...] = ()  # names of the model's contact pairs (not exported)
+
+
+def refuse_contacts(deck: Deck, fmt: str) -> None:
+    """Raise NotImplementedError naming the contact pairs (penalty Gauss-point contact has no
+    like-for-like counterpart in ``fmt``)."""
+    if deck.contacts:
+        raise NotImplementedError(
+            f"contact pair(s) {', '.join(deck.contacts)}: biofoot's penalty Gauss-point "
+            f"contact has no like-for-like {fmt} keyword here; export the bonded model "
+            '(mesh stage support = "bonded") or the model without [[contact]]'
+        )
 
 
 def safe_name(name: str) -> str:
@@ -151,4 +163,5 @@ def deck_of(model: Model, spring_active: dict[str, bool] | None = None) -> Deck:
         tuple(springs),
         np.concatenate(ground) if ground else np.zeros(0, np.int64),
         landmarks,
+        tuple(c.name for c in model.contacts),
     )

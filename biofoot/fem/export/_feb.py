@@ -19,7 +19,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from biofoot.fem.export._common import Deck, safe_name
+from biofoot.fem.export._common import Deck, refuse_contacts, safe_name
 
 AXES = "xyz"
 
@@ -30,6 +30,7 @@ def _ids(nodes) -> str:
 
 def feb_text(deck: Deck) -> str:
     """The whole ``.feb`` file as text."""
+    refuse_contacts(deck, "FEBio")
     bad = [s.name for s in deck.springs if s.tension_only]
     if bad:
         raise NotImplementedError(

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from biofoot.fem.export._common import Deck, safe_name
+from biofoot.fem.export._common import Deck, refuse_contacts, safe_name
 
 #: entries per data line of a list (Abaqus: at most 16 per line)
 PER_LINE = 8
@@ -32,6 +32,7 @@ def _wrap(items: list[str], per_line: int = PER_LINE) -> list[str]:
 
 def inp_text(deck: Deck) -> str:
     """The whole deck as text (one static step)."""
+    refuse_contacts(deck, "Abaqus/CalculiX")
     bad = [s.name for s in deck.springs if s.tension_only]
     if bad:
         # a NONLINEAR *SPRING is not iterated in a linear *STATIC step (ccx 2.x keeps the
