@@ -129,3 +129,19 @@ def test_block_on_a_deformable_insole_master_surface():
     # the insole is compressed under the block: its top moves down
     top_nodes = np.unique(lo_top) + n_up
     assert r.displacement[top_nodes, 2].min() < -1e-3
+
+
+def test_direct_solve_beyond_free_memory_is_refused_before_factorising(monkeypatch):
+    from biofoot.fem.solvers import MemoryEstimateError, choose, direct_memory_bytes
+
+    mesh, bottom, top = _block()
+    f = np.zeros(3 * mesh.n_nodes)
+    add_facet_traction(f, mesh.nodes, top, None, pressure=0.01)
+    con = build_contact("ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1))
+    m = _model(mesh, f, [con], [_hold(mesh, top)])
+    monkeypatch.setenv("BIOFOOT_MEMORY_MB", "0.5")
+    with pytest.raises(MemoryEstimateError, match=r"needs about .* GB .* but 0\.0 GB are free"):
+        fem.solve(m)
+    # "auto" does not pick the direct route then
+    assert choose("auto", 3 * mesh.n_nodes) == "amg"
+    assert direct_memory_bytes(10**6, 8 * 10**7) > 1e11  # a real foot: far beyond any machine

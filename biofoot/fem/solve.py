@@ -23,6 +23,9 @@ log = logging.getLogger(__name__)
 
 #: maximum active-set iterations for tension-only springs
 MAX_ACTIVE_SET_ITER = 20
+#: the preconditioner of the previous active-set iteration is reused when fewer contact points
+#: than this fraction of the active ones changed state (else it is rebuilt)
+REUSE_MAX_CHANGE = 0.05
 #: penalty (relative to the mean stiffness diagonal) holding prescribed DOFs on rigid nodes
 RIGID_PENALTY = 1e8
 
@@ -141,7 +144,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
         col[red.keep] = red.keep_pos
         C = red.T[fixed[on_slave]]
         penalty = RIGID_PENALTY * scale
-    name = choose(solver or model.solver.name, B.shape[0])
+    name = choose(solver or model.solver.name, B.shape[0], K.nnz)
     # TET10 without rigid reduction: the p-multigrid route has the linear field as coarse level
     transfer = None
     if red is None and model.mesh.elements.shape[1] == 10 and name in ("amg", "pmg"):
@@ -207,6 +210,9 @@ def solve(model: Model, solver: str | None = None) -> Result:
                 "forth); try a smaller contact stiffness or stick contact"
             )
         seen[np.packbits(np.concatenate([active, *c_active])).tobytes()] = n_iter
+        changed = sum(int((a != b).sum()) for a, b in zip(c_new, c_active, strict=True))
+        if changed > REUSE_MAX_CHANGE * max(sum(int(a.sum()) for a in c_new), 1):
+            cache.clear()  # a large change of the contact stiffness: a fresh hierarchy
         active, c_active = new, c_new
         log.info(
             "active set %d: %d springs, %s contact points active, re-solving",

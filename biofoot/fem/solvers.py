@@ -32,6 +32,38 @@ log = logging.getLogger(__name__)
 
 #: "auto" uses the sparse direct solver up to this many DOFs (SuperLU fill-in grows fast in 3D)
 DIRECT_MAX_DOFS = 8_000
+#: SuperLU (MMD ordering) fill of TET10 elasticity: nnz(L + U) ~ FILL_COEF * nnz(A) * sqrt(n),
+#: measured on unit-cube TET10 boxes of 2.2k, 6.6k and 14.7k DOFs: 0.104, 0.113, 0.116
+FILL_COEF = 0.12
+#: bytes per factor entry (8 value + 4 index, SuperLU's supernode overhead)
+BYTES_PER_FACTOR_ENTRY = 16
+#: "auto" takes the direct route only when its factors fit in this fraction of free memory
+DIRECT_MEMORY_SHARE = 0.25
+
+
+class MemoryEstimateError(StageError):
+    """A solve would need more memory than the machine has (refused before factorising)."""
+
+
+def direct_memory_bytes(n: int, nnz: int) -> float:
+    """Estimated memory (bytes) of the sparse LU factors of an n-DOF system with nnz entries."""
+    return BYTES_PER_FACTOR_ENTRY * FILL_COEF * float(nnz) * float(n) ** 0.5
+
+
+def available_memory_bytes() -> float:
+    """Free memory (bytes): ``$BIOFOOT_MEMORY_MB`` if set, else MemAvailable of /proc/meminfo."""
+    import os
+
+    env = os.environ.get("BIOFOOT_MEMORY_MB")
+    if env:
+        return float(env) * 2**20
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemAvailable:"):
+                return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return float("inf")
 
 
 #: pyamg smoothed-aggregation settings, chosen by measurement on the stiffness-contrast box
@@ -137,7 +169,15 @@ def _relres(A, x, b) -> float:
 def solve_direct(
     A, b, B, opts: SolverOptions, transfer=None, fixed=None
 ) -> tuple[np.ndarray, SolveInfo]:
-    """Sparse LU (SuperLU) on the CSC matrix."""
+    """Sparse LU (SuperLU) on the CSC matrix; refused before factorising when the estimated
+    factor memory (:func:`direct_memory_bytes`) exceeds the free memory."""
+    need, have = direct_memory_bytes(A.shape[0], A.nnz), available_memory_bytes()
+    if need > have:
+        raise MemoryEstimateError(
+            f"direct solve of {A.shape[0]} DOFs needs about {need / 1e9:.1f} GB for its LU "
+            f"factors (estimate) but {have / 1e9:.1f} GB are free; use solver 'amg' "
+            "(p-multigrid, a few GB)"
+        )
     t0 = time.perf_counter()
     lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A")
     t1 = time.perf_counter()
@@ -318,8 +358,11 @@ SOLVERS = {
 }
 
 
-def choose(name: str, n_dofs: int) -> str:
-    """Resolve ``"auto"`` to a registry name by problem size."""
+def choose(name: str, n_dofs: int, nnz: int | None = None) -> str:
+    """Resolve ``"auto"``: the direct solver for small systems (<= DIRECT_MAX_DOFS) whose
+    estimated factors fit in DIRECT_MEMORY_SHARE of the free memory, else ``"amg"``."""
     if name == "auto":
-        return "direct" if n_dofs <= DIRECT_MAX_DOFS else "amg"
+        nnz = 81 * n_dofs if nnz is None else nnz  # ~27 3x3 blocks per TET10 row
+        fits = direct_memory_bytes(n_dofs, nnz) <= DIRECT_MEMORY_SHARE * available_memory_bytes()
+        return "direct" if n_dofs <= DIRECT_MAX_DOFS and fits else "amg"
     return name
