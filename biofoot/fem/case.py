@@ -97,6 +97,7 @@ def read_case(path: str | os.PathLike[str]) -> Case:
         st.number("tol", 1e-8, check=lambda v: 0 < v < 1, expect="in (0, 1)"),
         st.number("maxiter", 1000, integer=True, check=lambda v: v > 0, expect="> 0"),
         st.boolean("nullspace", True),
+        st.boolean("region_modes", False),
     )
     st.done()
     ot = top.table("output", {})

@@ -90,6 +90,9 @@ class SolverOptions:
     tol: float = 1e-8
     maxiter: int = 1000
     nullspace: bool = True
+    #: also give each stiff region (E >= STIFF_RATIO x the softest) its own six rigid-body
+    #: modes in the AMG near-nullspace (piecewise rigid bones in soft tissue)
+    region_modes: bool = False
 
 
 @dataclass(frozen=True)

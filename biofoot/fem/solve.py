@@ -76,6 +76,31 @@ def _points(model: Model) -> np.ndarray:
     return np.vstack([model.mesh.nodes, np.stack([a.at for a in model.anchors])])
 
 
+#: a region at least this many times stiffer than the softest one gets its own rigid modes
+STIFF_RATIO = 100.0
+
+
+def stiff_region_modes(model: Model, points: np.ndarray) -> np.ndarray:
+    """Rigid-body modes (N, 6 k) of each stiff region (bones in soft tissue), zero elsewhere.
+
+    Added to the global modes as the AMG near-nullspace: where a bone 7300 MPa sits in
+    0.45 MPa tissue the low-energy modes of the system are piecewise rigid motions of the
+    bones, which the global six modes do not span on aggregates crossing a bone's surface.
+    """
+    mesh = model.mesh
+    cols = []
+    soft = float(model.E.min())
+    for rid in sorted(set(mesh.region_names.values())):
+        sel = mesh.region == rid
+        if not sel.any() or float(model.E[sel].min()) < STIFF_RATIO * soft:
+            continue
+        nodes = np.unique(mesh.elements[sel])
+        Bk = np.zeros((len(points), 3, 6))
+        Bk[nodes] = rigid_modes(points[nodes]).reshape(len(nodes), 3, 6)
+        cols.append(Bk.reshape(-1, 6))
+    return np.hstack(cols) if cols else np.zeros((3 * len(points), 0))
+
+
 def stiffness(model: Model) -> sp.bsr_matrix:
     """Solid stiffness over all DOFs (anchors included as empty block rows), BSR 3x3.
 
@@ -134,6 +159,8 @@ def solve(model: Model, solver: str | None = None) -> Result:
     )
     points = _points(model)
     B = rigid_modes(points)
+    if model.solver.region_modes and model.rigid_body is None:
+        B = np.hstack([B, stiff_region_modes(model, points)])
     red = None
     if model.rigid_body is not None and np.any(model.rigid_body >= 0):
         red = reduction(points, model.mesh.elements, model.rigid_body, list(model.rigid_names))

@@ -59,6 +59,13 @@ def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
             expect="in -1..1",
         ),
     )
+    if opt.has("contact_depth") and opt.raw("support", d.support) != "bonded":
+        from biofoot.errors import ConfigError
+
+        raise ConfigError(
+            f"{opt.where}: contact_depth applies to support = \"bonded\" only (the contact "
+            "models find their own footprint); remove it or set support = \"bonded\""
+        )
     opts = MeshOptions(
         preset=opt.string("preset", d.preset, choices=tuple(PRESETS)),
         insole_thickness=opt.number("insole_thickness", d.insole_thickness, **pos),
