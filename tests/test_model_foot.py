@@ -43,7 +43,7 @@ def surfaces():
 
 @pytest.fixture(scope="module")
 def model(surfaces):
-    return build_foot_model(*surfaces, MeshOptions(preset="tiny"))
+    return build_foot_model(*surfaces, MeshOptions(preset="tiny", support="bonded"))
 
 
 @pytest.fixture(scope="module")
