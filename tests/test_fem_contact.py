@@ -51,7 +51,7 @@ def test_frictionless_block_on_rigid_ground_carries_uniform_pressure():
     assert s["min_pressure_kPa"] == pytest.approx(10.0, rel=1e-4)
     assert s["normal_force_N"] == pytest.approx(4.0, rel=1e-9)
     assert s["area_mm2"] == pytest.approx(400.0, rel=1e-9)
-    assert s["max_penetration_active_mm"] == pytest.approx(0.01 / 100.0, rel=1e-3)  # p / k
+    assert s["max_penetration_active_mm"] == pytest.approx(0.01 / 20.0, rel=1e-3)  # p / k
 
 
 def _eccentric(pull: float):

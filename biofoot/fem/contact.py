@@ -22,13 +22,14 @@ import scipy.sparse as sp
 
 from biofoot.errors import InputError
 
-#: default penalty stiffness, MPa/mm: ~700x the soft tissue's E/h (0.45 MPa / 3 mm), so the
-#: penetration at a 0.3 MPa peak is 0.003 mm, far below the 0.05 mm acceptance
-PENALTY_MPA_PER_MM = 100.0
+#: default penalty stiffness, MPa/mm: ~130x the soft tissue's E/h (0.45 MPa / 3 mm), so the
+#: penetration at a 0.3 MPa peak is 0.015 mm (the penalty error, reported as
+#: max_penetration_active_mm); 100 MPa/mm made CG need several times the iterations
+PENALTY_MPA_PER_MM = 20.0
 #: default largest initial gap (mm) between the lowest slave point and the support
 MAX_GAP_MM = 2.0
 #: points within this height (mm) above the lowest one start in contact
-INITIAL_CONTACT_MM = 0.5
+INITIAL_CONTACT_MM = 2.0
 #: default limit of active-set iterations
 MAX_ITER = 40
 #: an inactive point becomes active when it penetrates deeper than this (mm; a fifth of the

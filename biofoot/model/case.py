@@ -85,7 +85,7 @@ class LoadCase:
     spring_patch_mm: float = 7.0
     solver: str = "amg"
     tangential: str = "frictionless"
-    contact_stiffness: float = 100.0
+    contact_stiffness: float = 20.0
 
     @classmethod
     def from_table(cls, t: Table) -> LoadCase:
