@@ -58,9 +58,10 @@ def available_memory_bytes() -> float:
     if env:
         return float(env) * 2**20
     try:
-        for line in open("/proc/meminfo"):
-            if line.startswith("MemAvailable:"):
-                return float(line.split()[1]) * 1024.0
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
     except OSError:
         pass
     return float("inf")
