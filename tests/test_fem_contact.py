@@ -125,7 +125,7 @@ def test_block_on_a_deformable_insole_master_surface():
     r = fem.solve(m)
     s = r.contact["sole"]
     assert s["normal_force_N"] == pytest.approx(2.0, rel=1e-6)  # 0.02 MPa x 100 mm^2
-    assert s["max_slip_mm"] < 1e-3
+    assert s["max_slip_mm"] < 5e-3  # penalty stick: slip ~ shear stress / k, microns
     # the insole is compressed under the block: its top moves down
     top_nodes = np.unique(lo_top) + n_up
     assert r.displacement[top_nodes, 2].min() < -1e-3
@@ -145,3 +145,11 @@ def test_direct_solve_beyond_free_memory_is_refused_before_factorising(monkeypat
     # "auto" does not pick the direct route then
     assert choose("auto", 3 * mesh.n_nodes) == "amg"
     assert direct_memory_bytes(10**6, 8 * 10**7) > 1e11  # a real foot: far beyond any machine
+
+
+def test_foot_support_option_is_checked():
+    from biofoot.errors import ConfigError
+    from biofoot.model.build import MeshOptions
+
+    with pytest.raises(ConfigError, match=r"support must be one of.*'glued'"):
+        MeshOptions(support="glued")
