@@ -56,7 +56,7 @@ def test_frictionless_block_on_rigid_ground_carries_uniform_pressure():
 
 def _eccentric(pull: float):
     """A tall block pushed down near one edge (and pulled up at the other)."""
-    mesh, bottom, _ = _block(z0=0.3, div=(8, 2, 4), size=(40.0, 10.0, 20.0))
+    mesh, bottom, _ = _block(z0=0.3, div=(6, 1, 3), size=(40.0, 10.0, 20.0))
     f = np.zeros(3 * mesh.n_nodes)
     on_top = np.abs(mesh.nodes[:, 2] - 20.3) < 1e-9
     push = Selection("push", np.flatnonzero(on_top & (mesh.nodes[:, 0] > 14.0)))
