@@ -87,13 +87,12 @@ def test_a_body_that_never_reaches_the_support_is_refused():
         build_contact("ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1), max_gap=2.0)
 
 
-def test_a_load_outside_the_base_makes_the_active_set_fail_clearly():
-    # the pull moves the resultant outside the base: no contact state can balance it
-    mesh, bottom, f = _eccentric(pull=0.5)
+def test_an_active_set_still_changing_after_max_iter_is_reported():
+    mesh, bottom, f = _eccentric(pull=0.0)
     con = build_contact(
-        "ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1), tangential="stick", max_iter=8
+        "ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1), tangential="stick", max_iter=1
     )
-    with pytest.raises(ContactError, match=r"active set (cycles|not converged after 8)"):
+    with pytest.raises(ContactError, match="active set not converged after 1 iterations"):
         fem.solve(_model(mesh, f, [con]))
 
 

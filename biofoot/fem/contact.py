@@ -86,8 +86,13 @@ class Contact:
     facet_of: np.ndarray | None = None  # (q,) index into facets of each point
 
     def initial_active(self) -> np.ndarray:
-        """Points (q,) bool within :data:`INITIAL_CONTACT_MM` of the lowest one."""
-        return self.gap0 <= self.gap0.min() + INITIAL_CONTACT_MM
+        """Points (q,) bool of the facets with a point within :data:`INITIAL_CONTACT_MM` of
+        the lowest one."""
+        near = self.gap0 <= self.gap0.min() + INITIAL_CONTACT_MM
+        if self.facet_of is None:
+            return near
+        nf = int(self.facet_of.max()) + 1
+        return (np.bincount(self.facet_of, near.astype(float), nf) > 0)[self.facet_of]
 
     def gaps(self, u: np.ndarray) -> np.ndarray:
         """Normal gap (q,) mm for DOF vector ``u`` (negative: penetration)."""
@@ -122,13 +127,26 @@ class Contact:
 
 
 def update_active(contact: Contact, u: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """The next active set: an active point stays unless its pressure ``-k g`` is tensile
-    beyond :data:`RELEASE_MPA`; an inactive one joins when it penetrates deeper than
-    :data:`ACTIVATE_MM` (a hysteresis band, so the loop does not cycle on round-off)."""
+    """The next active set, facet by facet (all quadrature points of a slave facet switch
+    together): an active facet stays unless its mean pressure (area-weighted over its
+    points, ``-k g``) is tensile beyond :data:`RELEASE_MPA`; an inactive facet joins when one
+    of its points penetrates deeper than :data:`ACTIVATE_MM`. Deciding per facet averages out
+    the sign changes of the quadratic facets' point pressures at the contact rim, which made a
+    point-wise rule peel the footprint ring by ring (one ring per iteration on the phantom
+    foot); the pressure checks are therefore on facet means (the pressure map's values)."""
     g = contact.gaps(u)
-    release = active & (-contact.stiffness * g < -RELEASE_MPA)
-    join = ~active & (g < -ACTIVATE_MM)
-    return (active & ~release) | join
+    if contact.facet_of is None:
+        release = active & (-contact.stiffness * g < -RELEASE_MPA)
+        return (active & ~release) | (~active & (g < -ACTIVATE_MM))
+    nf = int(contact.facet_of.max()) + 1
+    fa = np.bincount(contact.facet_of, active.astype(float), nf) > 0
+    a = contact.area
+    p_mean = np.bincount(contact.facet_of, -contact.stiffness * g * a, nf) / np.maximum(
+        np.bincount(contact.facet_of, a, nf), 1e-300
+    )
+    deep = np.bincount(contact.facet_of, (g < -ACTIVATE_MM).astype(float), nf) > 0
+    new_f = (fa & ~(p_mean < -RELEASE_MPA)) | (~fa & deep)
+    return new_f[contact.facet_of]
 
 
 def p2_triangle_basis(lam: np.ndarray) -> np.ndarray:
@@ -293,7 +311,7 @@ def contact_summary(contact: Contact, u: np.ndarray, active: np.ndarray, iterati
         "normal_force_N": force_n,
         "area_mm2": float(a[active].sum()),
         "peak_pressure_kPa": float(p.max() * 1e3) if len(p) else 0.0,
-        "min_pressure_kPa": float(p[active].min() * 1e3) if active.any() else 0.0,
+        "min_pressure_kPa": _min_facet_pressure(contact, p, active) * 1e3,
         "max_penetration_active_mm": float(max(-g[active].min(), 0.0)) if active.any() else 0.0,
         "max_penetration_inactive_mm": float(max(-g[inactive].min(), 0.0))
         if inactive.any()
@@ -301,3 +319,18 @@ def contact_summary(contact: Contact, u: np.ndarray, active: np.ndarray, iterati
         "max_slip_mm": float(np.linalg.norm(t[active], axis=1).max()) if active.any() else 0.0,
         "centre_of_pressure_mm": cop.tolist(),
     }
+
+
+def _min_facet_pressure(contact: Contact, p: np.ndarray, active: np.ndarray) -> float:
+    """Smallest area-weighted mean pressure (MPa) over the active slave facets."""
+    if not active.any():
+        return 0.0
+    if contact.facet_of is None:
+        return float(p[active].min())
+    nf = int(contact.facet_of.max()) + 1
+    a = contact.area * active
+    pm = np.bincount(contact.facet_of, p * a, nf) / np.maximum(
+        np.bincount(contact.facet_of, a, nf), 1e-300
+    )
+    on = np.bincount(contact.facet_of, a, nf) > 0
+    return float(pm[on].min())

@@ -63,8 +63,8 @@ def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
         from biofoot.errors import ConfigError
 
         raise ConfigError(
-            f"{opt.where}: contact_depth applies to support = \"bonded\" only (the contact "
-            "models find their own footprint); remove it or set support = \"bonded\""
+            f'{opt.where}: contact_depth applies to support = "bonded" only (the contact '
+            'models find their own footprint); remove it or set support = "bonded"'
         )
     opts = MeshOptions(
         preset=opt.string("preset", d.preset, choices=tuple(PRESETS)),
