@@ -14,7 +14,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder (mesh.vtu, mesh.msh, model.json)")
     p.add_argument("--preset", default="coarse", choices=("tiny", "coarse", "standard"))
     p.add_argument("--insole-thickness", type=float, default=8.0, help="mm (default 8)")
-    p.add_argument("--contact-depth", type=float, default=1.5, help="mm (default 1.5)")
+    p.add_argument(
+        "--support",
+        default="contact",
+        choices=("contact", "ground", "bonded"),
+        help="unilateral contact with an insole (default), a rigid ground, or a bonded insole",
+    )
+    p.add_argument(
+        "--contact-depth", type=float, default=1.5, help="mm, --support bonded only (default 1.5)"
+    )
     p.add_argument("--tilt", type=float, default=0.0, help="support plane tilt, degrees")
 
 
@@ -29,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     opts = MeshOptions(
         preset=args.preset,
         insole_thickness=args.insole_thickness,
+        support=args.support,
         contact_depth=args.contact_depth,
         tilt_deg=args.tilt,
     )
