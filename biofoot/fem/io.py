@@ -45,6 +45,7 @@ def summary(result: Result) -> dict[str, Any]:
         "reactions_N": {k: v.tolist() for k, v in result.reactions.items()},
         "spring_forces_N": result.spring_forces,
         "spring_active": result.spring_active,
+        "contact": result.contact,
         "anchor_displacement_mm": {
             a.name: result.anchor_displacement[k].tolist() for k, a in enumerate(m.anchors)
         },
