@@ -27,9 +27,11 @@ log = logging.getLogger(__name__)
 REQUIRED_BONES = ("calcaneus", "talus", "tibia", "navicular", "cuboid", *METATARSALS)
 
 
-#: how the foot stands: "contact" (unilateral contact with a separate insole slab under the
-#: uncut sole), "ground" (contact with a rigid ground plane, no insole) or "bonded" (the sole cut
-#: ``contact_depth`` above the plane and glued to the insole: the seed's model)
+#: how the foot stands: "bonded" (the sole cut ``contact_depth`` above the plane and glued to
+#: the insole: the seed's model, still the default: the contact loop's convergence on the
+#: phantom is too slow for ``make demo``, see docs/foot_model.md), "contact" (unilateral
+#: contact with a separate insole slab under the uncut sole) or "ground" (contact with a
+#: rigid ground plane, no insole)
 SUPPORTS = ("contact", "ground", "bonded")
 #: the contact insole extends this far (mm) beyond the foot's outline on the support plane
 INSOLE_MARGIN_MM = 10.0
@@ -42,7 +44,7 @@ class MeshOptions:
 
     preset: str = "coarse"
     insole_thickness: float = 8.0
-    support: str = "contact"
+    support: str = "bonded"
     contact_depth: float = 1.5
     min_gap: float = 1.0
     cartilage_gap: float = 2.5

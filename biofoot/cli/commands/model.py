@@ -16,9 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--insole-thickness", type=float, default=8.0, help="mm (default 8)")
     p.add_argument(
         "--support",
-        default="contact",
-        choices=("contact", "ground", "bonded"),
-        help="unilateral contact with an insole (default), a rigid ground, or a bonded insole",
+        default="bonded",
+        choices=("bonded", "contact", "ground"),
+        help="bonded insole (default), unilateral contact with an insole, or a rigid ground",
     )
     p.add_argument(
         "--contact-depth", type=float, default=1.5, help="mm, --support bonded only (default 1.5)"

@@ -6,8 +6,8 @@ preset : "tiny" | "coarse" | "standard"
     Mesh size (see :data:`biofoot.model.mesh.PRESETS`).
 insole_thickness : float
     Insole slab thickness (mm, default 8).
-support : "contact" | "ground" | "bonded"
-    How the foot stands (default "contact"): in unilateral contact with a separate insole slab
+support : "bonded" | "contact" | "ground"
+    How the foot stands (default "bonded"): in unilateral contact with a separate insole slab
     whose top passes through the lowest skin point, on a rigid ground plane, or glued to an
     insole under a sole cut ``contact_depth`` above the plane (the footprint is then chosen,
     not computed).
