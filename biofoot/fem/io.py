@@ -47,6 +47,7 @@ def summary(result: Result) -> dict[str, Any]:
         "reaction_shared_dofs": result.reaction_shared_dofs,
         "spring_forces_N": result.spring_forces,
         "spring_active": result.spring_active,
+        "contact": result.contact,
         "anchor_displacement_mm": {
             a.name: result.anchor_displacement[k].tolist() for k, a in enumerate(m.anchors)
         },

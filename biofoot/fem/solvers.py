@@ -32,6 +32,39 @@ log = logging.getLogger(__name__)
 
 #: "auto" uses the sparse direct solver up to this many DOFs (SuperLU fill-in grows fast in 3D)
 DIRECT_MAX_DOFS = 8_000
+#: SuperLU (MMD ordering) fill of TET10 elasticity: nnz(L + U) ~ FILL_COEF * nnz(A) * sqrt(n),
+#: measured on unit-cube TET10 boxes of 2.2k, 6.6k and 14.7k DOFs: 0.104, 0.113, 0.116
+FILL_COEF = 0.12
+#: bytes per factor entry (8 value + 4 index, SuperLU's supernode overhead)
+BYTES_PER_FACTOR_ENTRY = 16
+#: "auto" takes the direct route only when its factors fit in this fraction of free memory
+DIRECT_MEMORY_SHARE = 0.25
+
+
+class MemoryEstimateError(StageError):
+    """A solve would need more memory than the machine has (refused before factorising)."""
+
+
+def direct_memory_bytes(n: int, nnz: int) -> float:
+    """Estimated memory (bytes) of the sparse LU factors of an n-DOF system with nnz entries."""
+    return BYTES_PER_FACTOR_ENTRY * FILL_COEF * float(nnz) * float(n) ** 0.5
+
+
+def available_memory_bytes() -> float:
+    """Free memory (bytes): ``$BIOFOOT_MEMORY_MB`` if set, else MemAvailable of /proc/meminfo."""
+    import os
+
+    env = os.environ.get("BIOFOOT_MEMORY_MB")
+    if env:
+        return float(env) * 2**20
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return float("inf")
 
 
 #: pyamg smoothed-aggregation settings, chosen by measurement on the stiffness-contrast box
@@ -137,7 +170,15 @@ def _relres(A, x, b) -> float:
 def solve_direct(
     A, b, B, opts: SolverOptions, transfer=None, fixed=None
 ) -> tuple[np.ndarray, SolveInfo]:
-    """Sparse LU (SuperLU) on the CSC matrix."""
+    """Sparse LU (SuperLU) on the CSC matrix; refused before factorising when the estimated
+    factor memory (:func:`direct_memory_bytes`) exceeds the free memory."""
+    need, have = direct_memory_bytes(A.shape[0], A.nnz), available_memory_bytes()
+    if need > have:
+        raise MemoryEstimateError(
+            f"direct solve of {A.shape[0]} DOFs needs about {need / 1e9:.1f} GB for its LU "
+            f"factors (estimate) but {have / 1e9:.1f} GB are free; use solver 'amg' "
+            "(p-multigrid, a few GB)"
+        )
     from biofoot.progress import heartbeat
 
     t0 = time.perf_counter()
@@ -164,11 +205,11 @@ def _one_blas_thread():
 
 
 def solve_amg(
-    A, b, B, opts: SolverOptions, transfer=None, fixed=None
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None, cache=None, x0=None
 ) -> tuple[np.ndarray, SolveInfo]:
     """p-multigrid (:func:`solve_pmg`) for TET10 systems with a transfer, else :func:`solve_sa`."""
     if transfer is not None:
-        return solve_pmg(A, b, B, opts, transfer, fixed)
+        return solve_pmg(A, b, B, opts, transfer, fixed, cache, x0)
     return solve_sa(A, b, B, opts)
 
 
@@ -230,18 +271,39 @@ def pmg_hierarchy(A, B, transfer: P1Transfer, fixed=None, nullspace: bool = True
 
 
 def solve_pmg(
-    A, b, B, opts: SolverOptions, transfer=None, fixed=None
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None, cache=None, x0=None
 ) -> tuple[np.ndarray, SolveInfo]:
     """p-multigrid preconditioned CG (see the module docstring); needs a :class:`P1Transfer`;
-    ``fixed`` are the eliminated DOFs of ``A``."""
+    ``fixed`` are the eliminated DOFs of ``A``.
+
+    ``cache`` (a dict kept by the caller across the solves of one model: load cases,
+    active-set iterations) keeps the hierarchy: a later system with the same eliminated DOFs
+    reuses its coarse levels (only the top-level matrix and smoother are replaced), which stays
+    a symmetric positive definite preconditioner of the new matrix; ``x0`` warm-starts CG.
+    """
     if transfer is None:
         raise StageError("solver 'pmg' needs a TET10 mesh (no P1 transfer for this system)")
     with _one_blas_thread():
         t0 = time.perf_counter()
-        ml = pmg_hierarchy(A, B, transfer, fixed, opts.nullspace)
+        key = None if fixed is None else hash(np.asarray(fixed).tobytes())
+        if cache is not None and cache.get("pmg_key") == key and "pmg" in cache:
+            from pyamg.relaxation.smoothing import change_smoothers
+
+            ml = cache["pmg"]
+            ml.levels[0].A = sp.csr_matrix(A)
+            change_smoothers(
+                ml,
+                presmoother=("gauss_seidel", {"sweep": "forward"}),
+                postsmoother=("gauss_seidel", {"sweep": "backward"}),
+            )
+            log.info("pmg: reusing the coarse levels of the previous solve")
+        else:
+            ml = pmg_hierarchy(A, B, transfer, fixed, opts.nullspace)
+            if cache is not None:
+                cache["pmg"], cache["pmg_key"] = ml, key
         t1 = time.perf_counter()
         log.info("pmg: hierarchy of %d levels in %.1f s", len(ml.levels), t1 - t0)
-        return _krylov(ml, A, b, opts, "pmg", t1 - t0)
+        return _krylov(ml, A, b, opts, "pmg", t1 - t0, x0)
 
 
 def _solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
@@ -255,7 +317,7 @@ def _solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
     return _krylov(ml, A, b, opts, "sa", t1 - t0)
 
 
-def _krylov(ml, A, b, opts: SolverOptions, name: str, setup_s: float):
+def _krylov(ml, A, b, opts: SolverOptions, name: str, setup_s: float, x0=None):
     from biofoot.progress import Progress
 
     t1 = time.perf_counter()
@@ -266,7 +328,7 @@ def _krylov(ml, A, b, opts: SolverOptions, name: str, setup_s: float):
             bar.update(1, residual=f"{res[-1] / max(res[0], 1e-300):.1e}" if res else "?")
 
         x = ml.solve(
-            b, tol=opts.tol, maxiter=opts.maxiter, accel="cg", residuals=res, callback=tick
+            b, x0=x0, tol=opts.tol, maxiter=opts.maxiter, accel="cg", residuals=res, callback=tick
         )
     t2 = time.perf_counter()
     it = max(len(res) - 1, 0)
@@ -319,8 +381,11 @@ SOLVERS = {
 }
 
 
-def choose(name: str, n_dofs: int) -> str:
-    """Resolve ``"auto"`` to a registry name by problem size."""
+def choose(name: str, n_dofs: int, nnz: int | None = None) -> str:
+    """Resolve ``"auto"``: the direct solver for small systems (<= DIRECT_MAX_DOFS) whose
+    estimated factors fit in DIRECT_MEMORY_SHARE of the free memory, else ``"amg"``."""
     if name == "auto":
-        return "direct" if n_dofs <= DIRECT_MAX_DOFS else "amg"
+        nnz = 81 * n_dofs if nnz is None else nnz  # ~27 3x3 blocks per TET10 row
+        fits = direct_memory_bytes(n_dofs, nnz) <= DIRECT_MEMORY_SHARE * available_memory_bytes()
+        return "direct" if n_dofs <= DIRECT_MAX_DOFS and fits else "amg"
     return name

@@ -19,7 +19,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="mesh size: tiny ~10k, coarse ~40k (default), standard ~200k tets",
     )
     p.add_argument("--insole-thickness", type=float, default=8.0, help="mm (default 8)")
-    p.add_argument("--contact-depth", type=float, default=1.5, help="mm (default 1.5)")
+    p.add_argument(
+        "--support",
+        default="bonded",
+        choices=("bonded", "contact", "ground"),
+        help="bonded insole (default), unilateral contact with an insole, or a rigid ground",
+    )
+    p.add_argument(
+        "--contact-depth", type=float, default=1.5, help="mm, --support bonded only (default 1.5)"
+    )
     p.add_argument("--tilt", type=float, default=0.0, help="support plane tilt, degrees")
     p.add_argument(
         "--force",
@@ -49,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
     opts = MeshOptions(
         preset=args.preset,
         insole_thickness=args.insole_thickness,
+        support=args.support,
         contact_depth=args.contact_depth,
         tilt_deg=args.tilt,
     )

@@ -6,8 +6,14 @@ preset : "tiny" | "coarse" | "standard"
     Mesh size (see :data:`biofoot.model.mesh.PRESETS`).
 insole_thickness : float
     Insole slab thickness (mm, default 8).
+support : "bonded" | "contact" | "ground"
+    How the foot stands (default "bonded"): in unilateral contact with a separate insole slab
+    whose top passes through the lowest skin point, on a rigid ground plane, or glued to an
+    insole under a sole cut ``contact_depth`` above the plane (the footprint is then chosen,
+    not computed).
 contact_depth : float
-    The sole is cut this far above the support plane (mm, default 1.5): the footprint.
+    ``support = "bonded"`` only: the sole is cut this far above the support plane (mm,
+    default 1.5).
 min_gap : float
     Smallest gap kept between bone surfaces (mm, default 1).
 cartilage_gap : float
@@ -41,11 +47,11 @@ PARAMS = {
     "min_dihedral_deg": Param("deg", 0.0, 60.0, open_hi=True),
     "min_scaled_jacobian": Param("", -1.0, 1.0, open_hi=True),
 }
-OTHER = ("preset",)
+OTHER = ("preset", "support")
 
 
 def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
-    from biofoot.model.build import MeshOptions, build_foot_model, write_model
+    from biofoot.model.build import SUPPORTS, MeshOptions, build_foot_model, write_model
     from biofoot.model.mesh import PRESETS
     from biofoot.model.quality import QualityThresholds
     from biofoot.model.surfaces import read_surfaces
@@ -57,11 +63,19 @@ def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
             "min_scaled_jacobian", PARAMS["min_scaled_jacobian"], d.thresholds.min_scaled_jacobian
         ),
     )
+    if opt.has("contact_depth") and opt.raw("support", d.support) != "bonded":
+        from biofoot.errors import ConfigError
+
+        raise ConfigError(
+            f'{opt.where}: contact_depth applies to support = "bonded" only (the contact '
+            'models find their own footprint); remove it or set support = "bonded"'
+        )
     opts = MeshOptions(
         preset=opt.string("preset", d.preset, choices=tuple(PRESETS)),
         insole_thickness=opt.param(
             "insole_thickness", PARAMS["insole_thickness"], d.insole_thickness
         ),
+        support=opt.string("support", d.support, choices=SUPPORTS),
         contact_depth=opt.param("contact_depth", PARAMS["contact_depth"], d.contact_depth),
         min_gap=opt.param("min_gap", PARAMS["min_gap"], d.min_gap),
         cartilage_gap=opt.param("cartilage_gap", PARAMS["cartilage_gap"], d.cartilage_gap),
