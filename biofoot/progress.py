@@ -117,16 +117,25 @@ def track(iterable: Iterable[T], desc: str, total: int | None = None) -> Iterato
             p.update()
 
 
+#: Longest silence of a :func:`heartbeat` (s).
+HEARTBEAT_MAX_S = 60.0
+
+
 @contextmanager
 def heartbeat(desc: str, every: float = LOG_EVERY_S) -> Iterator[None]:
-    """Log ``desc: still running (N s)`` whenever nothing was reported for ``every`` seconds
-    while the block runs (a daemon thread; for calls that cannot report their own progress)."""
+    """Log ``desc: still running (N s)`` whenever nothing was reported for a while as the block
+    runs (a daemon thread; for calls that cannot report their own progress).
+
+    The silence allowed is ``every`` seconds at first and grows with the elapsed time (a quarter
+    of it, at most :data:`HEARTBEAT_MAX_S`), so a 10-minute step logs a few dozen lines, not 120.
+    """
     stop = threading.Event()
     t0 = time.monotonic()
 
     def beat() -> None:
         while not stop.wait(min(every, 1.0)):
-            if since_last() >= every:
+            quiet = min(HEARTBEAT_MAX_S, max(every, 0.25 * (time.monotonic() - t0)))
+            if since_last() >= quiet:
                 log.info("%s: still running (%.0f s)", desc, time.monotonic() - t0)
                 touch()
 
