@@ -302,3 +302,63 @@ def choose(name: str, n_dofs: int) -> str:
     if name == "auto":
         return "direct" if n_dofs <= DIRECT_MAX_DOFS else "amg"
     return name
+
+
+@dataclass(frozen=True)
+class Factor:
+    """A sparse Cholesky/LU factorisation kept for several right-hand sides.
+
+    Attributes
+    ----------
+    solve : callable
+        ``solve(F)`` for ``F`` of shape (N,) or (N, k) returns ``X`` of the same shape.
+    name : str
+        ``"pardiso"`` (MKL PARDISO, symmetric positive definite, through pypardiso) or
+        ``"superlu"`` (scipy, when pypardiso is not installed).
+    setup_s : float
+        Factorisation time (s).
+    """
+
+    solve: object
+    name: str
+    setup_s: float
+
+
+def factorize(A) -> Factor:
+    """Factorise a symmetric positive definite ``A`` (N, N) once for many right-hand sides.
+
+    MKL PARDISO (``pypardiso``, matrix type 2: only the upper triangle is passed) when it is
+    installed, else SuperLU. Measured on the 54k-DOF phantom foot (contended 2-core machine):
+    PARDISO factorises in 16 s and solves ten right-hand sides in 4.3 s; SuperLU took 269 s.
+    """
+    t0 = time.perf_counter()
+    try:
+        import pypardiso
+    except ImportError:  # optional: fall back to scipy
+        lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A")
+        return Factor(lu.solve, "superlu", time.perf_counter() - t0)
+    upper = sp.triu(sp.csr_matrix(A), format="csr")
+    upper.sort_indices()
+    solver = pypardiso.PyPardisoSolver(mtype=2)
+    solver.factorize(upper)
+
+    def solve(F):
+        return solver.solve(upper, np.asarray(F, float))
+
+    return Factor(solve, "pardiso", time.perf_counter() - t0)
+
+
+def solve_direct_many(A, F, opts: SolverOptions | None = None) -> tuple[np.ndarray, SolveInfo]:
+    """Solve ``A X = F`` for several right-hand sides ``F`` (N, k) with one factorisation.
+
+    Returns ``X`` (N, k) and a :class:`SolveInfo` whose residual is the largest relative
+    residual over the columns.
+    """
+    fac = factorize(A)
+    t1 = time.perf_counter()
+    F = np.asarray(F, float)
+    X = np.asarray(fac.solve(F)).reshape(F.shape)
+    t2 = time.perf_counter()
+    F2, X2 = F.reshape(len(F), -1), X.reshape(len(F), -1)
+    rr = max(_relres(A, X2[:, j], F2[:, j]) for j in range(F2.shape[1]))
+    return X, SolveInfo(fac.name, 1, rr, fac.setup_s, t2 - t1)

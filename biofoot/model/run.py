@@ -59,13 +59,20 @@ def solve_foot(
         The mesh already in memory (skips reading it back).
     """
     from biofoot import fem
-    from biofoot.io.atomic import write_json, write_text
-    from biofoot.model.build import springs_from_json
-    from biofoot.model.mesh import read_mesh
-    from biofoot.post.measures import foot_measures
-    from biofoot.post.pressure import plantar_pressure, pressure_summary
 
     t0 = time.perf_counter()
+    model, frame = _foot_model(model_dir, out, load, name, materials, mesh)
+    result = fem.solve(model)
+    return _finish(result, model, frame, load, out, t0)
+
+
+def _foot_model(model_dir: Path, out: Path, load: LoadCase, name, materials, mesh):
+    """Write ``fe_case.toml`` into ``out`` and build the engine model: (Model, FootFrame)."""
+    from biofoot import fem
+    from biofoot.io.atomic import write_text
+    from biofoot.model.build import springs_from_json
+    from biofoot.model.mesh import read_mesh
+
     info = json.loads((model_dir / "model.json").read_text())
     frame = frame_from_dict(info["frame"])
     springs = springs_from_json(info["springs"])
@@ -90,8 +97,16 @@ def solve_foot(
         fmesh.region,
         {v: k for k, v in fmesh.region_names.items()},
     )
-    model = fem.build_model(case, tmesh)
-    result = fem.solve(model)
+    return fem.build_model(case, tmesh), frame
+
+
+def _finish(result, model, frame: FootFrame, load: LoadCase, out: Path, t0: float) -> FootResult:
+    """Write the result files of one solved foot case into ``out``."""
+    from biofoot import fem
+    from biofoot.io.atomic import write_json
+    from biofoot.post.measures import foot_measures
+    from biofoot.post.pressure import plantar_pressure, pressure_summary
+
     fe_sum = fem.write_result(result, out)
     if (out / "summary.json").is_file():  # the engine's summary: keep it beside ours
         (out / "summary.json").replace(out / "fe_summary.json")
@@ -125,3 +140,35 @@ def solve_foot(
     }
     write_json(out / "summary.json", summary)
     return FootResult(result, frame, pp, summary)
+
+
+def solve_foot_many(
+    model_dir: Path,
+    outs: list[Path],
+    loads: list[LoadCase],
+    *,
+    names: list[str] | None = None,
+    materials: Path | None = None,
+    mesh=None,
+) -> list[FootResult]:
+    """Solve load-only variations of one meshed foot with one factorisation.
+
+    The loads must share everything that enters the stiffness (insole, springs, supports,
+    spring patches): :func:`biofoot.fem.multi.solve_many` solves them as one multi-column
+    right-hand side. Each ``outs[i]`` gets the files :func:`solve_foot` writes.
+    """
+    from biofoot.fem.multi import solve_many
+    from biofoot.model.mesh import read_mesh
+
+    t0 = time.perf_counter()
+    names = names or [f"foot_{i}" for i in range(len(loads))]
+    fmesh = mesh if mesh is not None else read_mesh(model_dir / "mesh.msh")
+    built = [
+        _foot_model(model_dir, o, ld, nm, materials, fmesh)
+        for o, ld, nm in zip(outs, loads, names, strict=True)
+    ]
+    results = solve_many([m for m, _ in built])
+    return [
+        _finish(r, m, fr, ld, o, t0)
+        for r, (m, fr), ld, o in zip(results, built, loads, outs, strict=True)
+    ]

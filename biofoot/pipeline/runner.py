@@ -84,6 +84,7 @@ def run_case(
     force: bool = False,
     overrides: dict[str, dict[str, Any]] | None = None,
     stages: dict[str, StageFn] | None = None,
+    until: str | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Run every stage of a case that is not already up to date.
 
@@ -99,6 +100,8 @@ def run_case(
         ``{stage: {option: value}}`` replacing options of the case file (CLI ``--set``).
     stages : dict, optional
         Stage registry; default :data:`biofoot.pipeline.stages.STAGES`.
+    until : str, optional
+        Stop after this stage (the stages after it are not run).
 
     Returns
     -------
@@ -127,6 +130,10 @@ def run_case(
         if s not in registry:
             raise ConfigError(f"{opts_all.where}: options for unknown stage '{s}'")
     top.done()
+    if until is not None:
+        if until not in order:
+            raise ConfigError(f"until: stage '{until}' is not in this case's stages")
+        order = order[: order.index(until) + 1]
     overrides = overrides or {}
     for s in overrides:
         if s not in order:

@@ -1,0 +1,58 @@
+"""``biofoot validate``: an FE result against unloaded and/or loaded scans (docs/validate.md)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+NAME = "validate"
+HELP = "compare FE displacements with optical scans (unloaded and/or loaded; PLY/STL/OBJ)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("case_dir", metavar="CASE_DIR", help="a solved case folder (out/<case>)")
+    p.add_argument("--unloaded", default=None, metavar="SCAN", help="scan of the unloaded foot")
+    p.add_argument("--loaded", default=None, metavar="SCAN", help="scan of the loaded foot")
+    p.add_argument("--out", default=None, help="output folder (default CASE_DIR/validate)")
+    p.add_argument(
+        "--loaded-frame",
+        default="unloaded",
+        choices=("unloaded", "register", "model"),
+        help="loaded scan in the unloaded scan's frame (default), fitted on its own, or "
+        "already in model coordinates",
+    )
+    p.add_argument("--result", default=None, help="result.vtu (default CASE_DIR/solve/)")
+    p.add_argument("--model", default=None, help="model.json (default CASE_DIR/mesh/)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from biofoot.validate import validate
+
+    case = Path(args.case_dir)
+    out = Path(args.out) if args.out else case / "validate"
+    s = validate(
+        Path(args.result) if args.result else case / "solve" / "result.vtu",
+        Path(args.model) if args.model else case / "mesh" / "model.json",
+        unloaded=args.unloaded,
+        loaded=args.loaded,
+        out=out,
+        loaded_frame=args.loaded_frame,
+    )
+    for part in ("unloaded", "loaded"):
+        if part in s:
+            r, d = s[part]["registration"], s[part]["distance"]["all"]
+            flag = " MIRRORED (other foot?)" if r["mirrored"] else ""
+            sys.stdout.write(
+                f"{part}: {s[part]['points']} points ({s[part]['unit']}), overlap "
+                f"{r['overlap']:.0%}, distance RMS {d['rms_mm']:.3f} mm{flag}\n"
+            )
+    if "displacement" in s:
+        a = s["displacement"]["zones"]["all"]
+        sys.stdout.write(
+            f"measured vs FE displacement: RMS difference {a['rms_difference_mm']:.3f} mm, "
+            f"correlation {a['correlation']:.3f}\n"
+        )
+    sys.stdout.write(f"-> {out / 'validate.json'}\n")
+    return 0

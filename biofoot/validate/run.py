@@ -1,0 +1,240 @@
+"""``biofoot validate``: an FE result against unloaded and/or loaded scans, with its files.
+
+Outputs (``out``): ``validate.json`` (every number), ``validate.vtu`` (the skin with point data
+``zone``, ``fe_displacement``, ``shape_residual``, ``loaded_distance``,
+``measured_displacement``, ``displacement_difference``), PNG maps of each, ``validate.html``.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from biofoot.errors import InputError
+from biofoot.validate.compare import (
+    compare_scan,
+    displacement_comparison,
+    scan_summary,
+)
+from biofoot.validate.register import MIN_OVERLAP, read_scan
+from biofoot.validate.skin import ZONES, Skin, read_skin
+
+log = logging.getLogger(__name__)
+
+LOADED_FRAMES = ("unloaded", "register", "model")
+
+
+def validate_arrays(
+    skin: Skin, unloaded=None, loaded=None, *, loaded_frame: str = "unloaded"
+) -> tuple[dict, dict]:
+    """Compare scans (:class:`~biofoot.validate.register.Scan`) with the skin.
+
+    Parameters
+    ----------
+    skin : Skin
+    unloaded, loaded : Scan, optional
+        At least one.
+    loaded_frame : str
+        How the loaded scan reaches the model frame: ``"unloaded"`` (the same scanner frame as
+        the unloaded scan: its rigid transform is used; default when both are given),
+        ``"register"`` (its own rigid fit to the deformed skin; absorbs rigid motion) or
+        ``"model"`` (already in model coordinates).
+
+    Returns
+    -------
+    summary : dict
+        JSON-ready numbers.
+    fields : dict
+        Per-skin-vertex arrays (NaN where not seen) for the VTU and the maps.
+    """
+    from biofoot.validate.register import Registration
+
+    if unloaded is None and loaded is None:
+        raise InputError("validate needs an unloaded or a loaded scan (or both)")
+    if loaded_frame not in LOADED_FRAMES:
+        raise InputError(f"loaded_frame must be one of {LOADED_FRAMES}, got {loaded_frame!r}")
+    summary: dict = {"skin": {"vertices": len(skin.vertices), "faces": len(skin.faces)}}
+    fields: dict = {
+        "zone": skin.zone.astype(float),
+        "fe_displacement": skin.displacement,
+        "fe_displacement_magnitude": np.linalg.norm(skin.displacement, axis=1),
+    }
+    cu = cl = None
+    if unloaded is not None:
+        cu = compare_scan(unloaded, skin.vertices, skin, None, None)
+        summary["unloaded"] = scan_summary(cu) | {"file": unloaded.path, "unit": unloaded.unit}
+        fields["shape_residual"] = cu.skin_map
+    if loaded is not None:
+        reg = None
+        frame = loaded_frame if cu is not None or loaded_frame != "unloaded" else "register"
+        if frame == "unloaded":
+            reg = cu.registration
+        elif frame == "model":
+            reg = Registration(np.eye(3), np.zeros(3), float("nan"), float("nan"), False, 0)
+        cl = compare_scan(loaded, skin.deformed, skin, reg, None)
+        if reg is not None:
+            ov = float(np.mean(np.abs(cl.distance) < 2.0))
+            if ov < MIN_OVERLAP:
+                raise InputError(
+                    f"{loaded.path}: too little overlap with the deformed skin in the "
+                    f"{frame!r} frame: {ov:.0%} of its points within 2 mm (need "
+                    f"{MIN_OVERLAP:.0%}); was it taken in another scanner frame? "
+                    "Try loaded_frame='register'"
+                )
+        summary["loaded"] = scan_summary(cl) | {
+            "file": loaded.path,
+            "unit": loaded.unit,
+            "frame": frame,
+        }
+        fields["loaded_distance"] = cl.skin_map
+    if cu is not None and cl is not None:
+        from biofoot.validate.nonrigid import cpd_field
+
+        field = cpd_field(cu.points, cl.points)
+        covered = cu.covered & np.isfinite(
+            _cover(skin.deformed, cl.points)
+        )  # seen unloaded and loaded
+        measured = np.where(covered[:, None], field(skin.vertices), np.nan)
+        fields["measured_displacement"] = measured
+        diff = measured - skin.displacement
+        fields["displacement_difference"] = np.linalg.norm(diff, axis=1)
+        summary["displacement"] = {
+            "method": "coherent point drift (pycpd), unloaded -> loaded scan",
+            "beta_mm": field.beta,
+            "sigma2_mm2": round(field.sigma2, 5),
+            "iterations": field.iterations,
+            "zones": displacement_comparison(skin, measured, covered),
+        }
+    return summary, fields
+
+
+def _cover(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    from biofoot.validate.compare import COVER_MM
+
+    d, _ = cKDTree(points).query(vertices, distance_upper_bound=COVER_MM)
+    return np.where(np.isfinite(d), d, np.nan)
+
+
+def validate(
+    result_vtu: str | Path,
+    model_json: str | Path,
+    *,
+    unloaded: str | Path | None = None,
+    loaded: str | Path | None = None,
+    out: str | Path | None = None,
+    loaded_frame: str = "unloaded",
+) -> dict:
+    """Validate an FE result against scan files; write the outputs into ``out`` if given.
+
+    Parameters
+    ----------
+    result_vtu : path
+        ``result.vtu`` of a solved foot case.
+    model_json : path
+        ``model.json`` of its mesh stage.
+    unloaded, loaded : path, optional
+        Scans (PLY/STL/OBJ; any unit among mm, cm, m, in, found from the extent).
+    loaded_frame : str
+        See :func:`validate_arrays`.
+    """
+    skin = read_skin(result_vtu, model_json)
+    su = read_scan(unloaded, skin.vertices) if unloaded is not None else None
+    sl = read_scan(loaded, skin.deformed) if loaded is not None else None
+    summary, fields = validate_arrays(skin, su, sl, loaded_frame=loaded_frame)
+    summary = {"result": str(result_vtu), "model": str(model_json), "zones": list(ZONES)} | summary
+    if out is not None:
+        write_outputs(Path(out), skin, summary, fields)
+    return summary
+
+
+MAPS = {
+    "shape_residual": ("Unloaded scan - undeformed skin (mm)", "coolwarm", True, "undeformed"),
+    "loaded_distance": ("Loaded scan - deformed skin (mm)", "coolwarm", True, "deformed"),
+    "fe_displacement_magnitude": ("FE displacement |u| (mm)", "viridis", False, "undeformed"),
+    "displacement_difference": ("|measured - FE displacement| (mm)", "magma", False, "undeformed"),
+}
+
+
+def write_outputs(out: Path, skin: Skin, summary: dict, fields: dict) -> dict:
+    """``validate.json``, ``validate.vtu``, the PNG maps and ``validate.html``."""
+    import meshio
+
+    from biofoot.io.atomic import atomic_path, write_json
+    from biofoot.post.report import write_report
+
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "validate.vtu") as tmp:
+        meshio.write(
+            tmp,
+            meshio.Mesh(
+                skin.vertices,
+                [("triangle", skin.faces)],
+                point_data={k: np.asarray(v, float) for k, v in fields.items()},
+            ),
+        )
+    images = {}
+    for key, (title, cmap, symmetric, state) in MAPS.items():
+        if key not in fields:
+            continue
+        verts = skin.vertices if state == "undeformed" else skin.deformed
+        images[title] = skin_map_png(
+            out / f"{key}.png", verts, skin, fields[key], title, cmap, symmetric
+        )
+    summary = summary | {"files": ["validate.json", "validate.vtu", *images.values()]}
+    write_json(out / "validate.json", summary)
+    tables = {}
+    for part in ("unloaded", "loaded"):
+        if part in summary:
+            for zone, st in summary[part]["distance"].items():
+                tables.setdefault(f"{part} scan: signed distance to the skin, per zone", {})[
+                    zone
+                ] = ", ".join(f"{k} {v}" for k, v in st.items())
+    if "displacement" in summary:
+        for zone, st in summary["displacement"]["zones"].items():
+            tables.setdefault("measured (CPD) vs FE displacement, per zone", {})[zone] = ", ".join(
+                f"{k} {v}" for k, v in st.items()
+            )
+    write_report(out / "validate.html", "FE against scans", tables, images, {}, [])
+    return summary
+
+
+def skin_map_png(
+    path: Path, vertices, skin: Skin, values, title: str, cmap: str, symmetric: bool
+) -> str:
+    """A picture of a per-vertex value on the skin (medial and lateral views side by side)."""
+    import pyvista as pv
+
+    from biofoot.geometry.deviation import _polydata
+    from biofoot.io.atomic import atomic_path
+
+    surf = _polydata(vertices, skin.faces)
+    surf.point_data["v"] = np.asarray(values, float)
+    finite = np.asarray(values, float)[np.isfinite(values)]
+    clim = None
+    if finite.size:
+        top = float(np.percentile(np.abs(finite), 98)) or 1.0
+        clim = [-top, top] if symmetric else [0.0, top]
+    p = pv.Plotter(off_screen=True, window_size=(1200, 500), shape=(1, 2))
+    centre = np.asarray(surf.center)
+    ext = float(np.linalg.norm(np.ptp(np.asarray(surf.points), axis=0)))
+    for col, side in enumerate((1.0, -1.0)):
+        p.subplot(0, col)
+        p.add_mesh(
+            surf.copy(),
+            scalars="v",
+            cmap=cmap,
+            clim=clim,
+            nan_color="lightgrey",
+            scalar_bar_args={"title": title},
+        )
+        eye = centre + ext * 1.3 * (side * 0.8 * skin.medial + 0.6 * skin.up)
+        p.camera_position = [tuple(eye), tuple(centre), tuple(skin.up)]
+        p.add_text("medial" if side > 0 else "lateral", font_size=10)
+    with atomic_path(path) as tmp:
+        p.screenshot(str(tmp))
+    p.close()
+    return path.name
