@@ -135,3 +135,69 @@ def displacement_comparison(skin: Skin, measured: np.ndarray, covered: np.ndarra
             "correlation": round(corr, 4),
         }
     return out
+
+
+#: Search along the skin normal for the loaded scan: +- this far (mm), in steps of NORMAL_STEP.
+NORMAL_REACH_MM, NORMAL_STEP_MM = 25.0, 0.25
+#: The loaded scan must come this close (mm) to the normal line to count as crossing it.
+NORMAL_HIT_MM = 1.0
+#: Skin facing down more than this (normal . up below -cos) is the sole: hidden under load.
+SOLE_COS = 0.5
+
+
+def normal_displacement(
+    vertices: np.ndarray,
+    normals: np.ndarray,
+    unloaded_map: np.ndarray,
+    loaded_points: np.ndarray,
+    up: np.ndarray,
+) -> np.ndarray:
+    """Measured displacement along the skin normal (v,) mm; NaN where not measurable.
+
+    Along the outward normal line ``x + s n`` of each skin vertex the loaded scan is searched
+    (the nearest point to the line within :data:`NORMAL_HIT_MM`, closest to the vertex); the
+    unloaded scan's own offset at the vertex (``unloaded_map``, its shape residual) is
+    subtracted. The sole (normal below ``-SOLE_COS`` along ``up``) stands on the insole and
+    is not measured: the loaded scan cannot see it, and the line would find the dorsum of a
+    thin forefoot instead. Without surface texture only this normal part of the motion is observable
+    locally: a surface sliding along itself (the leg column moving down) looks unchanged.
+    """
+    from scipy.spatial import cKDTree
+
+    s = np.arange(-NORMAL_REACH_MM, NORMAL_REACH_MM + 1e-9, NORMAL_STEP_MM)
+    ok = np.isfinite(unloaded_map) & (normals @ np.asarray(up, float) > -SOLE_COS)
+    out = np.full(len(vertices), np.nan)
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return out
+    line = vertices[idx, None, :] + s[None, :, None] * normals[idx, None, :]  # (k, S, 3)
+    d, _ = cKDTree(loaded_points).query(line.reshape(-1, 3), distance_upper_bound=NORMAL_HIT_MM)
+    d = d.reshape(len(idx), len(s))
+    # of the crossings (local minima of the distance under the hit limit), the closest to s=0
+    hit = np.isfinite(d)
+    score = np.where(hit, np.abs(s)[None, :] + 10.0 * d, np.inf)
+    j = np.argmin(score, axis=1)
+    found = np.isfinite(score[np.arange(len(idx)), j])
+    out[idx[found]] = s[j[found]] - unloaded_map[idx[found]]
+    return out
+
+
+def normal_comparison(skin: Skin, measured_n: np.ndarray, normals: np.ndarray) -> dict:
+    """Measured normal displacement against the FE one (u . n) per zone: RMS difference,
+    correlation, RMS of each."""
+    fe_n = np.einsum("ij,ij->i", skin.displacement, normals)
+    out = {}
+    for k, name in [(-1, "all"), *enumerate(ZONES)]:
+        sel = np.isfinite(measured_n) & ((skin.zone == k) if k >= 0 else True)
+        if sel.sum() < 3:
+            continue
+        a, b = measured_n[sel], fe_n[sel]
+        corr = float(np.corrcoef(a, b)[0, 1]) if a.std() > 0 and b.std() > 0 else float("nan")
+        out[name] = {
+            "n": int(sel.sum()),
+            "rms_difference_mm": round(float(np.sqrt(np.mean((a - b) ** 2))), 4),
+            "rms_fe_mm": round(float(np.sqrt(np.mean(b**2))), 4),
+            "rms_measured_mm": round(float(np.sqrt(np.mean(a**2))), 4),
+            "correlation": round(corr, 4),
+        }
+    return out

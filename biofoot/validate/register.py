@@ -25,10 +25,11 @@ log = logging.getLogger(__name__)
 UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
 #: A scan's extent must match the skin's within this factor, in the detected unit.
 UNIT_TOLERANCE = 2.0
-#: Skin samples per mm^2 for the ICP target (about 0.7 mm apart).
-SAMPLES_PER_MM2 = 2.0
-#: Scan points used by ICP (a deterministic subsample; the transform applies to all).
-ICP_POINTS = 4000
+#: Skin samples per mm^2 for the ICP target (about 1 mm apart).
+SAMPLES_PER_MM2 = 1.0
+#: Scan points used by ICP (a deterministic subsample; the transform applies to all): a coarse
+#: pass from every start, then the best start refined.
+COARSE_POINTS, COARSE_ITERATIONS, ICP_POINTS = 400, 10, 2000
 #: A scan point within this of the registered skin (mm) counts as overlapping.
 OVERLAP_MM = 2.0
 #: Fewest overlapping scan points (share) for a registration to count.
@@ -238,16 +239,21 @@ def register(
         :data:`OVERLAP_MM` of the skin (the message names the overlap found).
     """
     pts = _subsample(scan.points, ICP_POINTS)
+    few = _subsample(pts, COARSE_POINTS)
     c = pts.mean(axis=0)
     best = {}
     for mirrored in (False, True):
         M = np.diag([-1.0, 1.0, 1.0]) if mirrored else np.eye(3)
         src = (pts - c) @ M.T + c  # mirror about the scan's own centre
-        for R0, t0 in _starts(src, skin_vertices):
-            R, t, rms, it = icp(src, tgt, R0, t0, trim=trim)
-            if mirrored not in best or rms < best[mirrored][0]:
-                # x_skin = R (M (x - c) + c) + t
-                best[mirrored] = (rms, R @ M, t + R @ (c - M @ c), it)
+        src_few = (few - c) @ M.T + c
+        coarse = [
+            icp(src_few, tgt, R0, t0, trim=trim, iterations=COARSE_ITERATIONS)
+            for R0, t0 in _starts(src, skin_vertices)
+        ]
+        Rc, tc, _, _ = min(coarse, key=lambda r: r[2])
+        R, t, rms, it = icp(src, tgt, Rc, tc, trim=trim)
+        # x_skin = R (M (x - c) + c) + t
+        best[mirrored] = (rms, R @ M, t + R @ (c - M @ c), it)
     unmirrored = best[False]
     mirrored = bool(best[True][0] < MIRROR_RATIO * unmirrored[0])
     rms, R, t, it = best[mirrored]

@@ -16,10 +16,12 @@ from biofoot.errors import InputError
 from biofoot.validate.compare import (
     compare_scan,
     displacement_comparison,
+    normal_comparison,
+    normal_displacement,
     scan_summary,
 )
 from biofoot.validate.register import MIN_OVERLAP, read_scan
-from biofoot.validate.skin import ZONES, Skin, read_skin
+from biofoot.validate.skin import ZONES, Skin, read_skin, vertex_normals
 
 log = logging.getLogger(__name__)
 
@@ -27,7 +29,7 @@ LOADED_FRAMES = ("unloaded", "register", "model")
 
 
 def validate_arrays(
-    skin: Skin, unloaded=None, loaded=None, *, loaded_frame: str = "unloaded"
+    skin: Skin, unloaded=None, loaded=None, *, loaded_frame: str = "unloaded", cpd: bool = True
 ) -> tuple[dict, dict]:
     """Compare scans (:class:`~biofoot.validate.register.Scan`) with the skin.
 
@@ -41,6 +43,9 @@ def validate_arrays(
         the unloaded scan: its rigid transform is used; default when both are given),
         ``"register"`` (its own rigid fit to the deformed skin; absorbs rigid motion) or
         ``"model"`` (already in model coordinates).
+    cpd : bool
+        With both scans, also the full displacement vector field by coherent point drift
+        (the costly part; the normal displacement is always measured).
 
     Returns
     -------
@@ -90,6 +95,17 @@ def validate_arrays(
         }
         fields["loaded_distance"] = cl.skin_map
     if cu is not None and cl is not None:
+        nrm = vertex_normals(skin.vertices, skin.faces)
+        un = normal_displacement(skin.vertices, nrm, cu.skin_map, cl.points, skin.up)
+        fe_n = np.einsum("ij,ij->i", skin.displacement, nrm)
+        fields["measured_normal_displacement"] = un
+        fields["fe_normal_displacement"] = fe_n
+        fields["normal_displacement_difference"] = un - fe_n
+        summary["normal_displacement"] = {
+            "method": "loaded scan found along each skin normal, minus the unloaded offset",
+            "zones": normal_comparison(skin, un, nrm),
+        }
+    if cu is not None and cl is not None and cpd:
         from biofoot.validate.nonrigid import cpd_field
 
         field = cpd_field(cu.points, cl.points)
@@ -127,6 +143,7 @@ def validate(
     loaded: str | Path | None = None,
     out: str | Path | None = None,
     loaded_frame: str = "unloaded",
+    cpd: bool = True,
 ) -> dict:
     """Validate an FE result against scan files; write the outputs into ``out`` if given.
 
@@ -144,7 +161,7 @@ def validate(
     skin = read_skin(result_vtu, model_json)
     su = read_scan(unloaded, skin.vertices) if unloaded is not None else None
     sl = read_scan(loaded, skin.deformed) if loaded is not None else None
-    summary, fields = validate_arrays(skin, su, sl, loaded_frame=loaded_frame)
+    summary, fields = validate_arrays(skin, su, sl, loaded_frame=loaded_frame, cpd=cpd)
     summary = {"result": str(result_vtu), "model": str(model_json), "zones": list(ZONES)} | summary
     if out is not None:
         write_outputs(Path(out), skin, summary, fields)
@@ -155,6 +172,12 @@ MAPS = {
     "shape_residual": ("Unloaded scan - undeformed skin (mm)", "coolwarm", True, "undeformed"),
     "loaded_distance": ("Loaded scan - deformed skin (mm)", "coolwarm", True, "deformed"),
     "fe_displacement_magnitude": ("FE displacement |u| (mm)", "viridis", False, "undeformed"),
+    "normal_displacement_difference": (
+        "measured - FE normal displacement (mm)",
+        "coolwarm",
+        True,
+        "undeformed",
+    ),
     "displacement_difference": ("|measured - FE displacement| (mm)", "magma", False, "undeformed"),
 }
 
@@ -193,6 +216,11 @@ def write_outputs(out: Path, skin: Skin, summary: dict, fields: dict) -> dict:
                 tables.setdefault(f"{part} scan: signed distance to the skin, per zone", {})[
                     zone
                 ] = ", ".join(f"{k} {v}" for k, v in st.items())
+    if "normal_displacement" in summary:
+        for zone, st in summary["normal_displacement"]["zones"].items():
+            tables.setdefault("measured vs FE normal displacement, per zone", {})[zone] = ", ".join(
+                f"{k} {v}" for k, v in st.items()
+            )
     if "displacement" in summary:
         for zone, st in summary["displacement"]["zones"].items():
             tables.setdefault("measured (CPD) vs FE displacement, per zone", {})[zone] = ", ".join(

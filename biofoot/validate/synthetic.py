@@ -51,11 +51,11 @@ class VirtualScan:
         return float(np.sqrt(np.mean(np.sum((self.points - self.truth) ** 2, axis=1))))
 
 
-def _rig(centre, d, up):
+def _rig(centre, d, up, forward):
     from biofoot.scan.camera import Camera, intrinsics, look_at
 
     eye = centre + STANDOFF_MM * d
-    img_up = up if abs(d @ up) < 0.95 else np.cross(d, np.cross(up, d)) + 1e-3 * up
+    img_up = up if abs(d @ up) < 0.95 else forward
     side = np.cross(d, img_up)
     side /= np.linalg.norm(side)
     eye_p = eye + BASELINE_MM * side
@@ -105,7 +105,7 @@ def scan_skin(
     for i, (az, el) in enumerate(VIEWS[views]):
         a, e = np.radians(az), np.radians(el)
         d = np.cos(e) * (np.cos(a) * fwd + np.sin(a) * med) + np.sin(e) * up
-        cam, proj = _rig(centre, d / np.linalg.norm(d), up)
+        cam, proj = _rig(centre, d / np.linalg.norm(d), up, fwd)
         imgs, truth = synth.capture([virtual.Mesh(mesh)], cam, proj, light=light, seed=seed + i)
         pat = Pattern(proj.size, steps=4, counts=synth.THESIS_COUNTS)
         dec = decode(imgs, pat, min_modulation=10.0)

@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="loaded scan in the unloaded scan's frame (default), fitted on its own, or "
         "already in model coordinates",
     )
+    p.add_argument(
+        "--no-cpd", action="store_true", help="skip the CPD displacement vector field (slow)"
+    )
     p.add_argument("--result", default=None, help="result.vtu (default CASE_DIR/solve/)")
     p.add_argument("--model", default=None, help="model.json (default CASE_DIR/mesh/)")
 
@@ -39,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
         loaded=args.loaded,
         out=out,
         loaded_frame=args.loaded_frame,
+        cpd=not args.no_cpd,
     )
     for part in ("unloaded", "loaded"):
         if part in s:
@@ -48,6 +52,12 @@ def run(args: argparse.Namespace) -> int:
                 f"{part}: {s[part]['points']} points ({s[part]['unit']}), overlap "
                 f"{r['overlap']:.0%}, distance RMS {d['rms_mm']:.3f} mm{flag}\n"
             )
+    if "normal_displacement" in s:
+        a = s["normal_displacement"]["zones"]["all"]
+        sys.stdout.write(
+            f"measured vs FE normal displacement: RMS difference {a['rms_difference_mm']:.3f} "
+            f"mm of {a['rms_fe_mm']:.3f} mm, correlation {a['correlation']:.3f}\n"
+        )
     if "displacement" in s:
         a = s["displacement"]["zones"]["all"]
         sys.stdout.write(

@@ -1,0 +1,124 @@
+"""``biofoot sweep``: the 3 x 3 sweep on a LocalCluster with 2 workers, re-run skipping, a bad
+run reported by its parameters, load-only runs sharing one factorisation, sweep-file errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from biofoot.errors import ConfigError
+from biofoot.sweep import read_sweep, run_sweep
+from biofoot.sweep.spec import LOAD_ONLY
+
+pytestmark = pytest.mark.slow
+
+
+def test_3x3_sweep_table_plots_and_physics(sweep_3x3):
+    import pyarrow.csv as pcsv
+    import pyarrow.parquet as pq
+
+    _, out, summary = sweep_3x3
+    assert summary["runs"] == 9 and summary["ok"] == 9, summary["failed"]
+    assert summary["cluster"]["local_workers"] == 2
+    t = pq.read_table(out / "table.parquet").to_pydict()
+    c = pcsv.read_csv(out / "table.csv").to_pydict()
+    assert t["run"] == c["run"] == [f"run_{i:03d}" for i in range(9)]
+    for f in ("outputs_vs_parameters.png", "tornado.png"):
+        assert (out / f).stat().st_size > 10_000
+    # every run is an ordinary case folder with the base stages linked in
+    for r in t["run"]:
+        assert (out / "runs" / r / "solve" / "result.vtu").is_file()
+        assert (out / "runs" / r / "mesh").resolve() == (out / "base" / "mesh").resolve()
+    ins = np.array(t["insole_E_MPa"]).reshape(3, 3)
+    soft = np.array(t["soft_tissue_E_MPa"]).reshape(3, 3)
+    umax = np.array(t["max_displacement_mm"]).reshape(3, 3)
+    area = np.array(t["contact_area_mm2"]).reshape(3, 3)
+    assert np.all(ins[:, :1] == ins) and np.all(soft[:1] == soft)
+    # stiffer soft tissue -> smaller displacement; stiffer insole -> smaller displacement
+    assert np.all(np.diff(umax, axis=1) < 0) and np.all(np.diff(umax, axis=0) < 0), umax
+    assert np.all(area > 1000)
+    # the base combination equals the plain case run
+    base = json.loads((out / "runs" / "run_004" / "solve" / "summary.json").read_text())
+    assert base["load"]["ground_reaction_N"] == 350.0
+    assert t["peak_pressure_kPa"][4] == pytest.approx(
+        base["pressure"]["peak_pressure_kPa"], rel=1e-9
+    )
+
+
+def test_rerun_skips_done_runs(sweep_3x3, tmp_path):
+    sw, out, _ = sweep_3x3
+    r = subprocess.run(
+        [sys.executable, "-m", "biofoot.cli.main", "sweep", str(sw.path), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "9 of 9 runs ok (9 already done)" in r.stdout
+    assert json.loads((out / "sweep.json").read_text())["skipped_done"] == 9
+
+
+def test_bad_run_reported_and_load_only_runs_share_a_factorisation(sweep_3x3, tmp_path):
+    import shutil
+
+    sw, out3, _ = sweep_3x3
+    (tmp_path / "bad.toml").write_text(
+        f"""[sweep]
+name = "bad"
+case = "{sw.case}"
+[[parameter]]
+name = "ground_reaction_N"
+target = "stages.solve.ground_reaction_N"
+values = [300.0, 400.0]
+[[parameter]]
+name = "soft_nu"
+target = "materials.soft_tissue.nu"
+values = [0.45, 0.5]
+[outputs]
+contact_force_N = "solve.pressure.contact_force_N"
+"""
+    )
+    out = tmp_path / "out"
+    shutil.copytree(out3 / "base", out / "base", symlinks=True)
+    s = run_sweep(read_sweep(tmp_path / "bad.toml"), out, workers=2)
+    assert s["ok"] == 2 and len(s["failed"]) == 2
+    assert {f["values"]["soft_nu"] for f in s["failed"]} == {0.5}
+    assert all("nu" in f["error"] and "0.5" in f["error"] for f in s["failed"])
+    for run in ("run_000", "run_002"):  # nu 0.45 at 300 and 400 N, solved together
+        rec = json.loads((out / "runs" / run / "run.json").read_text())
+        assert rec["status"] == "ok"
+        solve = json.loads((out / "runs" / run / "solve" / "summary.json").read_text())
+        assert solve["solver"]["name"] in ("pardiso", "superlu")
+        force = rec["outputs"]["contact_force_N"]
+        assert force == pytest.approx(rec["values"]["ground_reaction_N"])
+
+
+def test_sweep_file_errors(tmp_path):
+    assert "ground_reaction_N" in LOAD_ONLY
+    case = tmp_path / "c.toml"
+    case.write_text('[case]\nname = "c"\n')
+    bad = {
+        "design 'lhs' needs 'min' and 'max'": 'design = "lhs"\n[[parameter]]\nname = "a"\n'
+        'target = "stages.solve.ground_reaction_N"\nvalues = [1.0]\n',
+        "expected 'materials.<material>.<key>'": '[[parameter]]\nname = "a"\ntarget = "x.y"\n'
+        "values = [1]\n",
+        "unknown key": '[[parameter]]\nname = "a"\ntarget = "materials.bone.E"\n'
+        "values = [1]\nvalue = 3\n",
+    }
+    for msg, body in bad.items():
+        head, _, rest = body.partition("[[parameter]]")
+        p = tmp_path / "s.toml"
+        p.write_text(f'[sweep]\ncase = "c.toml"\n{head}[[parameter]]{rest}')
+        with pytest.raises(ConfigError, match=msg):
+            read_sweep(p)
+    p.write_text(
+        '[sweep]\ncase = "c.toml"\ndesign = "lhs"\nsamples = 5\n[[parameter]]\nname = "a"\n'
+        'target = "stages.solve.ground_reaction_N"\nmin = 100.0\nmax = 600.0\n'
+    )
+    runs = read_sweep(p).runs()
+    v = np.sort([r.values["a"] for r in runs])
+    # one sample in each fifth of the range (Latin hypercube)
+    assert np.array_equal(np.floor((v - 100) / 100), np.arange(5))
