@@ -70,7 +70,7 @@ def test_closed_loop_recovers_the_fe_displacement(foot, scans, tmp_path):
     R, t = _frame()
     reg = s["unloaded"]["registration"]
     ang = np.degrees(np.arccos(np.clip((np.trace(np.array(reg["R"]).T @ R) - 1) / 2, -1, 1)))
-    assert ang < 0.05 and np.linalg.norm(np.array(reg["t_mm"]) - t) < 0.1, (ang, reg["t_mm"])
+    assert ang < 0.01 and np.linalg.norm(np.array(reg["t_mm"]) - t) < 0.02, (ang, reg["t_mm"])
     assert not reg["mirrored"] and s["unloaded"]["unit"] == "mm"
     err = s["loaded"]["distance"]["all"]["rms_mm"]
     print(f"loaded scan vs FE-deformed skin: {err:.4f} mm RMS")

@@ -201,3 +201,39 @@ def normal_comparison(skin: Skin, measured_n: np.ndarray, normals: np.ndarray) -
             "correlation": round(corr, 4),
         }
     return out
+
+
+def _foot_measures(v: np.ndarray, skin: Skin, ground_h: float, ref: np.ndarray) -> dict:
+    """Foot length, forefoot width, midfoot dorsum height (mm) of skin positions ``v``."""
+    s, h, w = v @ skin.forward, v @ skin.up - ground_h, v @ skin.medial
+    foot = h < float(np.percentile(ref @ skin.up - ground_h, 60))  # below the leg
+    s0, s1 = float(s[foot].min()), float(s[foot].max())
+    frac = (ref @ skin.forward - float((ref @ skin.forward)[foot].min())) / (s1 - s0)
+    fore = foot & (frac > 0.6) & (frac < 0.8)  # the metatarsal heads' band
+    mid = (skin.zone == ZONES.index("dorsum")) & (frac > 0.35) & (frac < 0.5)
+    return {
+        "foot_length_mm": s1 - s0,
+        "forefoot_width_mm": float(np.ptp(w[fore])) if fore.any() else float("nan"),
+        "midfoot_height_mm": float(h[mid].max()) if mid.any() else float("nan"),
+    }
+
+
+def loaded_shape_change(skin: Skin) -> dict:
+    """The model's loaded-vs-unloaded foot shape: length, forefoot width (60-80 % of the
+    length) and midfoot dorsum height (35-50 %, above the lowest skin point), mm and %.
+
+    Published anchors (docs/validate.md): foot length +1.3 to +1.4 % sitting to standing
+    (Xiong et al.); forefoot width about +10 % and midfoot height -15 to -18 % at 80 % body
+    weight (Zhang 2022).
+    """
+    g = float((skin.vertices @ skin.up).min())
+    a = _foot_measures(skin.vertices, skin, g, skin.vertices)
+    b = _foot_measures(skin.deformed, skin, g, skin.vertices)
+    return {
+        k: {
+            "unloaded_mm": round(a[k], 3),
+            "loaded_mm": round(b[k], 3),
+            "change_percent": round(100.0 * (b[k] - a[k]) / a[k], 3),
+        }
+        for k in a
+    }

@@ -25,11 +25,11 @@ log = logging.getLogger(__name__)
 UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
 #: A scan's extent must match the skin's within this factor, in the detected unit.
 UNIT_TOLERANCE = 2.0
-#: Skin samples per mm^2 for the ICP target (about 1 mm apart).
-SAMPLES_PER_MM2 = 1.0
+#: Skin samples per mm^2 for the ICP target (about 0.7 mm apart).
+SAMPLES_PER_MM2 = 2.0
 #: Scan points used by ICP (a deterministic subsample; the transform applies to all): a coarse
 #: pass from every start, then the best start refined.
-COARSE_POINTS, COARSE_ITERATIONS, ICP_POINTS = 400, 10, 2000
+COARSE_POINTS, COARSE_ITERATIONS, ICP_POINTS = 400, 10, 8000
 #: A scan point within this of the registered skin (mm) counts as overlapping.
 OVERLAP_MM = 2.0
 #: Fewest overlapping scan points (share) for a registration to count.

@@ -16,6 +16,7 @@ from biofoot.errors import InputError
 from biofoot.validate.compare import (
     compare_scan,
     displacement_comparison,
+    loaded_shape_change,
     normal_comparison,
     normal_displacement,
     scan_summary,
@@ -60,7 +61,10 @@ def validate_arrays(
         raise InputError("validate needs an unloaded or a loaded scan (or both)")
     if loaded_frame not in LOADED_FRAMES:
         raise InputError(f"loaded_frame must be one of {LOADED_FRAMES}, got {loaded_frame!r}")
-    summary: dict = {"skin": {"vertices": len(skin.vertices), "faces": len(skin.faces)}}
+    summary: dict = {
+        "skin": {"vertices": len(skin.vertices), "faces": len(skin.faces)},
+        "model_shape_change": loaded_shape_change(skin),
+    }
     fields: dict = {
         "zone": skin.zone.astype(float),
         "fe_displacement": skin.displacement,
