@@ -145,10 +145,11 @@ def _load_only_solves(job: dict, runs: list[Run], ovs: list[dict]) -> dict[str, 
     case = Path(job["case"])
     mesh_dir = Path(job["base"]) / "mesh"
     base_opts = job["solve_options"]
-    loads, outs, mats = [], [], set()
+    loads, outs, mats = [], [], {}
     for run, ov in zip(runs, ovs, strict=True):
         t = Table(base_opts | ov.get("solve", {}), f"{case} [stages.solve]", case.parent)
-        mats.add(str(t.path("materials", None, must_exist=True) or DEFAULT_MATERIALS))
+        mp = Path(t.path("materials", None, must_exist=True) or DEFAULT_MATERIALS)
+        mats.setdefault(mp.read_text(), mp)  # each run has its own copy: compare contents
         loads.append(LoadCase.from_table(t))
         o = Path(job["out"]) / "runs" / run.id / ".solve_many"
         shutil.rmtree(o, ignore_errors=True)
@@ -157,7 +158,7 @@ def _load_only_solves(job: dict, runs: list[Run], ovs: list[dict]) -> dict[str, 
     if len(mats) != 1:
         raise InputError("a load-only group must share its material set")
     frs = solve_foot_many(
-        mesh_dir, outs, loads, names=[r.id for r in runs], materials=Path(mats.pop())
+        mesh_dir, outs, loads, names=[r.id for r in runs], materials=next(iter(mats.values()))
     )
     return {
         r.id: _precomputed_solve(o, {k: fr.summary[k] for k in ("pressure", "measures", "solver")})
