@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.biofoot-installed
 
-.PHONY: test demo lint format install clean
+.PHONY: test test-heavy demo lint format install clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ test: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
+
+## make test-heavy: the tests of minutes each (the 3 x 3 sweep on a LocalCluster)
+test-heavy: $(STAMP)
+	$(BIN)/python -m pytest -m heavy
 
 ## make demo: the whole pipeline on the embedded phantom, results in out/demo/
 demo: $(STAMP)
