@@ -92,10 +92,11 @@ def scan_skin(
     """
     import trimesh
 
-    from biofoot.scan import synth, virtual
+    from biofoot.scan import virtual
     from biofoot.scan.camera import triangulate_column
-    from biofoot.scan.decode import decode
-    from biofoot.scan.manifest import Pattern
+    from biofoot.scan.fpp.decode import decode
+    from biofoot.scan.fpp.manifest import Pattern
+    from biofoot.scan.virtual import synth
 
     up, fwd, med = (np.asarray(a, float) for a in (up, forward, medial))
     mesh = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces), process=False)
