@@ -6,7 +6,13 @@ from a JSON file ``{"mt1": [x, y, z], ...}``):
 
 - ``pternion``: most posterior heel point (x = 0); ``toe_tip``: apex of the longest toe;
 - ``mt1`` / ``mt5``: medial / lateral ball points (metatarsal 1 / 5 heads): the widest points
-  of the forefoot (:data:`MT1_WINDOW` / :data:`MT5_WINDOW` of the length, low on the foot);
+  of the forefoot (:data:`MT1_WINDOW` / :data:`MT5_WINDOW` of the length, low on the foot).
+  The forefoot border is nearly straight along x, so the x of its single widest point is
+  ill-conditioned (a 0.1 deg frame tilt or 0.2 mm of noise moves it by mm). The ball point is
+  therefore taken on the smoothed half-width profile (:func:`ball_point`): its x is the centroid
+  of the band of the profile within :data:`BALL_BAND_MM` of its maximum, weighted by the height
+  above the band's floor; its y the profile there: the middle of the most prominent stretch of
+  the border, which is where the metatarsal head bulges it;
 - ``heel_medial`` / ``heel_lateral``: widest heel points (first :data:`HEEL_BREADTH_WINDOW`
   of the length, below :data:`HEEL_BREADTH_MAX_Z`);
 - ``instep``: highest point at :data:`INSTEP_AT` of the length;
@@ -29,6 +35,7 @@ import logging
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from biofoot.errors import InputError
 from biofoot.fit import align as al
@@ -40,8 +47,14 @@ log = logging.getLogger(__name__)
 #: length is 0.74 +/- 0.02 of the foot length; the 5th metatarsal head lies farther back.
 MT1_WINDOW = (0.62, 0.85)
 MT5_WINDOW = (0.55, 0.80)
-#: Depth (mm) of the patch whose fitted quadric's apex is a ball point (a widest point).
-BALL_BAND_MM = 4.0
+#: Ball points: the half-width profile is sampled every :data:`BALL_STEP_MM` (each sample the
+#: fitted extreme of the points within :data:`BALL_SLAB_MM` of the station), smoothed by a
+#: Gaussian of :data:`BALL_SMOOTH_MM`, and the ball point's x is the weighted centroid of the
+#: profile within :data:`BALL_BAND_MM` of its maximum.
+BALL_STEP_MM = 1.0
+BALL_SLAB_MM = 2.0
+BALL_SMOOTH_MM = 3.0
+BALL_BAND_MM = 2.0
 HEEL_BREADTH_WINDOW = (0.0, 0.25)
 HEEL_BREADTH_MAX_Z = 40.0
 #: The instep point is the highest point of the section at this share of the length.
@@ -83,8 +96,8 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]
     low = p[:, 2] < al.BALL_MAX_Z * length
     med = (x >= MT1_WINDOW[0]) & (x <= MT1_WINDOW[1]) & low
     lat = (x >= MT5_WINDOW[0]) & (x <= MT5_WINDOW[1]) & low
-    out["mt1"] = al.quadric_apex(p[med], w[med], 1, 1.0, BALL_BAND_MM)
-    out["mt5"] = al.quadric_apex(p[lat], w[lat], 1, -1.0, BALL_BAND_MM)
+    out["mt1"] = ball_point(p[med], w[med], 1.0)
+    out["mt5"] = ball_point(p[lat], w[lat], -1.0)
     heel = (
         (x >= HEEL_BREADTH_WINDOW[0])
         & (x <= HEEL_BREADTH_WINDOW[1])
@@ -100,6 +113,49 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]
     t5 = (x >= TOE5_WINDOW[0]) & (x <= TOE5_WINDOW[1]) & (p[:, 1] <= out["mt5"][1] + 20.0)
     out["toe5_top"] = al.robust_extreme(p[t5], w[t5], 2, 1.0)
     return out
+
+
+def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
+    """The ball point of a forefoot border patch: the centre of its most prominent stretch.
+
+    Parameters
+    ----------
+    p : (n, 3) float
+        Aligned surface points of the window (mm).
+    w : (n,) float
+        Their areas (mm^2).
+    sign : {1, -1}
+        +1: the medial border (largest y); -1: the lateral one.
+
+    Returns
+    -------
+    (3,) float
+        x: centroid of the smoothed half-width profile ``sign * y(x)`` over the band within
+        :data:`BALL_BAND_MM` of its maximum, weighted by the height above the band floor
+        (continuous in the data, so the point does not jump); y: the profile there; z: that of
+        the fitted extreme at the nearest station (mm).
+    """
+    if len(p) < 12:
+        raise InputError("no surface points in a ball-point region (is the model a foot or last?)")
+    xs = np.arange(p[:, 0].min() + BALL_SLAB_MM, p[:, 0].max() - BALL_SLAB_MM, BALL_STEP_MM)
+    prof, zs, keep = [], [], []
+    for x0 in xs:
+        m = np.abs(p[:, 0] - x0) <= BALL_SLAB_MM
+        if m.sum() < 3:
+            continue
+        e = al.robust_extreme(p[m], w[m], 1, sign)
+        prof.append(sign * e[1])
+        zs.append(e[2])
+        keep.append(x0)
+    if len(keep) < 3:
+        return al.robust_extreme(p, w, 1, sign)
+    xs, prof, zs = np.asarray(keep), np.asarray(prof), np.asarray(zs)
+    sm = gaussian_filter1d(prof, BALL_SMOOTH_MM / BALL_STEP_MM, mode="nearest")
+    wt = np.clip(sm - (sm.max() - BALL_BAND_MM), 0.0, None)
+    x = float(np.sum(wt * xs) / np.sum(wt))
+    y = sign * float(np.interp(x, xs, sm))
+    z = float(zs[int(np.argmin(np.abs(xs - x)))])
+    return np.array([x, y, z])
 
 
 def read_landmarks(path: str | Path) -> dict[str, np.ndarray]:
