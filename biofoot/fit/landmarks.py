@@ -14,7 +14,9 @@ from a JSON file ``{"mt1": [x, y, z], ...}``):
   above the band's floor; its y the profile there: the middle of the most prominent stretch of
   the border, which is where the metatarsal head bulges it;
 - ``heel_medial`` / ``heel_lateral``: widest heel points (first :data:`HEEL_BREADTH_WINDOW`
-  of the length, below :data:`HEEL_BREADTH_MAX_Z`);
+  of the length, below :data:`HEEL_BREADTH_MAX_Z`), the window's edges included: where the
+  foot still widens there (FIND, VHF) the point is on an edge, found on exact sections
+  (:func:`heel_point`), not on the last vertex inside;
 - ``instep``: highest point at :data:`INSTEP_AT` of the length;
 - ``toe1_top`` / ``toe5_top``: highest points of the hallux and the lateral toes.
 
@@ -57,6 +59,8 @@ BALL_SMOOTH_MM = 3.0
 BALL_BAND_MM = 2.0
 HEEL_BREADTH_WINDOW = (0.0, 0.25)
 HEEL_BREADTH_MAX_Z = 40.0
+#: Spacing (mm) of the horizontal sections the heel points are found on.
+HEEL_SECTION_STEP_MM = 2.0
 #: The instep point is the highest point of the section at this share of the length.
 INSTEP_AT = 0.5
 #: Dorsal arch height: the dorsum height at this share of the length (Williams & McClay 2000);
@@ -85,8 +89,12 @@ LANDMARK_NAMES = (
 )
 
 
-def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]:
-    """Automatic landmarks (name → (3,) mm) of aligned points ``p`` (n, 3) with areas ``w``."""
+def find_landmarks(p: np.ndarray, w: np.ndarray, frame, faces=None) -> dict[str, np.ndarray]:
+    """Automatic landmarks (name → (3,) mm) of aligned points ``p`` (n, 3) with areas ``w``.
+
+    ``faces`` (m, 3) int: the surface's triangles over ``p``; with them the heel points are
+    found on exact horizontal sections (:func:`heel_point`), without them on the points.
+    """
     length = frame.length
     x = p[:, 0] / length
     out = {
@@ -103,8 +111,12 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]
         & (x <= HEEL_BREADTH_WINDOW[1])
         & (p[:, 2] < HEEL_BREADTH_MAX_Z)
     )
-    out["heel_medial"] = al.robust_extreme(p[heel], w[heel], 1, 1.0)
-    out["heel_lateral"] = al.robust_extreme(p[heel], w[heel], 1, -1.0)
+    if faces is None:
+        out["heel_medial"] = al.robust_extreme(p[heel], w[heel], 1, 1.0)
+        out["heel_lateral"] = al.robust_extreme(p[heel], w[heel], 1, -1.0)
+    else:
+        out["heel_medial"] = heel_point(p, faces, length, 1.0)
+        out["heel_lateral"] = heel_point(p, faces, length, -1.0)
     ins = np.abs(p[:, 0] - INSTEP_AT * length) < 3.0
     out["instep"] = al.robust_extreme(p[ins], w[ins], 2, 1.0)
     out["instep"][0] = INSTEP_AT * length  # on the station itself, not where the fit peaked
@@ -156,6 +168,53 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
     y = sign * float(np.interp(x, xs, sm))
     z = float(zs[int(np.argmin(np.abs(xs - x)))])
     return np.array([x, y, z])
+
+
+def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float) -> np.ndarray:
+    """The widest heel point (along ``sign * y``) in the heel window, its edges included.
+
+    On many feet the width still grows forward and upward at the window's edges (x =
+    :data:`HEEL_BREADTH_WINDOW` [1] of the length, z = :data:`HEEL_BREADTH_MAX_Z`), so the widest
+    point lies on them: it is taken on exact horizontal sections every
+    :data:`HEEL_SECTION_STEP_MM` up to the top edge itself, each clipped at the x edges by
+    interpolation, so it does not hang on whichever vertex lies last inside the window.
+
+    Parameters
+    ----------
+    v : (n, 3) float
+        Aligned vertices (mm).
+    f : (m, 3) int
+        Faces.
+    length : float
+        Foot length (mm).
+    sign : {1, -1}
+        +1: medial (largest y); -1: lateral.
+
+    Returns
+    -------
+    (3,) float
+    """
+    x0, x1 = HEEL_BREADTH_WINDOW[0] * length, HEEL_BREADTH_WINDOW[1] * length
+    zs = np.arange(HEEL_BREADTH_MAX_Z, 0.0, -HEEL_SECTION_STEP_MM)[::-1]
+    secs = sections(v, f, np.zeros(3), (0.0, 0.0, 1.0), zs, e1=(1.0, 0.0, 0.0))
+    best = None
+    for z, sec in zip(zs, secs, strict=True):
+        for loop in sec.loops:
+            a, b = loop, np.roll(loop, -1, axis=0)
+            pts = [loop[(loop[:, 0] >= x0) & (loop[:, 0] <= x1)]]
+            for edge in (x0, x1):
+                cross = (a[:, 0] - edge) * (b[:, 0] - edge) < 0
+                t = (edge - a[cross, 0]) / (b[cross, 0] - a[cross, 0])
+                pts.append(a[cross] + t[:, None] * (b[cross] - a[cross]))
+            q = np.vstack(pts)
+            if len(q) == 0:
+                continue
+            i = int(np.argmax(sign * q[:, 1]))
+            if best is None or sign * q[i, 1] > sign * best[1]:
+                best = np.array([q[i, 0], q[i, 1], z])
+    if best is None:
+        raise InputError("no closed section in the heel window (is the model a foot or last?)")
+    return best
 
 
 def read_landmarks(path: str | Path) -> dict[str, np.ndarray]:

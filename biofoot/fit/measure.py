@@ -151,7 +151,7 @@ def measure(
             f"pass it as a {shaped} (or --kind {kind} --no-shape-check if you are sure)"
         )
     w = al.vertex_areas(v, f)
-    lm = find_landmarks(v, w, frame)
+    lm = find_landmarks(v, w, frame, f)
     source = dict.fromkeys(lm, "auto")
     for k, val in (landmarks or {}).items():
         lm[k] = np.asarray(val, float)
