@@ -145,8 +145,9 @@ def _check_repose(mesh, side, seeds, subdivide=True):
     return bad
 
 
-def test_repose_phantom(skin):
-    assert not _check_repose(skin, "right", (1,))
+def test_repose_phantom():
+    # 3 mm marching cubes: on the 4 mm mesh the pternion alone moves ~0.4 mm between poses
+    assert not _check_repose(phantom_skin(3.0), "right", (0, 2))
 
 
 @pytest.mark.realdata
