@@ -6,9 +6,17 @@ from a JSON file ``{"mt1": [x, y, z], ...}``):
 
 - ``pternion``: most posterior heel point (x = 0); ``toe_tip``: apex of the longest toe;
 - ``mt1`` / ``mt5``: medial / lateral ball points (metatarsal 1 / 5 heads): the widest points
-  of the forefoot (:data:`MT1_WINDOW` / :data:`MT5_WINDOW` of the length, low on the foot);
+  of the forefoot (:data:`MT1_WINDOW` / :data:`MT5_WINDOW` of the length, low on the foot).
+  The forefoot border is nearly straight along x, so the x of its single widest point is
+  ill-conditioned (a 0.1 deg frame tilt or 0.2 mm of noise moves it by mm). The ball point is
+  therefore taken on the smoothed half-width profile (:func:`ball_point`): its x is the centroid
+  of the band of the profile within :data:`BALL_BAND_MM` of its maximum, weighted by the height
+  above the band's floor; its y the profile there: the middle of the most prominent stretch of
+  the border, which is where the metatarsal head bulges it;
 - ``heel_medial`` / ``heel_lateral``: widest heel points (first :data:`HEEL_BREADTH_WINDOW`
-  of the length, below :data:`HEEL_BREADTH_MAX_Z`);
+  of the length, below :data:`HEEL_BREADTH_MAX_Z`), the window's edges included: where the
+  foot still widens there (FIND, VHF) the point is on an edge, found on exact sections
+  (:func:`heel_point`), not on the last vertex inside;
 - ``instep``: highest point at :data:`INSTEP_AT` of the length;
 - ``toe1_top`` / ``toe5_top``: highest points of the hallux and the lateral toes.
 
@@ -29,6 +37,7 @@ import logging
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from biofoot.errors import InputError
 from biofoot.fit import align as al
@@ -40,10 +49,18 @@ log = logging.getLogger(__name__)
 #: length is 0.74 +/- 0.02 of the foot length; the 5th metatarsal head lies farther back.
 MT1_WINDOW = (0.62, 0.85)
 MT5_WINDOW = (0.55, 0.80)
-#: Depth (mm) of the patch whose fitted quadric's apex is a ball point (a widest point).
-BALL_BAND_MM = 4.0
+#: Ball points: the half-width profile is sampled every :data:`BALL_STEP_MM` (each sample the
+#: fitted extreme of the points within :data:`BALL_SLAB_MM` of the station), smoothed by a
+#: Gaussian of :data:`BALL_SMOOTH_MM`, and the ball point's x is the weighted centroid of the
+#: profile within :data:`BALL_BAND_MM` of its maximum.
+BALL_STEP_MM = 1.0
+BALL_SLAB_MM = 2.0
+BALL_SMOOTH_MM = 3.0
+BALL_BAND_MM = 2.0
 HEEL_BREADTH_WINDOW = (0.0, 0.25)
 HEEL_BREADTH_MAX_Z = 40.0
+#: Spacing (mm) of the horizontal sections the heel points are found on.
+HEEL_SECTION_STEP_MM = 2.0
 #: The instep point is the highest point of the section at this share of the length.
 INSTEP_AT = 0.5
 #: Dorsal arch height: the dorsum height at this share of the length (Williams & McClay 2000);
@@ -72,8 +89,12 @@ LANDMARK_NAMES = (
 )
 
 
-def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]:
-    """Automatic landmarks (name → (3,) mm) of aligned points ``p`` (n, 3) with areas ``w``."""
+def find_landmarks(p: np.ndarray, w: np.ndarray, frame, faces=None) -> dict[str, np.ndarray]:
+    """Automatic landmarks (name → (3,) mm) of aligned points ``p`` (n, 3) with areas ``w``.
+
+    ``faces`` (m, 3) int: the surface's triangles over ``p``; with them the heel points are
+    found on exact horizontal sections (:func:`heel_point`), without them on the points.
+    """
     length = frame.length
     x = p[:, 0] / length
     out = {
@@ -83,15 +104,19 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]
     low = p[:, 2] < al.BALL_MAX_Z * length
     med = (x >= MT1_WINDOW[0]) & (x <= MT1_WINDOW[1]) & low
     lat = (x >= MT5_WINDOW[0]) & (x <= MT5_WINDOW[1]) & low
-    out["mt1"] = al.quadric_apex(p[med], w[med], 1, 1.0, BALL_BAND_MM)
-    out["mt5"] = al.quadric_apex(p[lat], w[lat], 1, -1.0, BALL_BAND_MM)
+    out["mt1"] = ball_point(p[med], w[med], 1.0)
+    out["mt5"] = ball_point(p[lat], w[lat], -1.0)
     heel = (
         (x >= HEEL_BREADTH_WINDOW[0])
         & (x <= HEEL_BREADTH_WINDOW[1])
         & (p[:, 2] < HEEL_BREADTH_MAX_Z)
     )
-    out["heel_medial"] = al.robust_extreme(p[heel], w[heel], 1, 1.0)
-    out["heel_lateral"] = al.robust_extreme(p[heel], w[heel], 1, -1.0)
+    if faces is None:
+        out["heel_medial"] = al.robust_extreme(p[heel], w[heel], 1, 1.0)
+        out["heel_lateral"] = al.robust_extreme(p[heel], w[heel], 1, -1.0)
+    else:
+        out["heel_medial"] = heel_point(p, faces, length, 1.0)
+        out["heel_lateral"] = heel_point(p, faces, length, -1.0)
     ins = np.abs(p[:, 0] - INSTEP_AT * length) < 3.0
     out["instep"] = al.robust_extreme(p[ins], w[ins], 2, 1.0)
     out["instep"][0] = INSTEP_AT * length  # on the station itself, not where the fit peaked
@@ -100,6 +125,96 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame) -> dict[str, np.ndarray]
     t5 = (x >= TOE5_WINDOW[0]) & (x <= TOE5_WINDOW[1]) & (p[:, 1] <= out["mt5"][1] + 20.0)
     out["toe5_top"] = al.robust_extreme(p[t5], w[t5], 2, 1.0)
     return out
+
+
+def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
+    """The ball point of a forefoot border patch: the centre of its most prominent stretch.
+
+    Parameters
+    ----------
+    p : (n, 3) float
+        Aligned surface points of the window (mm).
+    w : (n,) float
+        Their areas (mm^2).
+    sign : {1, -1}
+        +1: the medial border (largest y); -1: the lateral one.
+
+    Returns
+    -------
+    (3,) float
+        x: centroid of the smoothed half-width profile ``sign * y(x)`` over the band within
+        :data:`BALL_BAND_MM` of its maximum, weighted by the height above the band floor
+        (continuous in the data, so the point does not jump); y: the profile there; z: that of
+        the fitted extreme at the nearest station (mm).
+    """
+    if len(p) < 12:
+        raise InputError("no surface points in a ball-point region (is the model a foot or last?)")
+    xs = np.arange(p[:, 0].min() + BALL_SLAB_MM, p[:, 0].max() - BALL_SLAB_MM, BALL_STEP_MM)
+    prof, zs, keep = [], [], []
+    for x0 in xs:
+        m = np.abs(p[:, 0] - x0) <= BALL_SLAB_MM
+        if m.sum() < 3:
+            continue
+        e = al.robust_extreme(p[m], w[m], 1, sign)
+        prof.append(sign * e[1])
+        zs.append(e[2])
+        keep.append(x0)
+    if len(keep) < 3:
+        return al.robust_extreme(p, w, 1, sign)
+    xs, prof, zs = np.asarray(keep), np.asarray(prof), np.asarray(zs)
+    sm = gaussian_filter1d(prof, BALL_SMOOTH_MM / BALL_STEP_MM, mode="nearest")
+    wt = np.clip(sm - (sm.max() - BALL_BAND_MM), 0.0, None)
+    x = float(np.sum(wt * xs) / np.sum(wt))
+    y = sign * float(np.interp(x, xs, sm))
+    z = float(zs[int(np.argmin(np.abs(xs - x)))])
+    return np.array([x, y, z])
+
+
+def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float) -> np.ndarray:
+    """The widest heel point (along ``sign * y``) in the heel window, its edges included.
+
+    On many feet the width still grows forward and upward at the window's edges (x =
+    :data:`HEEL_BREADTH_WINDOW` [1] of the length, z = :data:`HEEL_BREADTH_MAX_Z`), so the widest
+    point lies on them: it is taken on exact horizontal sections every
+    :data:`HEEL_SECTION_STEP_MM` up to the top edge itself, each clipped at the x edges by
+    interpolation, so it does not hang on whichever vertex lies last inside the window.
+
+    Parameters
+    ----------
+    v : (n, 3) float
+        Aligned vertices (mm).
+    f : (m, 3) int
+        Faces.
+    length : float
+        Foot length (mm).
+    sign : {1, -1}
+        +1: medial (largest y); -1: lateral.
+
+    Returns
+    -------
+    (3,) float
+    """
+    x0, x1 = HEEL_BREADTH_WINDOW[0] * length, HEEL_BREADTH_WINDOW[1] * length
+    zs = np.arange(HEEL_BREADTH_MAX_Z, 0.0, -HEEL_SECTION_STEP_MM)[::-1]
+    secs = sections(v, f, np.zeros(3), (0.0, 0.0, 1.0), zs, e1=(1.0, 0.0, 0.0))
+    best = None
+    for z, sec in zip(zs, secs, strict=True):
+        for loop in sec.loops:
+            a, b = loop, np.roll(loop, -1, axis=0)
+            pts = [loop[(loop[:, 0] >= x0) & (loop[:, 0] <= x1)]]
+            for edge in (x0, x1):
+                cross = (a[:, 0] - edge) * (b[:, 0] - edge) < 0
+                t = (edge - a[cross, 0]) / (b[cross, 0] - a[cross, 0])
+                pts.append(a[cross] + t[:, None] * (b[cross] - a[cross]))
+            q = np.vstack(pts)
+            if len(q) == 0:
+                continue
+            i = int(np.argmax(sign * q[:, 1]))
+            if best is None or sign * q[i, 1] > sign * best[1]:
+                best = np.array([q[i, 0], q[i, 1], z])
+    if best is None:
+        raise InputError("no closed section in the heel window (is the model a foot or last?)")
+    return best
 
 
 def read_landmarks(path: str | Path) -> dict[str, np.ndarray]:
