@@ -10,7 +10,8 @@ mapped seed points, each moved to the deepest bone voxel within :data:`SNAP_MM`,
 :func:`.regions.seeded_flood`. A fit whose median surface distance exceeds
 :data:`MAX_RESIDUAL_MM` is rejected (the caller falls back to the automatic markers).
 
-References (:data:`ATLASES`, data in :mod:`.atlas_data`, made by :mod:`.atlas_build`):
+References (:data:`ATLASES`, data in the package file
+``biofoot/imaging/segment/data/atlases.json``, made by :mod:`.atlas_build`):
 
 - ``vhf_right`` / ``vhf_left``: the Visible Human Female right / left foot, from its seeded
   segmentation (``cases/vhf_*_seeds.toml``); seeds = the deepest voxel of each bone.
@@ -25,8 +26,10 @@ feet are of one specimen, so this is a leave-one-side-out test, not a new anatom
 from __future__ import annotations
 
 import base64
+import json
 from dataclasses import dataclass
 from functools import lru_cache
+from importlib.resources import files
 
 import numpy as np
 from scipy import ndimage
@@ -162,15 +165,29 @@ def atlas_from_labels(
     return Atlas(name, side, np.round(pts, 1), seeds, source)
 
 
+#: The package data file of the stored references (written by :mod:`.atlas_build`).
+ATLAS_FILE = "atlases.json"
+
+
+@lru_cache(maxsize=1)
+def _atlas_file() -> dict:
+    """The stored references: name -> {side, source, seeds {bone: [[x, y, z], ...] mm},
+    points: surface points, patient LPS in 0.1 mm as little-endian int16 triples, base64}."""
+    res = files("biofoot.imaging.segment").joinpath("data", ATLAS_FILE)
+    try:
+        return json.loads(res.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"atlas data {res}: cannot be read ({exc}); reinstall biofoot") from exc
+
+
 @lru_cache(maxsize=8)
 def get_atlas(name: str) -> Atlas:
     """The stored reference ``name`` (one of :data:`ATLASES`)."""
-    from biofoot.imaging.segment import atlas_data
-
-    if name not in atlas_data.ATLASES:
+    data = _atlas_file()
+    if name not in data:
         raise InputError(f"unknown atlas {name!r}; expected one of {', '.join(ATLASES)}")
-    d = atlas_data.ATLASES[name]
-    pts = decode_points("".join(d["points"]))
+    d = data[name]
+    pts = decode_points(d["points"])
     seeds = {k: np.asarray(v, float).reshape(-1, 3) for k, v in d["seeds"].items()}
     return Atlas(name, d["side"], pts, seeds, d["source"])
 
