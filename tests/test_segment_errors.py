@@ -24,8 +24,8 @@ def test_ct_without_bones(phantom):
 
 
 def test_air_only_ct():
-    vol = Volume(np.full((10, 10, 10), -1000, np.int16), (1, 1, 1), np.eye(4))
-    with pytest.raises(InputError, match="no tissue"):
+    vol = Volume(np.full((40, 40, 40), -1000, np.int16), (1, 1, 1), np.eye(4))
+    with pytest.raises(InputError, match="every voxel has the value -1000"):
         segment_ct(vol)
 
 

@@ -43,9 +43,16 @@ def test_dice_and_volume(phantom, seg, name):
 
 def test_outputs_watertight_and_label_round_trip(phantom, seg, tmp_path):
     bones = write_segmentation(seg, phantom.volume, tmp_path, figures=False)
-    assert len(bones) == 14
     listed = json.loads((tmp_path / "bones.json").read_text())
     assert listed == bones
+    # the phantom has no toes: the five phalanx groups are reported absent, nothing else
+    absent = sorted(b["name"] for b in bones if b["status"] == "absent")
+    assert absent == [f"phalanges_{i}" for i in range(1, 6)]
+    bones = [b for b in bones if b["status"] != "absent"]
+    assert len(bones) == 14
+    # the phantom's tibia and fibula end at the top of its block: cut there, the rest whole
+    cut = {b["name"]: b["cut_planes"] for b in bones if b["status"] == "truncated"}
+    assert set(cut) <= {"tibia", "fibula"}
     for b in bones:
         assert set(b) >= {"name", "label", "volume_mm3", "centroid_mm", "stl", "watertight"}
         assert b["watertight"], b["name"]

@@ -57,6 +57,8 @@ def read_surfaces(folder: str | Path) -> tuple[dict, object]:
         if isinstance(entries, dict):
             entries = entries.get("bones", [])
         for e in entries:
+            if e.get("status") == "absent":  # outside the CT's field of view
+                continue
             stl = Path(e.get("stl") or f"{e['name']}.stl")
             files[str(e["name"])] = stl if stl.is_absolute() else folder / stl.name
     else:

@@ -25,6 +25,10 @@ log = logging.getLogger(__name__)
 #: fraction of the largest piece; a foot skeleton with tibia is ~200 cm^3.
 MIN_FOOT_BONE_MM3 = 20_000.0
 MIN_FOOT_FRACTION = 0.25
+#: Less bone than this in all (mm^3) is "no bone"; more, in small pieces only, "no foot".
+MIN_BONE_TOTAL_MM3 = 5_000.0
+#: Pieces counted in the "no foot" message (mm^3).
+MIN_BONE_PIECE_MM3 = 50.0
 #: Margin kept around each foot's bounding box (voxels).
 MARGIN_VOX = 3
 #: Coarsening step of the feet-split watershed (voxels).
@@ -99,6 +103,14 @@ def split_feet(volume: Volume, *, bone_hu: float = BONE_HU) -> list[Foot]:
         (sizes >= MIN_FOOT_BONE_MM3) & (sizes >= MIN_FOOT_FRACTION * sizes.max(initial=0))
     )
     if big.size == 0:
+        total = float(sizes.sum())
+        n_pieces = int(np.count_nonzero(sizes >= MIN_BONE_PIECE_MM3))
+        if total >= MIN_BONE_TOTAL_MM3:
+            raise InputError(
+                f"no foot found: the bone above {bone_hu:g} HU is {total / 1000:.1f} cm^3 in "
+                f"{n_pieces} pieces, the largest {sizes.max(initial=0) / 1000:.1f} cm^3; a foot's "
+                f"skeleton is one piece of >= {MIN_FOOT_BONE_MM3 / 1000:.0f} cm^3 (a hand?)"
+            )
         raise InputError(
             f"no bone found: the largest piece above {bone_hu:g} HU is "
             f"{sizes.max(initial=0) / 1000:.1f} cm^3, a foot needs >= "

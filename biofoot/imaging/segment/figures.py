@@ -94,3 +94,54 @@ def render_bones(folder: Path, bones: list[dict], path: str | os.PathLike[str]) 
         pl.screenshot(str(tmp))
     pl.close()
     return Path(path)
+
+
+def calibration_figure(grey: np.ndarray, levels, path: str | os.PathLike[str]) -> Path:
+    """Histogram of the CT's values with the levels found and the bone threshold.
+
+    Parameters
+    ----------
+    grey : (planes, rows, cols)
+        The CT's values.
+    levels : biofoot.imaging.segment.calibrate.Levels
+    path : path of the PNG
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from biofoot.imaging.segment.calibrate import samples
+    from biofoot.imaging.segment.masks import BONE_HU
+
+    v = samples(grey)
+    lo, hi = np.percentile(v, [0.05, 99.95])
+    fig, ax = plt.subplots(figsize=(7, 3.6), dpi=DPI)
+    ax.hist(v, bins=400, range=(lo, hi), color="0.45", log=True)
+    marks = {
+        "air": levels.air,
+        "fat": levels.fat,
+        "soft tissue": levels.soft,
+        "bone (median)": levels.cancellous,
+        "cortex (p90)": levels.cortical,
+        f"bone threshold ({BONE_HU:g} HU)": levels.to_grey(BONE_HU),
+    }
+    colours = ("tab:blue", "gold", "tab:red", "tab:green", "tab:purple", "k")
+    for (name, x), c in zip(marks.items(), colours, strict=True):
+        if x is not None:
+            ax.axvline(x, color=c, ls="--" if "threshold" in name else "-", lw=1.2, label=name)
+    scale = (
+        "calibrated HU"
+        if levels.calibrated
+        else (f"HU = (grey - {levels.offset:.0f}) / {levels.scale:.3f}")
+    )
+    ax.set_title(f"CT values and levels found: {scale}", fontsize=9)
+    ax.set_xlabel("CT value (grey)")
+    ax.set_ylabel("voxels (sampled)")
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return path

@@ -123,3 +123,42 @@ def bone_mask(
     solid = fill_closed(closed) & skin
     filled = fill_slices(solid) & skin
     return shell, solid, filled
+
+
+#: Value (calibrated HU) given to the enclosed cavities of hollow bones before the joint
+#: filter: solid cancellous bone, so a marrow cavity between two cortices is no "joint".
+CAVITY_HU = 400.0
+
+
+def fill_cavities(
+    hu: np.ndarray, shell: np.ndarray, solid: np.ndarray, spacing, *, close_mm: float = CLOSE_MM
+) -> np.ndarray:
+    """The image with the cavities that closed cortical shells enclose raised to bone.
+
+    A cone-beam CT shows a bone as a bright cortical shell over cancellous bone that reads
+    barely above soft tissue. Between two cortices such a cavity looks to the joint filter
+    (:mod:`.joints`) exactly like a joint space. The voxels that 3-D hole filling added to the
+    closed shells (``solid`` minus the closing) are enclosed by cortex on every side, so they
+    are bone interior, never a joint (a joint space is bridged by the closing or open to the
+    outside), and get at least :data:`CAVITY_HU`.
+
+    Parameters
+    ----------
+    hu : (planes, rows, cols) float
+        Calibrated HU block.
+    shell, solid : (planes, rows, cols) bool
+        From :func:`bone_mask`.
+    spacing : (3,) float
+
+    Returns
+    -------
+    (planes, rows, cols) float32
+    """
+    sp = np.asarray(spacing, float)
+    pad = int(np.ceil(close_mm / sp.min())) + 1
+    closed = ndimage.binary_closing(np.pad(shell, pad), _ball(close_mm / sp))
+    closed = closed[pad:-pad, pad:-pad, pad:-pad] | shell
+    cav = solid & ~closed
+    out = np.asarray(hu, np.float32).copy()
+    out[cav] = np.maximum(out[cav], CAVITY_HU)
+    return out

@@ -6,9 +6,11 @@ Folder layout (``out_dir``)::
     skin.stl          the skin envelope
     labels.nii.gz     label map (3D Slicer opens it; RAS on disk, see biofoot.io.nifti)
     labels.nrrd       the same label map as NRRD (LPS, gzip; see .labelio)
-    bones.json        [{name, label, volume_mm3, centroid_mm, stl, watertight,
-                        surface_volume_mm3}, ...]
-    summary.json      sides, stage timings (s), parameters
+    bones.json        [{name, label, status, cut_planes, volume_mm3, centroid_mm, stl,
+                        watertight, surface_volume_mm3}, ...]; status complete | truncated
+                        (cut by a face of the volume, see .fov) | absent (no label, stl null)
+    summary.json      sides, stage timings (s), intensity levels, absent/truncated bones
+    calibration.png   the CT's histogram with the levels and thresholds found (.calibrate)
     overlay_slices.png, overlay_sagittal.png, overlay_axial.png, bones_3d.png
 """
 
@@ -22,6 +24,7 @@ import numpy as np
 from scipy import ndimage
 
 from biofoot.errors import InputError
+from biofoot.imaging.segment.fov import absent_bones, status_of
 from biofoot.imaging.segment.labelio import write_label_map
 from biofoot.imaging.segment.pipeline import Segmentation
 from biofoot.imaging.surfaces import mask_surface
@@ -126,9 +129,12 @@ def write_segmentation(
         mask = seg.labels[box] == label
         idx = np.argwhere(mask) + [s.start for s in box]
         centroid = volume.index_to_patient(idx.mean(axis=0))[0]
+        status, cuts = status_of(seg.labels == label, seg.affine)
         entry = {
             "name": name,
             "label": int(label),
+            "status": status,
+            "cut_planes": cuts,
             "volume_mm3": round(float(mask.sum()) * voxel, 1),
             "centroid_mm": [round(float(c), 2) for c in centroid],
             "stl": f"{name}.stl",
@@ -153,15 +159,27 @@ def write_segmentation(
         )
         with atomic_path(out / "skin.stl") as tmp:
             skin.export(tmp, file_type="stl")
+    absent = absent_bones([b["name"] for b in bones], seg.sides)
+    for name in absent:
+        bones.append({"name": name, "label": None, "status": "absent", "stl": None})
     write_json(out / "bones.json", bones)
+    levels = seg.levels.as_dict() if seg.levels is not None else None
     write_json(
         out / "summary.json",
         {
             "sides": list(seg.sides),
             "timings_s": {k: round(v, 2) for k, v in seg.timings.items()},
-            "n_bones": len(bones),
+            "n_bones": len(bones) - len(absent),
+            "absent": absent,
+            "truncated": [b["name"] for b in bones if b["status"] == "truncated"],
+            "levels": levels,
+            "work_spacing_mm": None if seg.work_spacing is None else list(seg.work_spacing),
         },
     )
+    if seg.levels is not None:
+        from biofoot.imaging.segment.figures import calibration_figure
+
+        calibration_figure(volume.hu, seg.levels, out / "calibration.png")
     if figures:
         from biofoot.imaging.segment.figures import overlay_montage, render_bones
         from biofoot.viz.slices import save_orthogonal_slices

@@ -9,11 +9,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from biofoot.errors import InputError
-from biofoot.imaging.segment.atlas import DEFAULT_ATLAS, atlas_seeds, resolve_atlas
+from biofoot.imaging.segment.atlas import ATLASES, DEFAULT_ATLAS, atlas_seeds, resolve_atlas
 from biofoot.imaging.segment.atlas import MAX_RESIDUAL_MM as ATLAS_MAX_RESIDUAL_MM
+from biofoot.imaging.segment.calibrate import Levels, calibrate
 from biofoot.imaging.segment.feet import Foot, split_feet
 from biofoot.imaging.segment.joints import sheetness
-from biofoot.imaging.segment.masks import BONE_HU, bone_mask, skin_mask
+from biofoot.imaging.segment.masks import BONE_HU, bone_mask, fill_cavities, skin_mask
 from biofoot.imaging.segment.naming import name_regions
 from biofoot.imaging.segment.regions import (
     JOINT_SHEET,
@@ -23,12 +24,13 @@ from biofoot.imaging.segment.regions import (
     seeded_flood,
     separate,
 )
+from biofoot.imaging.segment.resample import labels_to_grid, mask_to_grid, to_work, work_spacing
 from biofoot.imaging.segment.seeds import Seed, seed_markers
 from biofoot.imaging.volume import Volume
 
 log = logging.getLogger(__name__)
 
-SIDES = ("right", "left", "both")
+SIDES = ("auto", "right", "left", "both")
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,10 @@ class Segmentation:
     spacing : (3,) float
     timings : dict
         Stage name -> seconds.
+    levels : Levels or None
+        The intensity levels the thresholds were set from (:mod:`.calibrate`).
+    work_spacing : (3,) float or None
+        Spacing of the grid the segmentation ran on (mm; :mod:`.resample`).
     """
 
     labels: np.ndarray
@@ -61,6 +67,8 @@ class Segmentation:
     affine: np.ndarray
     spacing: tuple
     timings: dict = field(default_factory=dict)
+    levels: Levels | None = None
+    work_spacing: tuple | None = None
 
 
 LEFT_OFFSET = 100
@@ -69,8 +77,41 @@ LEFT_OFFSET = 100
 SEED_FLOOD_MIN = 8
 
 
+#: A bone surface farther than this (median, mm) from every reference foot after the similarity
+#: fit is no foot: the feet fit within 0.7–2.8 mm (the phantom, the VHF feet, their corpus
+#: variants), a synthetic knee 4.6–5.0 mm (tests/test_segment_errors.py).
+NO_FOOT_MM = 4.0
+
+
+def _check_foot(filled, affine, spacing, side, resid):
+    """Refuse bone that fits no reference foot (a knee, a hand), naming what was found."""
+    best = resid
+    for name in ATLASES:
+        _, r, _ = atlas_seeds(filled, affine, spacing, side, atlas=name)
+        best = min(best, r)
+        if best <= NO_FOOT_MM:
+            return
+    idx = np.argwhere(filled)
+    ext = (idx.max(axis=0) - idx.min(axis=0) + 1) * np.asarray(spacing)
+    vol = filled.sum() * float(np.prod(spacing)) / 1000.0
+    raise InputError(
+        f"no foot found: the bone ({vol:.0f} cm^3, extent {ext[0]:.0f} x {ext[1]:.0f} x "
+        f"{ext[2]:.0f} mm) fits no reference foot (best median surface distance {best:.1f} mm "
+        f"> {NO_FOOT_MM:g} mm over {', '.join(ATLASES)})"
+    )
+
+
 def _one_foot(
-    volume: Volume, foot: Foot, seeds, label_map, bone_hu, joint, merge, timings, atlas=True
+    volume: Volume,
+    foot: Foot,
+    seeds,
+    label_map,
+    bone_hu,
+    joint,
+    merge,
+    timings,
+    atlas=True,
+    hollow=False,
 ):
     t = time.perf_counter()
 
@@ -87,15 +128,18 @@ def _one_foot(
     sub_affine[:3, 3] = volume.index_to_patient([[s.start for s in box]])[0]
     skin = skin_mask(hu, foot.mask)
     lap("skin")
-    _, solid, filled = bone_mask(hu, skin, volume.spacing, bone_hu=bone_hu)
+    shell, solid, filled = bone_mask(hu, skin, volume.spacing, bone_hu=bone_hu)
     if not filled.any():
         raise InputError(f"no bone above {bone_hu:g} HU inside the skin of the foot")
     lap("bone mask")
-    _, sheet = sheetness(hu, volume.spacing, mask=filled)  # the two-sided (gated) response
+    img = fill_cavities(hu, shell, solid, volume.spacing) if hollow else hu
+    _, sheet = sheetness(img, volume.spacing, mask=filled)  # the two-sided (gated) response
     lap("joint sheetness")
     if atlas and not seeds and label_map is None:
         name = DEFAULT_ATLAS if atlas is True else atlas
         got, resid, _ = atlas_seeds(filled, sub_affine, volume.spacing, foot.side, atlas=name)
+        if resid > NO_FOOT_MM:
+            _check_foot(filled, sub_affine, volume.spacing, foot.side, resid)
         ok = resid <= ATLAS_MAX_RESIDUAL_MM and len({s.name for s in got}) >= SEED_FLOOD_MIN
         log.info(
             "segment: atlas fit %.2f mm median, %d seeds %s",
@@ -143,30 +187,70 @@ def _one_foot(
     return labels, names, skin, side
 
 
+#: Smallest CT accepted: voxels and extent (mm) along every axis.
+MIN_VOXELS = 8
+MIN_EXTENT_MM = 30.0
+
+
+def check_volume(volume: Volume) -> None:
+    """Refuse a CT that cannot hold a foot: too few slices or too small an extent."""
+    shape = volume.shape
+    ext = [n * s for n, s in zip(shape, volume.spacing, strict=True)]
+    for ax, (n, e) in enumerate(zip(shape, ext, strict=True)):
+        if n < MIN_VOXELS or e < MIN_EXTENT_MM:
+            raise InputError(
+                f"the CT is {shape[0]} x {shape[1]} x {shape[2]} voxels ({ext[0]:.0f} x "
+                f"{ext[1]:.0f} x {ext[2]:.0f} mm): axis {ax} has {n} voxel(s), {e:.1f} mm; a "
+                f"foot CT needs >= {MIN_VOXELS} voxels and >= {MIN_EXTENT_MM:g} mm on every axis"
+            )
+
+
+def working_volume(volume: Volume, levels: Levels) -> tuple[Volume, bool]:
+    """The CT in calibrated HU on the working grid (:mod:`.resample`); True if resampled."""
+    work = work_spacing(volume.spacing)
+    resampled = work != tuple(volume.spacing)
+    if resampled:
+        grey, affine = to_work(volume.hu, volume.affine, volume.spacing, work)
+        log.info("segment: working grid %s mm, %s voxels", work, grey.shape)
+    else:
+        grey, affine = volume.hu, volume.affine
+    hu = grey if levels.calibrated else levels.to_hu(grey)
+    return Volume(hu, work, affine, volume.meta), resampled
+
+
 def segment_ct(
     volume: Volume,
-    side: str = "right",
+    side: str = "auto",
     seeds: list[Seed] | None = None,
     *,
     label_map: np.ndarray | None = None,
-    bone_hu: float = BONE_HU,
+    bone_hu: float | None = None,
     joint: float = JOINT_SHEET,
     merge: float = MERGE_SHEET,
     atlas: bool | str = True,
+    levels: Levels | None = None,
+    hollow: bool | None = None,
 ) -> Segmentation:
     """Segment the feet of a CT into named bones and skin.
+
+    The CT's intensity levels are found from its histogram (:mod:`.calibrate`) and every
+    threshold applies to the calibrated scale; a CT finer than 0.7 mm is segmented on a
+    0.8 mm working grid (:mod:`.resample`) and its labels come back to the input grid.
 
     Parameters
     ----------
     volume : Volume
-    side : {"right", "left", "both"}
-        Which foot to keep.
+        Any foot CT: HU or uncalibrated grey values, 0.3–1.5 mm voxels.
+    side : {"auto", "right", "left", "both"}
+        Which foot to keep; "auto" (default): every foot found (a two-foot scan gives both,
+        names prefixed ``right_``/``left_``; a one-foot scan its foot, side from its anatomy).
     seeds : list of Seed, optional
         User hints: one point (mm, patient LPS) per bone with its name.
     label_map : (planes, rows, cols) int, optional
         External label map on the CT grid (e.g. from 3D Slicer); each label is a hint marker.
-    bone_hu : float
-        Bone threshold (HU).
+    bone_hu : float, optional
+        Bone threshold in the CT's own values (an override); default
+        :data:`.masks.BONE_HU` on the calibrated scale.
     joint, merge : float
         Sheetness thresholds of markers and merging (see :mod:`.regions`).
     atlas : bool or str
@@ -174,6 +258,13 @@ def segment_ct(
         foot (:mod:`.atlas`) when it fits: True = :data:`.atlas.DEFAULT_ATLAS` (the VHF foot
         of the other side, mirrored), or a name (``"vhf_right"``, ``"vhf_left"``,
         ``"phantom"``, ``"contralateral"``); False: automatic markers only.
+    levels : Levels, optional
+        Intensity levels to use instead of those found (:func:`.calibrate.calibrate`).
+    hollow : bool, optional
+        Raise the cavities enclosed by closed cortical shells to bone before the joint
+        filter (:func:`.masks.fill_cavities`); default: on for a CT whose grey values are
+        not HU (a cone-beam CT, whose cancellous bone reads barely above soft tissue), off for
+        a CT in HU.
 
     Returns
     -------
@@ -182,7 +273,8 @@ def segment_ct(
     Raises
     ------
     InputError
-        No foot/bone found, the asked side is absent, or hints do not fit the CT.
+        A CT too small or constant, no foot/bone found, the asked side is absent, or hints
+        do not fit the CT.
     """
     if side not in SIDES:
         raise InputError(f"side must be one of {SIDES}, got {side!r}")
@@ -192,33 +284,59 @@ def segment_ct(
         raise InputError(
             f"label map grid {np.shape(label_map)} does not match the CT grid {volume.shape}"
         )
+    check_volume(volume)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    feet = split_feet(volume, bone_hu=bone_hu)
+    if levels is None:
+        levels = calibrate(volume.hu)
+    work, resampled = working_volume(volume, levels)
+    thr = BONE_HU if bone_hu is None else float(levels.to_hu(bone_hu))
+    fill = (not levels.calibrated) if hollow is None else bool(hollow)
+    if label_map is not None and resampled:
+        step = np.asarray(work.spacing) / np.asarray(volume.spacing)
+        idx = np.ix_(
+            *[np.rint(np.arange(n) * f).astype(int) for n, f in zip(work.shape, step, strict=True)]
+        )
+        label_map = np.asarray(label_map)[idx]
+    timings["calibrate"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    try:
+        feet = split_feet(work, bone_hu=thr)
+    except InputError as exc:
+        raise InputError(f"{exc}; {levels.describe()}") from None
     timings["feet"] = time.perf_counter() - t0
-    want = ("right", "left") if side == "both" else (side,)
     known = [f.side for f in feet if f.side is not None]
+    if side == "auto":
+        want = tuple(known) if known else ("right", "left")
+    else:
+        want = ("right", "left") if side == "both" else (side,)
+    prefix = side == "both" or (side == "auto" and len(feet) == 2)
     if known and not set(want) <= set(known):
         raise InputError(f"--side {side}: the CT holds the {' and '.join(known)} foot only")
     if known:
         feet = [f for f in feet if f.side in want]
-    labels = np.zeros(volume.shape, np.uint8)
-    skin = np.zeros(volume.shape, bool)
+    labels = np.zeros(work.shape, np.uint8)
+    skin = np.zeros(work.shape, bool)
     names: dict[int, str] = {}
     sides = []
     for foot in feet:
         lab, nm, sk, got = _one_foot(
-            volume, foot, seeds, label_map, bone_hu, joint, merge, timings, atlas
+            work, foot, seeds, label_map, thr, joint, merge, timings, atlas, fill
         )
         if got not in want:
             raise InputError(f"--side {side}: the CT holds a {got} foot only")
-        off = LEFT_OFFSET if (side == "both" and got == "left") else 0
-        pre = f"{got}_" if side == "both" else ""
+        off = LEFT_OFFSET if (prefix and got == "left") else 0
+        pre = f"{got}_" if prefix else ""
         region = labels[foot.box]
         region[lab > 0] = lab[lab > 0] + off
         skin[foot.box] |= sk
         names.update({k + off: pre + n for k, n in nm.items()})
         sides.append(got)
+    if resampled:
+        t0 = time.perf_counter()
+        labels = labels_to_grid(labels, volume.shape, volume.spacing, work.spacing)
+        skin = mask_to_grid(skin, volume.shape, volume.spacing, work.spacing)
+        timings["input grid"] = time.perf_counter() - t0
     return Segmentation(
         labels=labels,
         names=dict(sorted(names.items())),
@@ -227,4 +345,6 @@ def segment_ct(
         affine=np.array(volume.affine, float),
         spacing=tuple(volume.spacing),
         timings=timings,
+        levels=levels,
+        work_spacing=tuple(work.spacing),
     )

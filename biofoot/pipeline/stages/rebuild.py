@@ -45,6 +45,7 @@ def rebuild_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     failed: list[str] = []
     several: list[str] = []
     reports: dict[str, dict] = {}
+    entries = [e for e in entries if e.get("status") != "absent"]  # outside the CT's view
     for e in entries:
         stl = src / e["stl"]
         if method == "raw":

@@ -1,0 +1,224 @@
+"""Intensity calibration of a CT from its own histogram: air, fat, soft-tissue and bone levels.
+
+A cone-beam CT's grey values are not Hounsfield units (soft tissue may read 150–200 below its
+HU value, cortex anywhere from 400 to 1700), so no threshold of the segmentation may assume HU.
+The levels are found from the volume itself and every threshold is applied on the *calibrated*
+scale ``hu = (grey - offset) / scale``, the linear map that puts the air level at -1000 HU and
+the soft-tissue level at +40 HU (the two levels every foot CT holds; water is 0, muscle and
+tendon 40–60, Hounsfield's scale is linear in the attenuation):
+
+1. a three-class Otsu split of the histogram (:func:`skimage.filters.threshold_multiotsu`)
+   gives air | the rest (its upper limit is often between a cushion and the tissue);
+2. air = the mode of the lowest class (a padding spike at the minimum value, e.g. -1024 outside
+   the reconstruction circle, excluded); soft tissue = the tallest peak above the air class
+   (narrow and common, where a cushion is broad and bone spread wide); its width
+   (sd) from the half maximum of the peak's upper flank; fat = the mode between air and
+   soft tissue below ``soft - 2 sd``, if there is one;
+3. bone: the class above ``max(upper Otsu threshold, soft + 4 sd)``; its median is the
+   cancellous/cortical mixture and its 90th percentile the cortical level.
+
+A CT whose levels already sit at the HU values (air within :data:`HU_AIR_TOL` of -1000 and
+soft tissue within :data:`HU_SOFT_TOL` of +40) is taken as calibrated and left as it is, so a
+clinical CT in HU is segmented exactly as before.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from biofoot.errors import InputError
+
+log = logging.getLogger(__name__)
+
+#: HU of the two reference levels of the linear map (air, soft tissue).
+AIR_HU = -1000.0
+SOFT_HU = 40.0
+#: A CT is taken as calibrated HU when its levels are this close to the HU values.
+HU_AIR_TOL = 80.0
+HU_SOFT_TOL = 60.0
+#: Values sampled from the volume (evenly strided) for the histogram.
+MAX_SAMPLES = 2_000_000
+#: Histogram bins over the 0.1–99.9 % range of the samples.
+BINS = 512
+#: Smoothing of the histogram before the modes are taken (bins).
+SMOOTH_BINS = 2.0
+#: The air class must hold this fraction of the voxels to be called air.
+MIN_AIR_FRACTION = 0.01
+#: The bone class must hold this fraction of the tissue voxels to be called bone.
+MIN_BONE_FRACTION = 0.002
+#: Bone starts this many soft-tissue sd above the soft-tissue level at least.
+BONE_SD = 4.0
+
+
+@dataclass(frozen=True)
+class Levels:
+    """Intensity levels of a CT, in its own grey values, and the map to calibrated HU.
+
+    Attributes
+    ----------
+    air, fat : float or None
+        Air and fat levels (grey); None when the CT holds none.
+    soft, soft_sd : float
+        Soft-tissue level and its spread (grey).
+    cancellous, cortical : float or None
+        Median and 90th percentile of the bone class (grey); None without bone.
+    scale, offset : float
+        ``grey = scale * hu + offset``.
+    calibrated : bool
+        True when the CT was already in HU (``scale = 1, offset = 0``).
+    thresholds : tuple of float
+        The two multi-Otsu class limits (grey).
+    """
+
+    air: float | None
+    fat: float | None
+    soft: float
+    soft_sd: float
+    cancellous: float | None
+    cortical: float | None
+    scale: float
+    offset: float
+    calibrated: bool
+    thresholds: tuple
+
+    def to_hu(self, grey):
+        """Calibrated HU of grey values (array or float)."""
+        return (np.asarray(grey, np.float32) - np.float32(self.offset)) / np.float32(self.scale)
+
+    def to_grey(self, hu: float) -> float:
+        """Grey value of a calibrated HU value."""
+        return float(self.scale * hu + self.offset)
+
+    def as_dict(self) -> dict:
+        """JSON-ready copy (grey values rounded to 0.1, plus the HU of each level)."""
+        d = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+        d["thresholds"] = [round(float(t), 1) for t in self.thresholds]
+        for k in ("air", "fat", "soft", "cancellous", "cortical"):
+            v = getattr(self, k)
+            d[f"{k}_hu"] = None if v is None else round(float(self.to_hu(v)), 1)
+        return d
+
+    def describe(self) -> str:
+        """One line naming the levels found (grey values)."""
+        parts = [
+            f"{k} {getattr(self, k):.0f}"
+            for k in ("air", "fat", "soft", "cancellous", "cortical")
+            if getattr(self, k) is not None
+        ]
+        return "levels found (grey): " + ", ".join(parts) + f" (soft sd {self.soft_sd:.0f})"
+
+
+def samples(grey: np.ndarray, max_samples: int = MAX_SAMPLES) -> np.ndarray:
+    """Evenly strided sample (float32) of a volume's values, deterministic."""
+    flat = np.asarray(grey).reshape(-1)
+    step = max(1, flat.size // max_samples)
+    return flat[::step].astype(np.float32)
+
+
+def _hist(v: np.ndarray, lo: float, hi: float):
+    edges = np.linspace(lo, hi, BINS + 1)
+    h, _ = np.histogram(v, bins=edges)
+    return ndimage.gaussian_filter1d(h.astype(float), SMOOTH_BINS), 0.5 * (edges[1:] + edges[:-1])
+
+
+def _mode(v: np.ndarray, lo: float, hi: float) -> float:
+    h, c = _hist(v, lo, hi)
+    return float(c[int(h.argmax())])
+
+
+def _upper_sd(v: np.ndarray, mode: float, width: float) -> float:
+    """sd of a peak from the half maximum of its upper flank."""
+    h, c = _hist(v, mode - width, mode + width)
+    k = int(np.abs(c - mode).argmin())
+    half = h[k] / 2.0
+    above = np.flatnonzero(h[k:] < half)
+    hwhm = (c[k + above[0]] - mode) if above.size else width
+    return float(max(hwhm / np.sqrt(2.0 * np.log(2.0)), (c[1] - c[0])))
+
+
+def calibrate(grey: np.ndarray, *, source: str = "the CT") -> Levels:
+    """Find the intensity levels of a CT volume from its histogram.
+
+    Parameters
+    ----------
+    grey : (planes, rows, cols) array
+        The CT's values (HU or uncalibrated grey).
+    source : str
+        Name used in error messages.
+
+    Returns
+    -------
+    Levels
+
+    Raises
+    ------
+    InputError
+        A constant-valued volume, or one without two tissue classes.
+    """
+    from skimage.filters import threshold_multiotsu
+
+    v = samples(grey)
+    lo, hi = (float(x) for x in np.percentile(v, [0.1, 99.9]))
+    vmin, vmax = float(v.min()), float(v.max())
+    if vmax <= vmin:
+        raise InputError(f"{source}: every voxel has the value {vmin:g}: no image to segment")
+    if hi <= lo:
+        lo, hi = vmin, vmax
+    inside = v[(v >= lo) & (v <= hi)]
+    try:
+        t1, t2 = (float(t) for t in threshold_multiotsu(inside, classes=3, nbins=256))
+    except ValueError as exc:
+        raise InputError(
+            f"{source}: values {vmin:g}..{vmax:g} hold fewer than three intensity classes "
+            "(air, tissue, bone)"
+        ) from exc
+    low = v[v < t1]
+    if low.size and np.mean(low == vmin) > 0.2:  # padding outside the reconstruction circle
+        low = low[low > vmin]
+    tissue = v[(v >= t1) & (v < t2)]
+    air = _mode(low, lo, t1) if low.size >= MIN_AIR_FRACTION * v.size else None
+    if tissue.size == 0:
+        raise InputError(f"{source}: no soft tissue between {t1:g} and {t2:g}")
+    # the tallest peak above air: soft tissue is narrow and common; a cushion or table (the
+    # VHF's at -620 HU) is broad, bone is spread over a wide range
+    soft = _mode(v[v >= t1], t1, hi)
+    sd = _upper_sd(v, soft, max(t2 - soft, soft - t1, 1e-3))
+    fat = None
+    fat_hi = soft - 2.0 * sd
+    if air is not None and fat_hi > air + 0.5 * (soft - air):
+        lo_fat = air + 0.5 * (soft - air)
+        cand = v[(v > lo_fat) & (v < fat_hi)]
+        if cand.size > 0.02 * tissue.size:
+            m = _mode(cand, lo_fat, fat_hi)
+            fat = m if lo_fat < m < fat_hi - (fat_hi - lo_fat) * 0.02 else None
+    bone_lo = max(t2, soft + BONE_SD * sd)
+    bone = v[v > bone_lo]
+    body = v[v >= t1].size
+    canc = cort = None
+    if bone.size >= MIN_BONE_FRACTION * max(body, 1):
+        canc, cort = (float(x) for x in np.percentile(bone, [50, 90]))
+    if air is not None:
+        scale = (soft - air) / (SOFT_HU - AIR_HU)
+    elif fat is not None:
+        scale = (soft - fat) / (SOFT_HU + 100.0)
+    else:
+        scale = 1.0
+    if scale <= 0:
+        raise InputError(f"{source}: soft tissue {soft:g} is not above air {air:g}")
+    offset = soft - scale * SOFT_HU
+    calibrated = (
+        air is not None and abs(air - AIR_HU) <= HU_AIR_TOL and abs(soft - SOFT_HU) <= HU_SOFT_TOL
+    )
+    if calibrated:
+        scale, offset = 1.0, 0.0
+    lv = Levels(air, fat, soft, sd, canc, cort, float(scale), float(offset), calibrated, (t1, t2))
+    log.info(
+        "calibration: %s; %s",
+        lv.describe(),
+        "HU" if calibrated else f"hu = (g - {offset:.1f}) / {scale:.3f}",
+    )
+    return lv

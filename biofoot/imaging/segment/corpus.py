@@ -1,0 +1,258 @@
+"""A corpus of CTs we did not scan: variants generated from a CT and its reference labels.
+
+Each variant turns a source foot CT (HU) and its reference label map into what another scanner,
+another posture or another field of view would give, with the reference labels carried along
+by the same transform (nothing is committed; everything is generated):
+
+- ``res0.6``: resampled to 0.6 mm (trilinear; labels by their linear indicator);
+- ``grey``: ``grey = a * HU + b`` (:data:`GREY_A`, :data:`GREY_B`);
+- ``cupping``: a beam-hardening cup, values lowered by up to :data:`CUP_HU` at the axis of
+  the field of view, falling as ``1 - (r / R)^2``;
+- ``noise3x``: Gaussian noise added so the noise is 3 times the source's (its soft-tissue sd);
+- ``cbct``: a cone-beam-like scan: 0.4 mm, field of view cut distally through the metatarsal
+  shafts (toes and heads out) and proximally 40 mm above the talar dome, grey values
+  ``a * HU + b``, as a weight-bearing cone-beam CT gives;
+- ``rot20``: the foot dorsiflexed by 20 degrees about the medio-lateral axis through the ankle;
+- ``mirror``: the left/right mirror (a left foot from a right one).
+
+:func:`other_anatomy` makes the synthetic CTs that are *not* feet (a hand, a knee) for the
+"no foot found" refusal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from biofoot.imaging.segment.resample import labels_to_grid, to_work
+from biofoot.imaging.volume import Volume
+
+#: The variants of :func:`make_variant`.
+VARIANTS = ("res0.6", "grey", "cupping", "noise3x", "cbct", "rot20", "mirror")
+#: Grey-value maps of the ``grey`` and ``cbct`` variants (``a * HU + b``).
+GREY_A, GREY_B = 1.7, -280.0
+CBCT_A, CBCT_B = 0.6, 250.0
+#: Depth of the cupping artefact at the axis (HU).
+CUP_HU = 150.0
+#: Noise multiple of the ``noise3x`` variant.
+NOISE_FACTOR = 3.0
+#: Cone-beam-like field of view: spacing (mm), proximal cut above the talar dome (mm).
+CBCT_MM = 0.4
+TIBIA_CUT_MM = 40.0
+#: Distal cut: this far beyond the mean metatarsal centroid (mm), through the shafts.
+MT_CUT_MM = 10.0
+#: Dorsiflexion of ``rot20`` (degrees).
+ROTATION_DEG = 20.0
+#: Noise sd of the source (HU) when not measured (the VHF's soft tissue: 21 HU).
+SOURCE_NOISE_HU = 21.0
+
+
+@dataclass(frozen=True)
+class Case:
+    """One corpus CT: the volume, its reference labels and the bones its view cuts.
+
+    Attributes
+    ----------
+    name : str
+    volume : Volume
+    labels : (planes, rows, cols) uint8
+        Reference labels on the volume's grid.
+    names : dict
+        label -> bone name.
+    cut : tuple of str
+        Bones the field of view cuts (expected ``truncated``).
+    """
+
+    name: str
+    volume: Volume
+    labels: np.ndarray
+    names: dict
+    cut: tuple = ()
+
+
+def _resampled(vol: Volume, labels: np.ndarray, mm: float):
+    work = (mm, mm, mm)
+    grey, aff = to_work(vol.hu, vol.affine, vol.spacing, work)
+    # labels: each indicator interpolated onto the new grid (finer or coarser)
+    lab = labels_to_grid(labels, grey.shape, work, vol.spacing)
+    return Volume(grey, work, aff), lab
+
+
+def _by_name(labels, names, name):
+    k = next(k for k, n in names.items() if n == name)
+    return labels == k
+
+
+def _axis_of(vol: Volume, direction) -> int:
+    """The array axis most aligned with a patient direction."""
+    cols = vol.affine[:3, :3] / np.linalg.norm(vol.affine[:3, :3], axis=0)
+    return int(np.abs(np.asarray(direction, float) @ cols).argmax())
+
+
+def _patient(vol: Volume, mask: np.ndarray) -> np.ndarray:
+    return vol.index_to_patient(np.argwhere(mask))
+
+
+def _cbct(vol: Volume, labels: np.ndarray, names: dict, seed: int):
+    """0.4 mm, cut 40 mm above the talar dome and through the metatarsal shafts."""
+    talus = _patient(vol, _by_name(labels, names, "talus"))
+    top = talus[:, 2].max() + TIBIA_CUT_MM
+    heel = _patient(vol, _by_name(labels, names, "calcaneus")).mean(axis=0)
+    mts = [_patient(vol, _by_name(labels, names, f"metatarsal_{i}")).mean(0) for i in range(1, 6)]
+    mt = np.mean(mts, axis=0)
+    fwd = (mt - heel) * [1, 1, 0]
+    fwd /= np.linalg.norm(fwd)
+    cut_at = float((mt - heel) @ fwd) + MT_CUT_MM
+    idx = np.argwhere(labels > 0)
+    margin = np.ceil(10.0 / np.asarray(vol.spacing)).astype(int)  # soft tissue around
+    lo = np.maximum(idx.min(axis=0) - margin, 0)
+    hi = np.minimum(idx.max(axis=0) + 1 + margin, vol.shape)
+    # the two cuts are faces of the field of view, perpendicular to the nearest array axes
+    for point, direction in (((*heel[:2], top), (0, 0, 1)), (heel + cut_at * fwd, fwd)):
+        ax = _axis_of(vol, direction)
+        at = round(float(vol.patient_to_index(point)[0, ax]))
+        if float(np.asarray(direction) @ vol.affine[:3, ax]) > 0:  # index grows outward
+            hi[ax] = min(hi[ax], at + 1)
+        else:
+            lo[ax] = max(lo[ax], at)
+    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    sub_aff = np.array(vol.affine, float)
+    sub_aff[:3, 3] = vol.index_to_patient([[s.start for s in box]])[0]
+    sub = Volume(np.asarray(vol.hu[box]), vol.spacing, sub_aff)
+    v2, lab2 = _resampled(sub, labels[box], CBCT_MM)
+    grey = (CBCT_A * np.asarray(v2.hu, np.float32) + CBCT_B).astype(np.float32)
+    cut = ("tibia", "fibula", *(f"metatarsal_{i}" for i in range(1, 6)))
+    return Volume(grey, v2.spacing, v2.affine), lab2, cut
+
+
+def _rotated(vol: Volume, labels: np.ndarray, names: dict):
+    """Dorsiflexion by :data:`ROTATION_DEG` about the patient x axis through the talus."""
+    centre = _patient(vol, _by_name(labels, names, "talus")).mean(axis=0)
+    t = np.deg2rad(ROTATION_DEG)
+    # patient LPS: +y posterior, +z superior; dorsiflexion lifts the toes (anterior = -y)
+    rot = np.array([[1, 0, 0], [0, np.cos(t), np.sin(t)], [0, -np.sin(t), np.cos(t)]])
+    a = np.asarray(vol.affine, float)
+    inv = np.linalg.inv(a[:3, :3])
+    # output voxel o -> patient p = A o + a0 -> source patient q = R^T (p - c) + c -> index
+    m = inv @ rot.T @ a[:3, :3]
+    off = inv @ (rot.T @ (a[:3, 3] - centre) + centre - a[:3, 3])
+    hu = ndimage.affine_transform(
+        np.asarray(vol.hu, np.float32), m, offset=off, order=1, mode="constant", cval=-1000.0
+    )
+    lab = ndimage.affine_transform(labels, m, offset=off, order=0, mode="constant", cval=0)
+    return Volume(hu, vol.spacing, vol.affine), lab
+
+
+def make_variant(name: str, vol: Volume, labels: np.ndarray, names: dict, *, seed: int = 0) -> Case:
+    """One corpus variant of a source foot CT (HU) with its reference labels.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`VARIANTS`.
+    vol : Volume
+        The source CT in HU (one foot).
+    labels : (planes, rows, cols) int
+        Reference labels on the source grid.
+    names : dict
+        label -> bone name (the 14 bones at least).
+    seed : int
+        Seed of the noise.
+
+    Returns
+    -------
+    Case
+    """
+    hu = np.asarray(vol.hu, np.float32)
+    lab = np.asarray(labels, np.uint8)
+    rng = np.random.default_rng(seed)
+    cut: tuple = ()
+    if name == "res0.6":
+        v, lab = _resampled(vol, lab, 0.6)
+    elif name == "grey":
+        v = Volume(GREY_A * hu + GREY_B, vol.spacing, vol.affine)
+    elif name == "cupping":
+        shape = hu.shape
+        rr, cc = np.ogrid[: shape[1], : shape[2]]
+        r2 = ((rr - shape[1] / 2) * vol.spacing[1]) ** 2 + (
+            (cc - shape[2] / 2) * vol.spacing[2]
+        ) ** 2
+        big_r = 0.5 * np.hypot(shape[1] * vol.spacing[1], shape[2] * vol.spacing[2])
+        cup = (CUP_HU * np.clip(1.0 - r2 / big_r**2, 0.0, 1.0)).astype(np.float32)
+        v = Volume(hu - cup[None], vol.spacing, vol.affine)
+    elif name == "noise3x":
+        extra = SOURCE_NOISE_HU * np.sqrt(NOISE_FACTOR**2 - 1.0)
+        v = Volume(hu + rng.normal(0.0, extra, hu.shape).astype(np.float32), vol.spacing,
+                   vol.affine)  # fmt: skip
+    elif name == "cbct":
+        v, lab, cut = _cbct(vol, lab, names, seed)
+    elif name == "rot20":
+        v, lab = _rotated(vol, lab, names)
+    elif name == "mirror":
+        ax = _axis_of(vol, (1, 0, 0))
+        v = Volume(np.flip(hu, axis=ax).copy(), vol.spacing, vol.affine)
+        lab = np.flip(lab, axis=ax).copy()
+    else:
+        raise ValueError(f"unknown corpus variant {name!r}; expected one of {VARIANTS}")
+    present = {k: n for k, n in names.items() if (lab == k).any()}
+    return Case(name, v, lab.astype(np.uint8), present, cut)
+
+
+def other_anatomy(kind: str, *, spacing: float = 1.0, seed: int = 0) -> Volume:
+    """A synthetic CT of a hand or a knee (HU): not a foot.
+
+    Bones are cortical shells (1200 HU, 1.5 mm) over cancellous bone (250 HU) in soft tissue
+    (40 HU) with 12 HU noise, in air.
+
+    Parameters
+    ----------
+    kind : {"hand", "knee"}
+    spacing : float
+        Isotropic voxel (mm).
+    seed : int
+    """
+    if kind == "hand":
+        ext = (60.0, 200.0, 120.0)  # z (thickness), y (wrist -> fingertips), x (width)
+        # (centre z, y, x), semi-axes: carpals and radius/ulna ends, then 5 rays of
+        # metacarpal + 3 phalanges as ellipsoids along y
+        parts = [((30, 25 + 12 * j, 35 + 12 * i), (7, 6, 5)) for i in range(4) for j in range(2)]
+        parts += [((30, 8, 45), (9, 12, 11)), ((30, 8, 75), (7, 12, 7))]
+        for i, x in enumerate((20, 40, 57, 73, 90)):
+            y = 55.0
+            for length in (50 - 3 * i, 35, 24, 16):
+                parts.append(((30, y + length / 2, x), (4.5, length / 2 - 1.5, 4.5)))
+                y += length
+    elif kind == "knee":
+        ext = (240.0, 140.0, 140.0)  # z (along the leg), y, x
+        parts = [
+            ((195, 70, 70), (60, 14, 14)),  # femoral shaft
+            ((130, 72, 48), (25, 30, 20)),  # medial condyle
+            ((130, 72, 92), (25, 30, 20)),  # lateral condyle
+            ((150, 40, 70), (20, 8, 18)),  # patella
+            ((92, 70, 70), (10, 32, 40)),  # tibial plateau
+            ((45, 70, 70), (45, 15, 15)),  # tibial shaft
+            ((70, 85, 112), (40, 6, 6)),  # fibula
+        ]
+    else:
+        raise ValueError(f"kind must be 'hand' or 'knee', got {kind!r}")
+    shape = tuple(round(e / spacing) for e in ext)
+    z, y, x = np.ogrid[tuple(slice(0, n) for n in shape)]
+    z, y, x = z * spacing, y * spacing, x * spacing
+    outer = np.zeros(shape, bool)
+    inner = np.zeros(shape, bool)
+    for (cz, cy, cx), (az, ay, ax) in parts:
+        q = ((z - cz) / az) ** 2 + ((y - cy) / ay) ** 2 + ((x - cx) / ax) ** 2
+        outer |= q <= 1.0
+        qi = ((z - cz) / (az - 1.5)) ** 2 + ((y - cy) / (ay - 1.5)) ** 2
+        inner |= (qi + ((x - cx) / (ax - 1.5)) ** 2) <= 1.0
+    soft = ndimage.binary_dilation(outer, iterations=max(1, round(8 / spacing)))
+    hu = np.full(shape, -1000.0, np.float32)
+    hu[soft] = 40.0
+    hu[outer] = 1200.0
+    hu[inner] = 250.0
+    hu += np.random.default_rng(seed).normal(0.0, 12.0, shape).astype(np.float32)
+    aff = np.diag([spacing, spacing, spacing, 1.0])
+    aff[:3, :3] = np.array([[0, 0, spacing], [0, spacing, 0], [spacing, 0, 0]])
+    return Volume(hu, (spacing,) * 3, aff)

@@ -1,0 +1,99 @@
+"""CTs from other scanners: intensity calibration, working grid, field of view, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from biofoot.errors import InputError
+from biofoot.imaging import Volume
+from biofoot.imaging.segment import segment_ct
+from biofoot.imaging.segment.calibrate import calibrate
+from biofoot.imaging.segment.corpus import other_anatomy
+from biofoot.imaging.segment.fov import absent_bones, cut_planes
+from biofoot.imaging.segment.resample import labels_to_grid, to_work, work_spacing
+
+#: The phantom's levels are known exactly: air -1000, fat -100, soft tissue 40 HU (12 HU
+#: noise); the mode of a 512-bin histogram is good to ~1 % of the soft-air distance.
+LEVEL_TOL = 0.02
+
+
+def test_phantom_in_hu_is_taken_as_calibrated(phantom):
+    lv = calibrate(phantom.volume.hu)
+    assert lv.calibrated and (lv.scale, lv.offset) == (1.0, 0.0)
+    assert abs(lv.air + 1000) <= 15 and abs(lv.soft - 40) <= 15
+    assert lv.fat is not None and abs(lv.fat + 100) <= 15
+    assert lv.cortical > lv.cancellous > 250
+
+
+@pytest.mark.parametrize(("a", "b"), [(0.5, -300.0), (2.0, 300.0), (1.3, 120.0)])
+def test_linear_grey_map_is_recovered(phantom, a, b):
+    grey = a * np.asarray(phantom.volume.hu, np.float32) + b
+    lv = calibrate(grey)
+    assert not lv.calibrated
+    assert abs(lv.scale / a - 1) <= LEVEL_TOL
+    # the calibrated scale puts the phantom's soft tissue and cortex where they are in HU
+    assert abs(float(lv.to_hu(a * 40 + b)) - 40) <= LEVEL_TOL * 1040
+    assert abs(float(lv.to_hu(a * 1500 + b)) - 1500) <= 2 * LEVEL_TOL * 1500
+    assert "soft" in lv.describe()
+
+
+def test_constant_series_refused():
+    vol = Volume(np.full((40, 40, 40), 7, np.int16), (1, 1, 1), np.eye(4))
+    with pytest.raises(InputError, match="every voxel has the value 7"):
+        segment_ct(vol)
+
+
+def test_one_slice_refused():
+    vol = Volume(np.zeros((1, 64, 64), np.int16), (1, 0.5, 0.5), np.eye(4))
+    with pytest.raises(InputError, match="axis 0 has 1 voxel"):
+        segment_ct(vol)
+
+
+def test_no_bone_names_the_levels(phantom):
+    hu = np.where(phantom.volume.hu > 150, 40, phantom.volume.hu).astype(np.int16)
+    vol = Volume(hu, phantom.volume.spacing, phantom.volume.affine)
+    with pytest.raises(InputError, match=r"no bone found.*levels found \(grey\): air -1\d\d\d"):
+        segment_ct(vol)
+
+
+def test_hand_refused_no_foot():
+    with pytest.raises(InputError, match=r"no foot found: .* in \d+ pieces"):
+        segment_ct(other_anatomy("hand"))
+
+
+@pytest.mark.slow
+def test_knee_refused_no_foot():
+    with pytest.raises(InputError, match=r"no foot found: the bone .* fits no reference foot"):
+        segment_ct(other_anatomy("knee", spacing=1.5))
+
+
+def test_working_grid_round_trip():
+    # a 0.4 mm ball of radius 9 mm goes to the 0.8 mm working grid and back: the shape-based
+    # (linear indicator) interpolation keeps it within a fraction of a working voxel
+    sp = (0.4, 0.4, 0.4)
+    n = 60
+    g = (np.indices((n, n, n)) - n / 2) * 0.4
+    ball = (np.sqrt((g**2).sum(axis=0)) <= 9.0).astype(np.uint8)
+    work = work_spacing(sp)
+    assert work == (0.8, 0.8, 0.8)
+    small, aff = to_work(ball.astype(np.float32), np.diag([0.4, 0.4, 0.4, 1]), sp, work)
+    np.testing.assert_allclose(np.diag(aff)[:3], 0.8)
+    back = labels_to_grid((small > 0.5).astype(np.uint8), ball.shape, sp, work)
+    dice = 2 * (back & ball).sum() / (back.sum() + ball.sum())
+    assert dice >= 0.97
+    assert work_spacing((1.0, 0.9, 2.0)) == (1.0, 0.9, 2.0)  # clinical CT: as it is
+
+
+def test_cut_planes_and_absent():
+    m = np.zeros((20, 20, 20), bool)
+    m[5:20, 8:12, 8:12] = True  # reaches the last plane only
+    aff = np.diag([2.0, 1.0, 1.0, 1.0])
+    cuts = cut_planes(m, aff)
+    assert [(c["axis"], c["end"]) for c in cuts] == [(0, "last")]
+    assert cuts[0]["point_mm"] == [38.0, 9.5, 9.5] and cuts[0]["normal"] == [1.0, 0.0, 0.0]
+    m[19] = False
+    assert cut_planes(m, aff) == []
+    gone = absent_bones(["tibia", "talus"], ("right",))
+    assert "tibia" not in gone and "phalanges_1" in gone and "calcaneus" in gone
+    assert "left_calcaneus" in absent_bones([], ("right", "left"))
