@@ -89,3 +89,42 @@ def test_unknown_atlas_name_is_an_input_error():
     vol = Volume(hu=np.zeros((4, 4, 4), np.int16), spacing=(1.0, 1.0, 1.0), affine=np.eye(4))
     with pytest.raises(InputError, match="unknown atlas 'nope'"):
         segment_ct(vol, atlas="nope")
+
+
+def test_fit_with_a_cut_field_of_view():
+    # the target is the reference moved and cut like a cone-beam scan (toes and the tibia
+    # shaft outside): with the view box, the points outside take no part and the fit holds
+    ref, _ = reference()
+    a = np.deg2rad(15.0)
+    rot = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    moved = ref @ rot.T + np.array([5.0, -8.0, 3.0])
+    c = np.median(moved, axis=0)
+    half = np.array([60.0, 45.0, 40.0])
+    box = (c - half, c + half)
+    seen = np.all((moved >= box[0]) & (moved <= box[1]), axis=1)
+    assert 0.4 < seen.mean() < 0.9  # the cut is real
+    med, r, s, t = fit(ref, moved[seen], box=box)
+    x = s * ref @ r.T + t
+    assert med < 0.5
+    assert np.median(np.linalg.norm(x - moved, axis=1)) < 1.0
+
+
+def test_smooth_warp_follows_a_bend():
+    from biofoot.imaging.segment.deform import apply_warp, warp_field
+
+    # a reference surface bent by a smooth field (a 6 mm sag over 150 mm): the warp brings
+    # the points and an interior point to where the bend puts them
+    rng = np.random.default_rng(0)
+    ref = rng.uniform([-75, -20, -15], [75, 20, 15], (1500, 3))
+    ref = ref[np.abs(ref[:, 2]) > 12]  # two sheets: a surface, not a volume
+
+    def bend(p):
+        return p + np.c_[0 * p[:, 0], 0 * p[:, 0], 6.0 * (1 - (p[:, 0] / 75.0) ** 2)]
+
+    target = bend(ref)
+    before = np.median(np.abs(target - ref)[:, 2])
+    u = warp_field(ref, target)
+    after = np.median(np.linalg.norm(ref + u - target, axis=1))
+    assert before > 3.0 and after < 0.3 * before
+    inner = np.array([[0.0, 0.0, 0.0]])
+    assert abs(apply_warp(inner, ref, u)[0, 2] - 6.0) < 1.5

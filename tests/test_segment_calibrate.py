@@ -69,16 +69,16 @@ def test_knee_refused_no_foot():
 
 
 def test_working_grid_round_trip():
-    # a 0.4 mm ball of radius 9 mm goes to the 0.8 mm working grid and back: the shape-based
+    # a 0.4 mm ball of radius 9 mm goes to the 1 mm working grid and back: the shape-based
     # (linear indicator) interpolation keeps it within a fraction of a working voxel
     sp = (0.4, 0.4, 0.4)
     n = 60
     g = (np.indices((n, n, n)) - n / 2) * 0.4
     ball = (np.sqrt((g**2).sum(axis=0)) <= 9.0).astype(np.uint8)
     work = work_spacing(sp)
-    assert work == (0.8, 0.8, 0.8)
+    assert work == (1.0, 1.0, 1.0)
     small, aff = to_work(ball.astype(np.float32), np.diag([0.4, 0.4, 0.4, 1]), sp, work)
-    np.testing.assert_allclose(np.diag(aff)[:3], 0.8)
+    np.testing.assert_allclose(np.diag(aff)[:3], 1.0)
     back = labels_to_grid((small > 0.5).astype(np.uint8), ball.shape, sp, work)
     dice = 2 * (back & ball).sum() / (back.sum() + ball.sum())
     assert dice >= 0.97

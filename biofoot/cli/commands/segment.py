@@ -15,9 +15,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("ct_dir", metavar="CT_DIR", help="folder of one DICOM CT series")
     p.add_argument(
         "--side",
-        choices=("right", "left", "both"),
-        default="right",
-        help="which foot (default right; LPS +x is the patient's left)",
+        choices=("auto", "right", "left", "both"),
+        default="auto",
+        help="which foot (default auto: every foot in the CT, a lone foot's side from its "
+        "anatomy; LPS +x is the patient's left)",
     )
     p.add_argument("--out", default=None, help="output folder (default out/segment_<side>)")
     p.add_argument("--seeds", default=None, help="seed-point TOML file (docs/segment.md)")
@@ -28,7 +29,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "TotalSegmentator; resampled onto the CT grid by its affine)",
     )
     p.add_argument("--series", default=None, help="series number or UID if CT_DIR holds several")
-    p.add_argument("--bone-hu", type=float, default=None, help="bone threshold (HU, default 250)")
+    p.add_argument(
+        "--bone-hu",
+        type=float,
+        default=None,
+        help="bone threshold in the CT's own values (default: 250 HU on the scale calibrated "
+        "from the CT's histogram, docs/segment.md)",
+    )
+    p.add_argument(
+        "--hollow",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="fill the cavities of closed cortical shells before the joint filter (default auto: "
+        "on for a CT whose values are not HU, e.g. a cone-beam CT)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG pictures")
     p.add_argument(
         "--no-atlas",
@@ -51,7 +65,6 @@ def run(args: argparse.Namespace) -> int:
     from biofoot.imaging import read_ct
     from biofoot.imaging.segment import read_seeds, segment_ct
     from biofoot.imaging.segment.labelio import on_grid, read_label_map
-    from biofoot.imaging.segment.masks import BONE_HU
     from biofoot.imaging.segment.output import write_segmentation
 
     series = args.series
@@ -74,13 +87,13 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.labels}: no label of the map (grid {raw.shape}) lies on the CT grid "
                 f"{vol.shape}: is it a label map of this CT?"
             )
-    bone_hu = BONE_HU if args.bone_hu is None else args.bone_hu
     seg = segment_ct(
         vol,
         side=args.side,
         seeds=seeds,
         label_map=label_map,
-        bone_hu=bone_hu,
+        bone_hu=args.bone_hu,
+        hollow={"auto": None, "on": True, "off": False}[args.hollow],
         atlas=False if args.no_atlas else args.atlas,
     )
     out = Path(args.out) if args.out else Path("out") / f"segment_{args.side}"

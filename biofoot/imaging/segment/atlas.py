@@ -48,6 +48,13 @@ ITERATIONS = 40
 MAX_RESIDUAL_MM = 2.0
 #: A mapped seed moves to the deepest bone voxel within this distance (mm).
 SNAP_MM = 2.0
+#: A fit needs this share of the reference points inside the target's field of view.
+MIN_INSIDE = 0.3
+#: A fit to a cut view worse than MAX_RESIDUAL_MM starts again from reference crops of the
+#: view's size centred at these quantiles of the reference's long axis.
+CROP_QUANTILES = (0.2, 0.35, 0.5, 0.65, 0.8)
+#: A crop is centred on the median of the reference points this near (mm, along the axis).
+CROP_SLAB_MM = 10.0
 #: Target surface points used (at most).
 MAX_TARGET_POINTS = 40000
 #: Surface points stored per reference.
@@ -228,32 +235,74 @@ def _pca(p):
     return c, vt
 
 
-def fit(ref: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
-    """Similarity ICP of ``ref`` (n, 3) onto ``target`` (m, 3), from the principal axes.
+def _inside(x: np.ndarray, box) -> np.ndarray:
+    if box is None:
+        return np.ones(len(x), bool)
+    return np.all((x >= box[0]) & (x <= box[1]), axis=1)
 
-    Returns (median distance mm, R (3, 3), scale, t (3,)): ``x -> scale * R @ x + t``.
-    """
-    tree = cKDTree(target)
-    cr, vr = _pca(ref)
-    ct, vt = _pca(target)
+
+def _icp(ref, target, tree, box, cr, vr, ct, vt):
     best = None
     for sx in (1, -1):
         for sy in (1, -1):
             rot = vt.T @ np.diag([sx, sy, sx * sy]) @ vr
             s, t = 1.0, ct - rot @ cr
             for _ in range(ITERATIONS):
-                dist, j = tree.query(s * ref @ rot.T + t)
+                x = s * ref @ rot.T + t
+                keep = _inside(x, box)
+                if keep.sum() < MIN_INSIDE * len(ref):
+                    keep[:] = True
+                dist, j = tree.query(x[keep])
                 ok = dist <= np.quantile(dist, TRIM)
-                a, b = ref[ok], target[j[ok]]
+                a, b = ref[keep][ok], target[j[ok]]
                 ca, cb = a.mean(axis=0), b.mean(axis=0)
                 u, sg, wt = np.linalg.svd((a - ca).T @ (b - cb))
                 d = np.diag([1.0, 1.0, np.sign(np.linalg.det(wt.T @ u.T))])
                 rot = wt.T @ d @ u.T
                 s = float(np.clip((sg * np.diag(d)).sum() / ((a - ca) ** 2).sum(), *SCALE_RANGE))
                 t = cb - s * rot @ ca
-            med = float(np.median(tree.query(s * ref @ rot.T + t)[0]))
+            x = s * ref @ rot.T + t
+            keep = _inside(x, box)
+            if keep.sum() < MIN_INSIDE * len(ref):
+                med = np.inf
+            else:
+                med = float(np.median(tree.query(x[keep])[0]))
             if best is None or med < best[0]:
                 best = (med, rot, s, t)
+    return best
+
+
+def fit(
+    ref: np.ndarray, target: np.ndarray, box=None
+) -> tuple[float, np.ndarray, float, np.ndarray]:
+    """Similarity ICP of ``ref`` (n, 3) onto ``target`` (m, 3), from the principal axes.
+
+    ``box`` = (lo (3,), hi (3,)) mm: the field of view of the target. Reference points mapped
+    outside it (toes, a tibia shaft the scan does not hold) take no part in the fit or its
+    residual; when the fit is poor (a view that cuts much of the foot), it starts again from
+    the principal axes of reference crops of the view's size (:data:`CROP_QUANTILES`).
+
+    Returns (median distance mm, R (3, 3), scale, t (3,)): ``x -> scale * R @ x + t``.
+    """
+    tree = cKDTree(target)
+    cr, vr = _pca(ref)
+    ct, vt = _pca(target)
+    best = _icp(ref, target, tree, box, cr, vr, ct, vt)
+    if box is not None and best[0] > MAX_RESIDUAL_MM:
+        # a cut view: start again from the axes of the reference parts of the view's size,
+        # centred along the reference's long axis
+        half = 0.5 * (np.asarray(box[1]) - np.asarray(box[0]))
+        along = (ref - cr) @ vr[0]
+        for q in CROP_QUANTILES:
+            near = np.abs(along - np.quantile(along, q)) <= CROP_SLAB_MM
+            centre = np.median(ref[near], axis=0)
+            crop = ref[np.all(np.abs(ref - centre) <= half, axis=1)]
+            if len(crop) < MIN_INSIDE * len(ref) * 0.5:
+                continue
+            cr2, vr2 = _pca(crop)
+            again = _icp(ref, target, tree, box, cr2, vr2, ct, vt)
+            if again[0] < best[0]:
+                best = again
     return best
 
 
@@ -265,6 +314,7 @@ def atlas_seeds(
     *,
     atlas: str | Atlas = DEFAULT_ATLAS,
     radius_mm: float = 2.0,
+    deform: bool = False,
 ) -> tuple[list[Seed], float, str]:
     """Seeds for a foot block from a registered reference.
 
@@ -281,6 +331,9 @@ def atlas_seeds(
         A name of :data:`ATLASES`, ``"contralateral"`` (:func:`resolve_atlas`) or a reference.
     radius_mm : float
         Radius of the seed balls (mm).
+    deform : bool
+        After the similarity fit, carry the seeds by a smooth deformation of the reference
+        surface onto the target (:mod:`.deform`).
 
     Returns
     -------
@@ -292,22 +345,34 @@ def atlas_seeds(
     """
     tries = [side] if side else ["right", "left"]
     target = _surface_points(filled, affine)
+    a = np.asarray(affine, float)
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    corners = (corners * (np.array(filled.shape) - 1)) @ a[:3, :3].T + a[:3, 3]
+    box = (corners.min(axis=0), corners.max(axis=0))
     best = None
     for sd in tries:
         ref = atlas if isinstance(atlas, Atlas) else get_atlas(resolve_atlas(atlas, sd))
         m = np.array([1.0, 1.0, 1.0]) if sd == ref.side else np.array([-1.0, 1.0, 1.0])
-        res = fit(ref.points * m, target)
+        res = fit(ref.points * m, target, box=box)
         if best is None or res[0] < best[0][0]:
             best = (res, sd, m, ref)
     (med, rot, s, t), sd, m, ref = best
-    a = np.asarray(affine, float)
     inv = np.linalg.inv(a)
     depth = ndimage.distance_transform_edt(filled, sampling=spacing)
     r = np.ceil(SNAP_MM / np.asarray(spacing, float)).astype(int)
+    warp = None
+    if deform:
+        from biofoot.imaging.segment.deform import apply_warp, warp_field
+
+        src = s * (ref.points * m) @ rot.T + t
+        u = warp_field(src, target, inside=_inside(src, box))
+        warp = (apply_warp, src, u)
     out = []
     for name, pts in ref.seeds.items():
         for p in np.asarray(pts, float).reshape(-1, 3):
             q = s * rot @ (p * m) + t
+            if warp is not None:
+                q = warp[0](q, warp[1], warp[2])[0]
             c = np.rint(q @ inv[:3, :3].T + inv[:3, 3]).astype(int)
             lo = np.clip(c - r, 0, np.array(filled.shape) - 1)
             hi = np.clip(c + r + 1, 1, np.array(filled.shape))

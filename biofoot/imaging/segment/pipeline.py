@@ -112,6 +112,7 @@ def _one_foot(
     timings,
     atlas=True,
     hollow=False,
+    deform=False,
 ):
     t = time.perf_counter()
 
@@ -137,7 +138,9 @@ def _one_foot(
     lap("joint sheetness")
     if atlas and not seeds and label_map is None:
         name = DEFAULT_ATLAS if atlas is True else atlas
-        got, resid, _ = atlas_seeds(filled, sub_affine, volume.spacing, foot.side, atlas=name)
+        got, resid, _ = atlas_seeds(
+            filled, sub_affine, volume.spacing, foot.side, atlas=name, deform=deform
+        )
         if resid > NO_FOOT_MM:
             _check_foot(filled, sub_affine, volume.spacing, foot.side, resid)
         ok = resid <= ATLAS_MAX_RESIDUAL_MM and len({s.name for s in got}) >= SEED_FLOOD_MIN
@@ -230,6 +233,7 @@ def segment_ct(
     atlas: bool | str = True,
     levels: Levels | None = None,
     hollow: bool | None = None,
+    deform: bool = False,
 ) -> Segmentation:
     """Segment the feet of a CT into named bones and skin.
 
@@ -265,6 +269,9 @@ def segment_ct(
         filter (:func:`.masks.fill_cavities`); default: on for a CT whose grey values are
         not HU (a cone-beam CT, whose cancellous bone reads barely above soft tissue), off for
         a CT in HU.
+    deform : bool
+        Carry the atlas seeds by a smooth deformation after the similarity fit
+        (:mod:`.deform`).
 
     Returns
     -------
@@ -321,7 +328,7 @@ def segment_ct(
     sides = []
     for foot in feet:
         lab, nm, sk, got = _one_foot(
-            work, foot, seeds, label_map, thr, joint, merge, timings, atlas, fill
+            work, foot, seeds, label_map, thr, joint, merge, timings, atlas, fill, deform
         )
         if got not in want:
             raise InputError(f"--side {side}: the CT holds a {got} foot only")

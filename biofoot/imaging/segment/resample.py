@@ -17,7 +17,7 @@ from scipy import ndimage
 #: Axes at least this fine (mm) are segmented as they are.
 NATIVE_MIN_MM = 0.7
 #: Spacing of the working grid along the finer axes (mm).
-WORK_MM = 0.8
+WORK_MM = 1.0
 
 
 def work_spacing(spacing) -> tuple[float, float, float]:

@@ -1,0 +1,156 @@
+"""Benchmark: the generated corpus of CTs we did not scan (docs/segment.md, issue 13).
+
+Run: ``.venv/bin/python benchmarks/segment_corpus.py [CT_DIR] [--variants a,b] [--size400]``.
+
+The source is the VHF right foot (HU, 1 mm) and its reference, the seeded segmentation
+(``cases/vhf_right_seeds.toml``); each variant of :mod:`biofoot.imaging.segment.corpus` is
+made from both, one at a time, and segmented the default way except for the atlas:
+``vhf_left`` (the other foot of the specimen), so no variant is ever segmented with the labels
+it was made from. Printed: per variant the seconds, the Dice of each of the 14 bones against
+the transferred reference, the bones correct (one label, the right name, Dice >= 0.90), whether
+the bones the field of view cuts are reported ``truncated``; then the peak RSS.
+
+``--size400``: the 0.4 mm cone-beam-like variant padded/cropped to 400 x 400 x 325 voxels,
+segmented and written (STLs, labels, bones.json): the speed/memory target is <= 60 s and
+<= 4 GB on 2 cores. Run it alone (the peak RSS is the process's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CT = ROOT / ".." / "shared" / "data" / "ct" / "vhf-feet"
+#: Dice of a correct bone in the corpus acceptance.
+DICE_CORPUS = 0.90
+#: Margin of the source crop around the reference bones (mm).
+MARGIN_MM = 15.0
+
+
+def source(ct_dir):
+    """The VHF right foot (cropped) and its seeded reference labels."""
+    from biofoot.imaging import Volume, read_ct
+    from biofoot.imaging.segment import read_seeds, segment_ct
+
+    vol = read_ct(ct_dir)
+    seeds, _ = read_seeds(ROOT / "cases" / "vhf_right_seeds.toml")
+    ref = segment_ct(vol, side="right", seeds=seeds)
+    idx = np.argwhere(ref.labels > 0)
+    m = np.ceil(MARGIN_MM / np.asarray(vol.spacing)).astype(int)
+    lo = np.maximum(idx.min(axis=0) - m, 0)
+    hi = np.minimum(idx.max(axis=0) + 1 + m, vol.shape)
+    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    aff = np.array(vol.affine, float)
+    aff[:3, 3] = vol.index_to_patient([lo])[0]
+    src = Volume(np.asarray(vol.hu[box]), vol.spacing, aff)
+    return src, ref.labels[box].copy(), ref.names
+
+
+def run_case(case, atlas="vhf_left"):
+    """Segment one corpus case; returns (seconds, scores, truncated ok, names cut, error)."""
+    from biofoot.imaging.segment import segment_ct
+    from biofoot.imaging.segment.evaluate import score_bones
+    from biofoot.imaging.segment.fov import status_of
+
+    t = time.perf_counter()
+    seg = segment_ct(case.volume, atlas=atlas)
+    dt = time.perf_counter() - t
+    scores = score_bones(seg.labels, seg.names, case.labels, case.names)
+    by = {n: k for k, n in seg.names.items()}
+    trunc = {
+        n: (n in by and status_of(seg.labels == by[n], seg.affine)[0] == "truncated")
+        for n in case.cut
+    }
+    return dt, scores, trunc
+
+
+def size400(ct_dir) -> None:
+    from biofoot.imaging import Volume
+    from biofoot.imaging.segment import segment_ct
+    from biofoot.imaging.segment.corpus import make_variant
+    from biofoot.imaging.segment.output import write_segmentation
+
+    src, lab, names = source(ct_dir)
+    case = make_variant("cbct", src, lab, names)
+    g = np.asarray(case.volume.hu, np.float32)
+    target = (325, 400, 400)
+    pad_value = float(np.percentile(g, 0.5))  # air of the variant
+    out = np.full(target, pad_value, np.float32)
+    n = [min(a, b) for a, b in zip(g.shape, target, strict=True)]
+    out[: n[0], : n[1], : n[2]] = g[: n[0], : n[1], : n[2]]
+    vol = Volume(out, case.volume.spacing, case.volume.affine)
+    del g, case, src, lab
+    print(f"volume {vol.shape} at {vol.spacing} mm")
+    t = time.perf_counter()
+    seg = segment_ct(vol, atlas="vhf_left")
+    t_seg = time.perf_counter() - t
+    t = time.perf_counter()
+    with tempfile.TemporaryDirectory() as d:
+        bones = write_segmentation(seg, vol, d, figures=False)
+    t_out = time.perf_counter() - t
+    for k, v in seg.timings.items():
+        print(f"  {k:16s} {v:6.1f} s")
+    print(f"segment {t_seg:.1f} s + outputs {t_out:.1f} s = {t_seg + t_out:.1f} s")
+    print(f"bones: {sum(b['status'] != 'absent' for b in bones)} present, "
+          f"{sum(b['status'] == 'truncated' for b in bones)} truncated")  # fmt: skip
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+    print(f"peak RSS {rss:.2f} GB (includes the reference segmentation of the source)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("ct_dir", nargs="?", default=str(DEFAULT_CT))
+    ap.add_argument("--variants", default=None, help="comma-separated subset of the variants")
+    ap.add_argument("--size400", action="store_true", help="the 400 x 400 x 325 benchmark")
+    args = ap.parse_args()
+    from biofoot.anatomy import BONE_NAMES
+    from biofoot.imaging.segment.corpus import VARIANTS, make_variant
+
+    if args.size400:
+        size400(args.ct_dir)
+        return
+    src, lab, names = source(args.ct_dir)
+    todo = VARIANTS if args.variants is None else tuple(args.variants.split(","))
+    rows = {}
+    for name in todo:
+        case = make_variant(name, src, lab, names)
+        try:
+            dt, scores, trunc = run_case(case)
+        except Exception as exc:  # a crash is a result of the benchmark, not its end
+            print(f"{name}: FAILED {type(exc).__name__}: {exc}")
+            rows[name] = None
+            continue
+        ok = sum(s.status == "correct" and s.dice >= DICE_CORPUS for s in scores)
+        rows[name] = (scores, ok, trunc)
+        print(f"{name}: {case.volume.shape} {case.volume.spacing} mm, {dt:.1f} s, "
+              f"{ok}/14 correct, truncated reported: {trunc}", flush=True)  # fmt: skip
+        del case
+    print("\n| bone | " + " | ".join(rows) + " |")
+    print("|---|" + "---|" * len(rows))
+    for i, b in enumerate(BONE_NAMES):
+        cells = []
+        for r in rows.values():
+            if r is None:
+                cells.append("crash")
+                continue
+            s = r[0][i]
+            mark = "" if (s.status == "correct" and s.dice >= DICE_CORPUS) else "*"
+            cells.append(f"{s.dice:.2f}{mark}")
+        print(f"| {b} | " + " | ".join(cells) + " |")
+    print("| correct (Dice >= 0.90) | " + " | ".join(
+        "crash" if r is None else f"{r[1]}/14" for r in rows.values()) + " |")  # fmt: skip
+    print("| cut bones truncated | " + " | ".join(
+        "-" if r is None else ("yes" if all(r[2].values()) else "NO") if r[2] else "(none cut)"
+        for r in rows.values()) + " |")  # fmt: skip
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+    print(f"peak RSS {rss:.2f} GB")
+
+
+if __name__ == "__main__":
+    main()
