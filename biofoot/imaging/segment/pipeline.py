@@ -239,7 +239,7 @@ def segment_ct(
 
     The CT's intensity levels are found from its histogram (:mod:`.calibrate`) and every
     threshold applies to the calibrated scale; a CT finer than 0.7 mm is segmented on a
-    0.8 mm working grid (:mod:`.resample`) and its labels come back to the input grid.
+    1 mm working grid (:mod:`.resample`) and its labels come back to the input grid.
 
     Parameters
     ----------
