@@ -49,7 +49,10 @@ def main() -> None:
     print(f"segment (total)    {t_seg:6.1f} s")
     print(f"STLs + labels      {t_out:6.1f} s  ({len(bones)} bones)")
     print(f"one foot total     {t_seg + t_out:6.1f} s (without reading the CT)")
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+    use = resource.getrusage(resource.RUSAGE_SELF)
+    print(f"CPU time           {use.ru_utime + use.ru_stime:6.1f} s (user + system, all threads: "
+          "the wall time of an idle machine is about this or less)")  # fmt: skip
+    rss = use.ru_maxrss / 1024**2
     print(f"peak RSS           {rss:6.2f} GB")
     if args.evaluate:
         from biofoot.imaging.segment import read_seeds

@@ -99,7 +99,10 @@ def size400(ct_dir) -> None:
     print(f"segment {t_seg:.1f} s + outputs {t_out:.1f} s = {t_seg + t_out:.1f} s")
     print(f"bones: {sum(b['status'] != 'absent' for b in bones)} present, "
           f"{sum(b['status'] == 'truncated' for b in bones)} truncated")  # fmt: skip
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+    use = resource.getrusage(resource.RUSAGE_SELF)
+    print(f"CPU time           {use.ru_utime + use.ru_stime:6.1f} s (user + system, all threads: "
+          "the wall time of an idle machine is about this or less)")  # fmt: skip
+    rss = use.ru_maxrss / 1024**2
     print(f"peak RSS {rss:.2f} GB (includes the reference segmentation of the source)")
 
 
@@ -109,6 +112,10 @@ def main() -> None:
     ap.add_argument("--variants", default=None, help="comma-separated subset of the variants")
     ap.add_argument("--size400", action="store_true", help="the 400 x 400 x 325 benchmark")
     args = ap.parse_args()
+    import logging
+
+    logging.basicConfig(format="%(message)s")
+    logging.getLogger("biofoot.imaging.segment.pipeline").setLevel(logging.INFO)
     from biofoot.anatomy import BONE_NAMES
     from biofoot.imaging.segment.corpus import VARIANTS, make_variant
 

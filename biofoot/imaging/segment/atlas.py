@@ -273,7 +273,7 @@ def _icp(ref, target, tree, box, cr, vr, ct, vt):
 
 
 def fit(
-    ref: np.ndarray, target: np.ndarray, box=None
+    ref: np.ndarray, target: np.ndarray, box=None, *, restart: bool = True
 ) -> tuple[float, np.ndarray, float, np.ndarray]:
     """Similarity ICP of ``ref`` (n, 3) onto ``target`` (m, 3), from the principal axes.
 
@@ -288,7 +288,7 @@ def fit(
     cr, vr = _pca(ref)
     ct, vt = _pca(target)
     best = _icp(ref, target, tree, box, cr, vr, ct, vt)
-    if box is not None and best[0] > MAX_RESIDUAL_MM:
+    if restart and box is not None and best[0] > MAX_RESIDUAL_MM:
         # a cut view: start again from the axes of the reference parts of the view's size,
         # centred along the reference's long axis
         half = 0.5 * (np.asarray(box[1]) - np.asarray(box[0]))
@@ -353,9 +353,12 @@ def atlas_seeds(
     for sd in tries:
         ref = atlas if isinstance(atlas, Atlas) else get_atlas(resolve_atlas(atlas, sd))
         m = np.array([1.0, 1.0, 1.0]) if sd == ref.side else np.array([-1.0, 1.0, 1.0])
-        res = fit(ref.points * m, target, box=box)
+        res = fit(ref.points * m, target, box=box, restart=False)
         if best is None or res[0] < best[0][0]:
             best = (res, sd, m, ref)
+    if best[0][0] > MAX_RESIDUAL_MM:  # a cut view: the restarts, for the better side only
+        _, sd, m, ref = best
+        best = (fit(ref.points * m, target, box=box), sd, m, ref)
     (med, rot, s, t), sd, m, ref = best
     inv = np.linalg.inv(a)
     depth = ndimage.distance_transform_edt(filled, sampling=spacing)

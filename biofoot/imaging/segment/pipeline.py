@@ -78,8 +78,9 @@ SEED_FLOOD_MIN = 8
 
 
 #: A bone surface farther than this (median, mm) from every reference foot after the similarity
-#: fit is no foot: the feet fit within 0.7–2.8 mm (the phantom, the VHF feet, their corpus
-#: variants), a synthetic knee 4.6–5.0 mm (tests/test_segment_errors.py).
+#: fit is no foot: the phantom fits its own reference within 0.7 mm and the VHF feet 2.7–2.8
+#: mm, the VHF feet each other within 2 mm; a synthetic knee 4.6–5.0 mm
+#: (tests/test_segment_calibrate.py).
 NO_FOOT_MM = 4.0
 
 
@@ -124,6 +125,7 @@ def _one_foot(
         t = now
 
     box = foot.box
+    side = foot.side
     hu = np.asarray(volume.hu[box], np.float32)
     sub_affine = np.array(volume.affine, float)
     sub_affine[:3, 3] = volume.index_to_patient([[s.start for s in box]])[0]
@@ -138,7 +140,7 @@ def _one_foot(
     lap("joint sheetness")
     if atlas and not seeds and label_map is None:
         name = DEFAULT_ATLAS if atlas is True else atlas
-        got, resid, _ = atlas_seeds(
+        got, resid, fit_side = atlas_seeds(
             filled, sub_affine, volume.spacing, foot.side, atlas=name, deform=deform
         )
         if resid > NO_FOOT_MM:
@@ -152,6 +154,8 @@ def _one_foot(
         )
         if ok:
             seeds = got
+            if side is None:  # a lone foot: the mirroring that fits is its side
+                side = fit_side
         lap("atlas")
     hints, forced_at = seed_markers(filled.shape, sub_affine, volume.spacing, seeds, label_map, box)
     if seeds and label_map is None and len({n for _, n in forced_at}) >= SEED_FLOOD_MIN:
@@ -184,7 +188,7 @@ def _one_foot(
         if k:
             forced[k] = name
     labels, names, side = name_regions(
-        regions, sub_affine, volume.spacing, side=foot.side, forced=forced
+        regions, sub_affine, volume.spacing, side=side, forced=forced
     )
     lap("naming")
     return labels, names, skin, side
