@@ -44,8 +44,9 @@ SCALE_RANGE = (0.8, 1.25)
 TRIM = 0.9
 #: ICP iterations per start.
 ITERATIONS = 40
-#: Largest accepted median surface distance (mm).
-MAX_RESIDUAL_MM = 2.0
+#: Largest accepted median surface distance (mm): the VHF feet fit each other within 2 mm,
+#: their 0.6 mm resampled copy 2.03 mm; the phantom (analytic bones, no toes) 2.7 mm, rejected.
+MAX_RESIDUAL_MM = 2.5
 #: A mapped seed moves to the deepest bone voxel within this distance (mm).
 SNAP_MM = 2.0
 #: A fit needs this share of the reference points inside the target's field of view.

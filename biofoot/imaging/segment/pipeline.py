@@ -152,10 +152,10 @@ def _one_foot(
             len(got),
             "used" if ok else "rejected",
         )
+        if side is None:  # a lone foot: the mirroring that fits is its side
+            side = fit_side
         if ok:
             seeds = got
-            if side is None:  # a lone foot: the mirroring that fits is its side
-                side = fit_side
         lap("atlas")
     hints, forced_at = seed_markers(filled.shape, sub_affine, volume.spacing, seeds, label_map, box)
     if seeds and label_map is None and len({n for _, n in forced_at}) >= SEED_FLOOD_MIN:
