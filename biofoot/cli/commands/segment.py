@@ -40,8 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--hollow",
         choices=("auto", "on", "off"),
         default="auto",
-        help="fill the cavities of closed cortical shells before the joint filter (default auto: "
-        "on for a CT whose values are not HU, e.g. a cone-beam CT)",
+        help="fill the cavities of closed cortical shells before the joint filter (default auto "
+        "= off; docs/segment.md)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG pictures")
     p.add_argument(

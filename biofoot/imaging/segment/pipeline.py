@@ -270,9 +270,9 @@ def segment_ct(
         Intensity levels to use instead of those found (:func:`.calibrate.calibrate`).
     hollow : bool, optional
         Raise the cavities enclosed by closed cortical shells to bone before the joint
-        filter (:func:`.masks.fill_cavities`); default: on for a CT whose grey values are
-        not HU (a cone-beam CT, whose cancellous bone reads barely above soft tissue), off for
-        a CT in HU.
+        filter (:func:`.masks.fill_cavities`). Default off: on the VHF mapped to
+        ``1.7 * HU - 280`` it gave 3/14 bones at Dice >= 0.9, and the hollow phantom was
+        14/14 with and without it (docs/segment.md).
     deform : bool
         Carry the atlas seeds by a smooth deformation after the similarity fit
         (:mod:`.deform`).
@@ -302,7 +302,7 @@ def segment_ct(
         levels = calibrate(volume.hu)
     work, resampled = working_volume(volume, levels)
     thr = BONE_HU if bone_hu is None else float(levels.to_hu(bone_hu))
-    fill = (not levels.calibrated) if hollow is None else bool(hollow)
+    fill = False if hollow is None else bool(hollow)
     if label_map is not None and resampled:
         step = np.asarray(work.spacing) / np.asarray(volume.spacing)
         idx = np.ix_(
