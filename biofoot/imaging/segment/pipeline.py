@@ -270,9 +270,8 @@ def segment_ct(
         Intensity levels to use instead of those found (:func:`.calibrate.calibrate`).
     hollow : bool, optional
         Raise the cavities enclosed by closed cortical shells to bone before the joint
-        filter (:func:`.masks.fill_cavities`). Default off: on the VHF mapped to
-        ``1.7 * HU - 280`` it gave 3/14 bones at Dice >= 0.9, and the hollow phantom was
-        14/14 with and without it (docs/segment.md).
+        filter (:func:`.masks.fill_cavities`). Default off: no gain measured (the hollow
+        phantom is 14/14 with and without it, docs/segment.md).
     deform : bool
         Carry the atlas seeds by a smooth deformation after the similarity fit
         (:mod:`.deform`).
