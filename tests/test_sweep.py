@@ -15,7 +15,6 @@ from biofoot.sweep import read_sweep, run_sweep
 from biofoot.sweep.spec import LOAD_ONLY
 
 
-
 @pytest.mark.heavy
 def test_3x3_sweep_table_plots_and_physics(sweep_3x3):
     import pyarrow.csv as pcsv

@@ -91,6 +91,8 @@ def _index_entries(index: Path) -> list[tuple[str, Path]]:
         raise InputError(f"{index}: expected a list of {{name, stl}} entries")
     out = []
     for i, e in enumerate(entries):
+        if isinstance(e, dict) and e.get("status") == "absent":  # outside the CT's field of view
+            continue
         name = e.get("name") if isinstance(e, dict) else None
         stl = e.get("stl") if isinstance(e, dict) else None
         if not isinstance(name, str) or not name or not isinstance(stl, str | None):
