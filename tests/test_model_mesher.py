@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 from biofoot.errors import InputError
+from biofoot.io.outdir import MARKER
 from biofoot.model.mesher import GmshJob, MesherCrash, mesh_in_child
 from biofoot.model.quality import PUSH_MAX_MM, dihedral_angles, push_slivers, scaled_jacobian
 from biofoot.pipeline.runner import run_case
@@ -54,7 +55,8 @@ def test_a_crash_in_the_mesh_stage_leaves_earlier_stages_intact(tmp_path):
         run_case(case, out, stages={"ct": ct, "mesh": mesh})
     assert (out / "ct" / "volume.txt").read_text() == "ct output"
     assert not (out / "mesh").exists()
-    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "ct"]  # no temp folder left
+    left = sorted(p.name for p in out.iterdir() if p.name != MARKER)
+    assert left == ["case.toml", "ct"]  # no temp folder left
 
 
 def test_run_until_stops_after_the_stage(tmp_path):

@@ -120,15 +120,20 @@ def mesh_in_child(job: GmshJob) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         tmp = Path(tmp)
         with open(tmp / "job.pkl", "wb") as fh:
             pickle.dump(job, fh, protocol=pickle.HIGHEST_PROTOCOL)
-        env = {**os.environ, **ONE_THREAD_ENV}
-        proc = subprocess.run(
-            [sys.executable, "-m", "biofoot.model.mesher", str(tmp)],
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            check=False,
-        )
+        env = {**os.environ, **ONE_THREAD_ENV, RELAY_ENV: "1"}
+        with open(tmp / "stderr.txt", "wb+") as errf:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "biofoot.model.mesher", str(tmp)],
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=errf,
+            )
+            with proc.stdout:
+                for raw in proc.stdout:  # Gmsh's terminal lines, relayed as they come
+                    _relay(raw.decode(errors="replace").rstrip())
+            proc.wait()
+        stderr = (tmp / "stderr.txt").read_bytes()
         err = tmp / "error.txt"
         if err.is_file():
             raise InputError(
@@ -136,12 +141,26 @@ def mesh_in_child(job: GmshJob) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                 "surfaces probably intersect or a bone pokes out of the skin"
             )
         if proc.returncode != 0 or not (tmp / "done").is_file():
-            tail = proc.stderr.decode(errors="replace").strip().splitlines()[-1:]
+            tail = stderr.decode(errors="replace").strip().splitlines()[-1:]
             detail = f"; its last words: {tail[0][:200]}" if tail else ""
             raise MesherCrash(
                 f"the mesher crashed on {job.what}: Gmsh {_death(proc.returncode)}{detail}"
             )
         return tuple(np.load(tmp / f"{k}.npy") for k in ("nodes", "tets", "volume"))
+
+
+#: Set in the child's environment: Gmsh prints its progress to stdout for the parent to relay.
+RELAY_ENV = "BIOFOOT_GMSH_RELAY"
+#: Gmsh lines logged at INFO (the progress of the 3-D mesh); the rest go to DEBUG.
+PROGRESS_WORDS = ("Meshing 3D", "Optimizing", "Done meshing", "Done optimizing", "tetrahedra")
+
+
+def _relay(line: str) -> None:
+    if not line:
+        return
+    text = line.split(":", 1)[1].strip() if line.startswith(("Info", "Warning")) else line
+    level = logging.INFO if any(w in line for w in PROGRESS_WORDS) else logging.DEBUG
+    log.log(level, "gmsh: %s", text)
 
 
 def _death(code: int) -> str:
@@ -206,6 +225,8 @@ def run_gmsh(job: GmshJob) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             geo.addVolume([geo.addSurfaceLoop(list(loop)) for loop in loops], tag)
         geo.synchronize()
         gmsh.option.setNumber("Mesh.MeshSizeMax", job.max_size)
+        if os.environ.get(RELAY_ENV):  # progress lines on stdout (no effect on the mesh)
+            gmsh.option.setNumber("General.Terminal", 1)
         gmsh.model.mesh.generate(3)
         return _collect(gmsh)
     finally:
