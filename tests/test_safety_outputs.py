@@ -57,6 +57,20 @@ def _commands(tmp: Path, out: Path) -> dict[str, list[str]]:
             str(out),
         ],
         "scan patterns": ["scan", "patterns", str(out), "--size", "8", "4"],
+        "scan silhouette": [
+            "scan",
+            "silhouette",
+            str(ROOT / "examples/scans/middlebury_dino.toml"),
+            "--out",
+            str(out),
+        ],
+        "scan stereo": ["scan", "stereo", str(tmp / "in" / "stereo.toml"), "--out", str(out)],
+        "scan laser": ["scan", "laser", str(tmp / "in" / "laser.toml"), "--out", str(out)],
+        "scan compare": ["scan", "compare", str(stl), str(stl), "--out", str(out)],
+        "fit measure": ["fit", "measure", str(stl), "--out", str(out)],
+        "fit": ["fit", str(stl), str(stl), "--out", str(out)],
+        "validate": ["validate", str(tmp / "in"), "--out", str(out)],
+        "sweep": ["sweep", str(ROOT / "cases/demo_sweep.toml"), "--out", str(out)],
     }
 
 
@@ -84,6 +98,19 @@ def test_every_command_refuses_a_file_as_out(tmp_path, capsys):
         assert "is not a folder" in capsys.readouterr().err, name
         assert out.read_bytes() == b"precious"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in", "result"]  # no .result.old-*
+
+
+def test_export_refuses_a_folder_or_a_foreign_file(tmp_path, capsys):
+    """``export --out`` names a deck file: a folder, or a file biofoot did not export, is
+    refused before the model is read; the file survives."""
+    (tmp_path / "deck").mkdir()
+    assert main(["export", str(FE_BLOCK), "--format", "inp", "--out", str(tmp_path / "deck")]) == 1
+    assert "is a folder" in capsys.readouterr().err
+    foreign = tmp_path / "notes.inp"
+    foreign.write_bytes(b"precious")
+    assert main(["export", str(FE_BLOCK), "--format", "inp", "--out", str(foreign)]) == 1
+    assert "not a biofoot export" in capsys.readouterr().err
+    assert foreign.read_bytes() == b"precious"
 
 
 def _tiny_block(tmp: Path) -> Path:

@@ -21,6 +21,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="solve first and write tension-only springs in the solved state (linear springs; "
         "the default when the model has tension-only springs)",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing file that is not a biofoot export",
+    )
+
+
+def _check_out(out, force: bool) -> None:
+    """Refuse, before any work, an output that is a folder or a file biofoot did not export."""
+    from biofoot.errors import InputError
+
+    if out.is_dir():
+        raise InputError(f"{out}: is a folder; --out names the deck file to write")
+    if out.exists() and not force:
+        with open(out, "rb") as fh:
+            head = fh.read(400)
+        if b"biofoot" not in head:
+            raise InputError(
+                f"{out}: exists and is not a biofoot export; choose another --out or pass --force"
+            )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,11 +49,12 @@ def run(args: argparse.Namespace) -> int:
     from biofoot import fem
     from biofoot.fem.export import export_model
 
+    out = Path(args.out) if args.out else Path(args.model).with_suffix(f".{args.fmt}")
+    _check_out(out, args.force)
     case = fem.read_case(args.model)
     model = fem.build_model(case)
     need = args.active_set or any(s.tension_only for s in model.springs)
     active = fem.solve(model).spring_active if need else None
-    out = Path(args.out) if args.out else Path(args.model).with_suffix(f".{args.fmt}")
     export_model(model, out, args.fmt, spring_active=active)
     sys.stdout.write(
         f"{model.name}: {model.mesh.n_elements} TET10, {model.mesh.n_nodes} nodes, "

@@ -20,15 +20,36 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=int, default=None, help="LocalCluster workers")
     p.add_argument("--threads", type=int, default=1, help="solver threads per worker")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot sweep output "
+        "(only the files it writes are replaced)",
+    )
+
+
+#: What a sweep writes into its output folder.
+SWEEP_ENTRIES = [
+    "base",
+    "runs",
+    "sweep.json",
+    "table.csv",
+    "table.parquet",
+    "outputs_vs_parameters.png",
+    "tornado.png",
+]
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from biofoot.io.outdir import claim_dir
     from biofoot.sweep import read_sweep, run_sweep
 
     sw = read_sweep(args.sweep)
     out = Path(args.out) if args.out else Path("out") / sw.name
+    # written run by run (a re-run skips the runs done): the folder is claimed, not swapped in
+    claim_dir(out, "sweep", SWEEP_ENTRIES, force=args.force)
     s = run_sweep(sw, out, scheduler=args.scheduler, workers=args.workers, threads=args.threads)
     sys.stdout.write(
         f"sweep {s['sweep']}: {s['ok']} of {s['runs']} runs ok "

@@ -26,24 +26,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--result", default=None, help="result.vtu (default CASE_DIR/solve/)")
     p.add_argument("--model", default=None, help="model.json (default CASE_DIR/mesh/)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing folder that is not a biofoot validate output "
+        "(only the files it writes are replaced)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from biofoot.io.outdir import check_out_dir, owned_dir
     from biofoot.validate import validate
 
     case = Path(args.case_dir)
-    out = Path(args.out) if args.out else case / "validate"
-    s = validate(
-        Path(args.result) if args.result else case / "solve" / "result.vtu",
-        Path(args.model) if args.model else case / "mesh" / "model.json",
-        unloaded=args.unloaded,
-        loaded=args.loaded,
-        out=out,
-        loaded_frame=args.loaded_frame,
-        cpd=not args.no_cpd,
-    )
+    final = Path(args.out) if args.out else case / "validate"
+    check_out_dir(final, "validate", force=args.force)
+    with owned_dir(final, "validate", force=args.force) as out:
+        s = _validate(validate, args, case, out)
+    out = final
     for part in ("unloaded", "loaded"):
         if part in s:
             r, d = s[part]["registration"], s[part]["distance"]["all"]
@@ -66,3 +68,17 @@ def run(args: argparse.Namespace) -> int:
         )
     sys.stdout.write(f"-> {out / 'validate.json'}\n")
     return 0
+
+
+def _validate(validate, args: argparse.Namespace, case, out):
+    from pathlib import Path
+
+    return validate(
+        Path(args.result) if args.result else case / "solve" / "result.vtu",
+        Path(args.model) if args.model else case / "mesh" / "model.json",
+        unloaded=args.unloaded,
+        loaded=args.loaded,
+        out=out,
+        loaded_frame=args.loaded_frame,
+        cpd=not args.no_cpd,
+    )

@@ -40,6 +40,7 @@ def feb_text(deck: Deck) -> str:
         )
     L = [
         '<?xml version="1.0" encoding="ISO-8859-1"?>',
+        "<!-- biofoot export: linear-elastic static model, units mm, N, MPa -->",
         '<febio_spec version="4.0">',
         '  <Module type="solid"/>',
         "  <Control>",
