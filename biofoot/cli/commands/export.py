@@ -13,7 +13,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "model", metavar="MODEL", help="FE case file (docs/fe_case.md), e.g. the solve stage's"
     )
-    p.add_argument("--format", required=True, choices=("inp", "feb"), dest="fmt")
+    p.add_argument(
+        "--format",
+        required=True,
+        choices=("inp", "feb"),
+        dest="fmt",
+        help="inp: Abaqus/CalculiX deck (C3D10); feb: FEBio 4.0 file",
+    )
     p.add_argument("--out", default=None, help="output file (default: MODEL with the suffix)")
     p.add_argument(
         "--active-set",

@@ -64,9 +64,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="write into an existing folder that is not a biofoot fit output "
         "(only the files it writes are replaced)",
     )
-    p.add_argument("--subject", default=None)
-    p.add_argument("--sex", default=None)
-    p.add_argument("--group", default=None)
+    p.add_argument("--subject", default=None, help="subject id stored with `add` (a person)")
+    p.add_argument("--sex", default=None, help="subject's sex stored with `add` (e.g. F, M)")
+    p.add_argument("--group", default=None, help="group label stored with `add` / read by `group`")
     p.add_argument("--visit", default=None, help="visit date (YYYY-MM-DD)")
     p.add_argument("--size", default=None, help="a last's size label")
     p.add_argument("--dimension", default="ball_girth", help="dimension for history")
