@@ -306,9 +306,7 @@ def from_arrays(vertices, faces, *, name: str = "", units: str = "auto", label: 
         )
     if len(f) < 4 or not np.all(np.isfinite(v)):
         raise InputError(f"{label}: needs >= 4 triangles with finite vertices, got {len(f)}")
-    scale, note = check_units(v, f, units, label)
-    if note:
-        log.warning("%s: %s", label, note)
+    scale, note = check_units(v, f, units, label)  # warns (UnitsWarning) when it scales
     return Model(
         v * scale, f, name=name, source="", sha256=array_hash(v, f), notes=[note] if note else []
     )
