@@ -205,6 +205,10 @@ def make_corpus(folder: str | Path) -> dict[str, Path]:
     (root / "fe_case.toml").write_text(_FE_CASE)
     (root / "manifest.toml").write_text(_MANIFEST)
     (root / "seeds.toml").write_text(_SEEDS)
+    (root / "sweep.toml").write_text(_SWEEP.replace("case.toml", str(root / "case.toml")))
+    from biofoot.fit.comfort import DEFAULT_TOML as comfort_toml
+
+    (root / "comfort.toml").write_text(Path(comfort_toml).read_text(encoding="utf-8"))
     img = root / "img"
     img.mkdir(exist_ok=True)
     import cv2
@@ -226,10 +230,33 @@ def make_corpus(folder: str | Path) -> dict[str, Path]:
         "fe_case": root / "fe_case.toml",
         "manifest": root / "manifest.toml",
         "seeds": root / "seeds.toml",
+        "sweep": root / "sweep.toml",
+        "comfort": root / "comfort.toml",
         "stl": seg,
         "ply": root / "bone.ply",
         "vtu": root / "mesh.vtu",
     }
+
+
+#: A 2 x 2 sweep of the corpus's pipeline case (read only: nothing is run).
+_SWEEP = """[sweep]
+name = "fz_sweep"
+case = "case.toml"
+design = "grid"
+
+[[parameter]]
+name = "soft_tissue_E_MPa"
+target = "materials.soft_tissue.E"
+values = [0.3, 0.45]
+
+[[parameter]]
+name = "load_N"
+target = "stages.solve.ground_reaction_N"
+values = [300.0, 350.0]
+
+[outputs]
+peak_pressure_kPa = "solve.pressure.peak_pressure_kPa"
+"""
 
 
 # --- mutations ----------------------------------------------------------------------------
@@ -354,6 +381,18 @@ def _read_seeds(p: Path) -> None:
     read_seeds(p)
 
 
+def _read_sweep(p: Path) -> None:
+    from biofoot.sweep import read_sweep
+
+    read_sweep(p)
+
+
+def _read_comfort(p: Path) -> None:
+    from biofoot.fit.comfort import load_params
+
+    load_params(p)
+
+
 def _read_stl(p: Path) -> None:
     from biofoot.model.surfaces import read_surfaces
 
@@ -380,11 +419,13 @@ READERS: dict[str, tuple[Callable[[Path], None], str | None]] = {
     "fe_case": (_read_fe_case, None),
     "manifest": (_read_manifest, None),
     "seeds": (_read_seeds, None),
+    "sweep": (_read_sweep, None),
+    "comfort": (_read_comfort, None),
     "stl": (_read_stl, "talus.stl"),
     "ply": (_read_ply, None),
     "vtu": (_read_vtu, None),
 }
-TEXT_KINDS = ("case", "material", "fe_case", "manifest", "seeds")
+TEXT_KINDS = ("case", "material", "fe_case", "manifest", "seeds", "sweep", "comfort")
 
 
 @contextlib.contextmanager

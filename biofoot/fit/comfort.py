@@ -41,12 +41,26 @@ class Band:
         return np.exp(-0.5 * (out / self.tolerance) ** 2)
 
 
+def _num(v, where: str, key: str) -> float:
+    """A finite number of the comfort TOML (bool and strings refused, naming the key)."""
+    if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+        raise ConfigError(f"{where}: key '{key}' must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _table(tab, where: str) -> dict:
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: must be a table, got {tab!r}")
+    return tab
+
+
 def _band(tab: dict, where: str) -> Band:
+    tab = _table(tab, where)
     keys = {"lo", "hi", "tolerance"}
     extra = set(tab) - keys - {"weight"}
     if extra or not keys <= set(tab):
         raise ConfigError(f"{where}: needs lo, hi, tolerance (mm); got keys {sorted(tab)}")
-    b = Band(float(tab["lo"]), float(tab["hi"]), float(tab["tolerance"]))
+    b = Band(*(_num(tab[k], where, k) for k in ("lo", "hi", "tolerance")))
     if not b.lo <= b.hi or not b.tolerance > 0:
         raise ConfigError(f"{where}: needs lo <= hi and tolerance > 0 mm, got {b}")
     return b
@@ -57,28 +71,37 @@ def load_params(path: str | Path | None = None) -> dict:
     path = Path(path or DEFAULT_TOML)
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not a TOML text file (byte {exc.start} is not UTF-8: {exc.reason})"
+        ) from None
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read comfort TOML: {exc}") from exc
     extra = set(raw) - {"dimensions", "zones"}
     if extra:
         raise ConfigError(f"{path}: unknown key(s) {sorted(extra)}; expected dimensions, zones")
     dims = {}
-    for k, tab in raw.get("dimensions", {}).items():
+    for k, tab in _table(raw.get("dimensions", {}), f"{path} [dimensions]").items():
+        tab = _table(tab, f"{path} [dimensions.{k}]")
         if k not in DIMENSION_KEYS:
             raise ConfigError(
                 f"{path} [dimensions.{k}]: unknown dimension; known: {', '.join(DIMENSION_KEYS)}"
             )
-        dims[k] = (_band(tab, f"{path} [dimensions.{k}]"), float(tab.get("weight", 1.0)))
+        w = _num(tab.get("weight", 1.0), f"{path} [dimensions.{k}]", "weight")
+        dims[k] = (_band(tab, f"{path} [dimensions.{k}]"), w)
     zones = {}
-    for k, tab in raw.get("zones", {}).items():
+    for k, tab in _table(raw.get("zones", {}), f"{path} [zones]").items():
+        tab = _table(tab, f"{path} [zones.{k}]")
         extra = set(tab) - {"range", "weight", *SECTION_KEYS}
         if extra:
             raise ConfigError(f"{path} [zones.{k}]: unknown key(s) {sorted(extra)}")
         r = tab.get("range")
-        if not (isinstance(r, list) and len(r) == 2 and 0 <= r[0] < r[1] <= 1):
+        ok = isinstance(r, list) and len(r) == 2
+        ok = ok and all(isinstance(a, int | float) and not isinstance(a, bool) for a in r)
+        if not (ok and 0 <= r[0] < r[1] <= 1):
             raise ConfigError(f"{path} [zones.{k}]: range must be [a, b] with 0 <= a < b <= 1")
         bands = {q: _band(tab[q], f"{path} [zones.{k}.{q}]") for q in SECTION_KEYS if q in tab}
-        zones[k] = (tuple(r), bands, float(tab.get("weight", 1.0)))
+        zones[k] = (tuple(r), bands, _num(tab.get("weight", 1.0), f"{path} [zones.{k}]", "weight"))
     if not dims and not zones:
         raise ConfigError(f"{path}: no dimensions or zones")
     return {"path": str(path), "dimensions": dims, "zones": zones}
