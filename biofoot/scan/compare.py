@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from biofoot.errors import InputError
-from biofoot.io.atomic import atomic_path, write_json, write_text
+from biofoot.io.atomic import write_json, write_text
 
 log = logging.getLogger(__name__)
 
@@ -213,7 +213,7 @@ def run(reference, scans, out_dir, *, icp: bool = True) -> str:
         rows[name], dists[name] = compare_one(pts, ref, icp=icp, samples=samples)
         log.info("compare %s: %s", name, rows[name])
     for name, pd in dists.items():
-        distance_png(out / f"{name}_distance.png", pd, frame)
+        distance_png(out / f"{name}_distance.png", pd, frame, f"{name}: signed distance")
     histogram_png(out / "histogram.png", dists)
     text = table(ref_dims, rows)
     write_json(
@@ -224,48 +224,96 @@ def run(reference, scans, out_dir, *, icp: bool = True) -> str:
     return text
 
 
-def distance_png(path: Path, pd: np.ndarray, frame, limit: float = 2.0) -> None:
-    """Plantar and medial views of the registered points coloured by signed distance."""
-    import matplotlib
+def distance_figure(pd: np.ndarray, frame, title: str = ""):
+    """Plantar and medial views of the registered points coloured by signed distance (mm).
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    The colour range is symmetric and taken from the data
+    (:func:`biofoot.viz.rules.colour_range`); a clipped side is marked on the colour bar.
+
+    Parameters
+    ----------
+    pd : (n, 4) float
+        Registered points (mm) and their signed distance to the reference (mm).
+    frame : (c, axes)
+        Foot frame of :func:`foot_frame`: centre (3,) and axes (3, 3) (length, width, height).
+    title : str
+        Figure title.
+    """
+    from biofoot.viz import rules
 
     c, ax = frame
+    pd = np.asarray(pd, float)
     q = (pd[:, :3] - c) @ ax.T
-    fig, axs = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
-    for a, (i, j), title in zip(
-        axs, ((0, 1), (0, 2)), ("plantar (length x width)", "medial (length x height)"), strict=True
-    ):
+    rng = rules.colour_range(pd[:, 3], symmetric=True)
+    fig, axs = rules.new_figure(10, 3.8, ncols=2)
+    views = (
+        ((0, 1), "plantar", "length (mm)", "width (mm)"),
+        ((0, 2), "medial", "length (mm)", "height (mm)"),
+    )
+    for a, ((i, j), name, xl, yl) in zip(axs, views, strict=True):
         order = np.argsort(q[:, 3 - i - j]) if (i, j) == (0, 1) else np.argsort(q[:, 1])
         sc = a.scatter(
-            q[order, i], q[order, j], c=pd[order, 3], s=2, cmap="coolwarm", vmin=-limit, vmax=limit
+            q[order, i],
+            q[order, j],
+            c=pd[order, 3],
+            s=2,
+            cmap="coolwarm",
+            vmin=rng.vmin,
+            vmax=rng.vmax,
         )
         a.set_aspect("equal")
-        a.set_title(title)
-        a.set_xlabel("mm")
-    fig.colorbar(sc, ax=axs, label="signed distance to reference, mm")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
+        a.set_title(name)
+        a.set(xlabel=xl, ylabel=yl)
+    rules.colour_bar(fig, sc, axs, rng, "signed distance to reference", "mm")
+    if title:
+        fig.suptitle(title)
+    return fig
 
 
-def histogram_png(path: Path, dists: dict[str, np.ndarray], limit: float = 3.0) -> None:
-    """Histogram of signed distances of every scan (mm)."""
-    import matplotlib
+def distance_png(path: Path, pd: np.ndarray, frame, title: str = "") -> Path:
+    """Write :func:`distance_figure` to ``path`` (PNG, atomically, rule-checked)."""
+    from biofoot.viz import rules
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return rules.save(distance_figure(pd, frame, title), path)
 
-    fig, a = plt.subplots(figsize=(6, 3.6), constrained_layout=True)
-    bins = np.linspace(-limit, limit, 61)
+
+def histogram_figure(dists: dict[str, np.ndarray]):
+    """Histogram of the signed distances of every scan (mm), over a symmetric range taken
+    from the data (:func:`biofoot.viz.rules.colour_range`); values beyond it, if any, are
+    counted in the outer bins and the axis label says so.
+
+    Parameters
+    ----------
+    dists : dict
+        scan name -> (n, 4) registered points (mm) and signed distances (mm).
+    """
+    from biofoot.viz import rules
+
+    allv = np.concatenate([np.asarray(pd, float)[:, 3] for pd in dists.values()])
+    rng = rules.colour_range(allv, symmetric=True)
+    fig, a = rules.new_figure(6, 3.8)
+    bins = np.linspace(rng.vmin, rng.vmax, 61)
     for name, pd in dists.items():
-        a.hist(
-            np.clip(pd[:, 3], -limit, limit), bins=bins, histtype="step", label=name, density=True
+        v = np.asarray(pd, float)[:, 3]
+        v = v[np.isfinite(v)]
+        a.hist(np.clip(v, rng.vmin, rng.vmax), bins=bins, histtype="step", label=name, density=True)
+    xl = "signed distance to reference (mm)"
+    if rng.clipped_low or rng.clipped_high:
+        ext = [f"min {rng.data_min:.4g}"] * rng.clipped_low + [f"max {rng.data_max:.4g}"] * (
+            rng.clipped_high
         )
-    a.set_xlabel("signed distance to reference, mm")
-    a.set_ylabel("density")
+        xl += (
+            f"\nbins {rng.vmin:.4g} to {rng.vmax:.4g} ({rng.basis}); "
+            f"{', '.join(ext)} clipped into the outer bins"
+        )
+    a.set_xlabel(xl)
+    a.set_ylabel("density (1/mm)")
     a.legend(fontsize=7)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
+    return fig
+
+
+def histogram_png(path: Path, dists: dict[str, np.ndarray]) -> Path:
+    """Write :func:`histogram_figure` to ``path`` (PNG, atomically, rule-checked)."""
+    from biofoot.viz import rules
+
+    return rules.save(histogram_figure(dists), path)

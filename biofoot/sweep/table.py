@@ -59,14 +59,103 @@ def tornado(x: dict[str, np.ndarray], y: np.ndarray) -> dict[str, tuple[float, f
     return out
 
 
+#: Unit suffixes recognised at the end of a column or target name (``peak_pressure_kPa``).
+UNIT_SUFFIXES = ("mm", "mm2", "mm3", "MPa", "kPa", "Pa", "N", "Nmm", "s", "deg", "pct", "J", "mJ")
+#: Units of material keys (``materials.<material>.<key>``), as in the materials file.
+MATERIAL_UNITS = {"E": "MPa", "nu": "1", "mu": "MPa", "kappa": "MPa", "C10": "MPa", "D1": "1/MPa"}
+
+
+def axis_label(name: str, target: str = "") -> str:
+    """``name (unit)`` for a table column: the unit from the name's or the target's suffix
+    (``_mm``, ``_kPa``...), a material key's unit, or ``unit as in the case`` when neither says.
+
+    Parameters
+    ----------
+    name : str
+        Column name (``insole_E_MPa``, ``peak_pressure_kPa``).
+    target : str
+        The parameter's target or the output's summary path.
+    """
+    for word in (name, str(target).split(".")[-1]):
+        suffix = word.rsplit("_", 1)[-1] if "_" in word else ""
+        if suffix in UNIT_SUFFIXES:
+            return f"{name} ({suffix})"
+    parts = str(target).split(".")
+    if parts[0] == "materials" and parts[-1] in MATERIAL_UNITS:
+        return f"{name} ({MATERIAL_UNITS[parts[-1]]})"
+    return f"{name} (unit as in the case)"
+
+
+def _ok_columns(sweep, records: list[dict]):
+    ok = [r for r in records if r["status"] == "ok"]
+    params = [p for p in sweep.parameters if all(_num(r["values"][p.name]) for r in ok)]
+    outs = [k for k in sweep.outputs if ok and all(_num(r["outputs"].get(k)) for r in ok)]
+    if not ok or not params or not outs:
+        return ok, {}, {}, {}
+    X = {p.name: np.array([float(r["values"][p.name]) for r in ok]) for p in params}
+    Y = {k: np.array([float(r["outputs"][k]) for r in ok]) for k in outs}
+    targets = {p.name: p.target for p in params}
+    return ok, X, Y, targets
+
+
+def outputs_figure(sweep, records: list[dict]):
+    """Each output against each parameter (ok runs); ``None`` when there is nothing numeric
+    to plot.
+
+    Parameters
+    ----------
+    sweep : biofoot.sweep.spec.Sweep
+    records : list of dict
+        One per run: ``status``, ``values`` (parameter -> value), ``outputs`` (name -> value).
+    """
+    from biofoot.viz import rules
+
+    ok, X, Y, targets = _ok_columns(sweep, records)
+    if not X:
+        return None
+    fig, axes = rules.new_figure(
+        3.2 * len(X), 2.6 * len(Y) + 0.4, nrows=len(Y), ncols=len(X), squeeze=False
+    )
+    for i, k in enumerate(Y):
+        for j, p in enumerate(X):
+            ax = axes[i, j]
+            ax.scatter(X[p], Y[k], s=14)
+            ax.set_xlabel(axis_label(p, targets[p]))
+            ax.set_ylabel(axis_label(k, sweep.outputs.get(k, "")))
+    fig.suptitle(f"sweep {sweep.name}: {len(ok)} of {len(records)} runs ok")
+    return fig
+
+
+def tornado_figure(sweep, records: list[dict]):
+    """Tornado chart per output: the range of the output's mean over each parameter's
+    values (:func:`tornado`), the median of the output marked; ``None`` when there is nothing
+    numeric to plot."""
+    from biofoot.viz import rules
+
+    _, X, Y, _ = _ok_columns(sweep, records)
+    if not X:
+        return None
+    fig, axes = rules.new_figure(4.2 * len(Y) + 1.0, 0.6 * len(X) + 1.8, ncols=len(Y))
+    axes = np.atleast_1d(axes)
+    for ax, k in zip(axes, Y, strict=True):
+        eff = tornado(X, Y[k])
+        names = sorted(eff, key=lambda n: eff[n][1] - eff[n][0])
+        for row, n in enumerate(names):
+            lo, hi = eff[n]
+            ax.barh(row, hi - lo, left=lo, color="tab:blue")
+        ax.axvline(float(np.median(Y[k])), color="k", lw=0.8)
+        ax.set_yticks(range(len(names)), names)
+        ax.set_xlabel(axis_label(k, sweep.outputs.get(k, "")) + "\nmean over the others")
+    fig.suptitle("tornado: range of each output's mean over each parameter's values;\nline: median")
+    return fig
+
+
 def write_outputs(out: Path, sweep, records: list[dict]) -> dict[str, str]:
     """Write ``table.parquet``, ``table.csv``, ``outputs_vs_parameters.png``, ``tornado.png``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import pyarrow.csv as pcsv
     import pyarrow.parquet as pq
+
+    from biofoot.viz import rules
 
     t = table(sweep, records)
     with atomic_path(out / "table.parquet") as tmp:
@@ -74,44 +163,11 @@ def write_outputs(out: Path, sweep, records: list[dict]) -> dict[str, str]:
     with atomic_path(out / "table.csv") as tmp:
         pcsv.write_csv(t, tmp)
     files = {"parquet": "table.parquet", "csv": "table.csv"}
-    ok = [r for r in records if r["status"] == "ok"]
-    params = [p for p in sweep.parameters if all(_num(r["values"][p.name]) for r in ok)]
-    outs = [k for k in sweep.outputs if ok and all(_num(r["outputs"].get(k)) for r in ok)]
-    if not ok or not params or not outs:
+    fig = outputs_figure(sweep, records)
+    if fig is None:
         return files
-    X = {p.name: np.array([float(r["values"][p.name]) for r in ok]) for p in params}
-    Y = {k: np.array([float(r["outputs"][k]) for r in ok]) for k in outs}
-    fig, axes = plt.subplots(
-        len(outs), len(params), figsize=(3.2 * len(params), 2.6 * len(outs)), squeeze=False
-    )
-    for i, k in enumerate(outs):
-        for j, p in enumerate(params):
-            ax = axes[i, j]
-            ax.scatter(X[p.name], Y[k], s=14)
-            ax.set_xlabel(p.name)
-            ax.set_ylabel(k)
-    fig.suptitle(f"sweep {sweep.name}: {len(ok)} of {len(records)} runs ok")
-    fig.tight_layout()
-    with atomic_path(out / "outputs_vs_parameters.png") as tmp:
-        fig.savefig(tmp, format="png", dpi=90, metadata={"Software": None})
-    plt.close(fig)
-    fig, axes = plt.subplots(1, len(outs), figsize=(4.2 * len(outs), 0.6 * len(params) + 1.6))
-    axes = np.atleast_1d(axes)
-    for ax, k in zip(axes, outs, strict=True):
-        eff = tornado(X, Y[k])
-        names = sorted(eff, key=lambda n: eff[n][1] - eff[n][0])
-        ref = float(np.median(Y[k]))
-        for row, n in enumerate(names):
-            lo, hi = eff[n]
-            ax.barh(row, hi - lo, left=lo, color="tab:blue")
-        ax.axvline(ref, color="k", lw=0.8)
-        ax.set_yticks(range(len(names)), names)
-        ax.set_xlabel(f"{k} (mean over the others)")
-    fig.suptitle("tornado: range of each output's mean over each parameter's values")
-    fig.tight_layout()
-    with atomic_path(out / "tornado.png") as tmp:
-        fig.savefig(tmp, format="png", dpi=90, metadata={"Software": None})
-    plt.close(fig)
+    rules.save(fig, out / "outputs_vs_parameters.png", dpi=90)
+    rules.save(tornado_figure(sweep, records), out / "tornado.png", dpi=90)
     files.update(plots="outputs_vs_parameters.png", tornado="tornado.png")
     return files
 
