@@ -245,7 +245,7 @@ def distance_figure(pd: np.ndarray, frame, title: str = ""):
     pd = np.asarray(pd, float)
     q = (pd[:, :3] - c) @ ax.T
     rng = rules.colour_range(pd[:, 3], symmetric=True)
-    fig, axs = rules.new_figure(10, 3.8, ncols=2)
+    fig, axs = rules.new_figure(10, 4.4, ncols=2)
     views = (
         ((0, 1), "plantar", "length (mm)", "width (mm)"),
         ((0, 2), "medial", "length (mm)", "height (mm)"),
@@ -264,7 +264,9 @@ def distance_figure(pd: np.ndarray, frame, title: str = ""):
         a.set_aspect("equal")
         a.set_title(name)
         a.set(xlabel=xl, ylabel=yl)
-    rules.colour_bar(fig, sc, axs, rng, "signed distance to reference", "mm")
+    rules.colour_bar(
+        fig, sc, axs, rng, "signed distance to reference", "mm", location="bottom", shrink=0.6
+    )
     if title:
         fig.suptitle(title)
     return fig
@@ -291,7 +293,7 @@ def histogram_figure(dists: dict[str, np.ndarray]):
 
     allv = np.concatenate([np.asarray(pd, float)[:, 3] for pd in dists.values()])
     rng = rules.colour_range(allv, symmetric=True)
-    fig, a = rules.new_figure(6, 3.8)
+    fig, a = rules.new_figure(6.4, 4.0)
     bins = np.linspace(rng.vmin, rng.vmax, 61)
     for name, pd in dists.items():
         v = np.asarray(pd, float)[:, 3]
@@ -303,8 +305,8 @@ def histogram_figure(dists: dict[str, np.ndarray]):
             rng.clipped_high
         )
         xl += (
-            f"\nbins {rng.vmin:.4g} to {rng.vmax:.4g} ({rng.basis}); "
-            f"{', '.join(ext)} clipped into the outer bins"
+            f"\nbins {rng.vmin:.4g} to {rng.vmax:.4g} ({rng.basis});"
+            f"\n{', '.join(ext)} clipped into the outer bins"
         )
     a.set_xlabel(xl)
     a.set_ylabel("density (1/mm)")

@@ -234,39 +234,64 @@ def write_outputs(out: Path, skin: Skin, summary: dict, fields: dict) -> dict:
     return summary
 
 
+def skin_map_figure(vertices, skin: Skin, values, title: str, cmap: str, symmetric: bool):
+    """The figure of :func:`skin_map_png` (not saved): a per-vertex value on the skin, medial
+    and lateral views side by side, each with an orientation triad, one colour bar.
+
+    The colour range comes from the data (:func:`biofoot.viz.rules.colour_range`): symmetric
+    about zero for signed values, from zero for magnitudes; a clipped side is marked.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Skin vertices to draw (undeformed or deformed), mm.
+    skin : Skin
+        The skin (faces, ``medial`` and ``up`` directions).
+    values : (n,) float
+        The value at each vertex (NaN where there is none: drawn in the no-data grey).
+    title : str
+        ``quantity (unit)``: the figure title and the colour-bar label.
+    cmap : str
+        matplotlib colour map name.
+    symmetric : bool
+        Signed value (symmetric range) or magnitude (range from 0).
+    """
+    from biofoot.geometry.deviation import _polydata
+    from biofoot.viz import render3d, rules
+
+    values = np.asarray(values, float)
+    quantity, _, unit = title.rpartition(" (")
+    quantity, unit = (quantity, unit.rstrip(")")) if quantity else (title, "")
+    rng = rules.colour_range(values, symmetric=symmetric, floor=None if symmetric else 0.0)
+    surf = _polydata(vertices, skin.faces)
+    surf.point_data["v"] = values
+    centre = np.asarray(surf.center)
+    ext = float(np.linalg.norm(np.ptp(np.asarray(surf.points), axis=0)))
+    views = []
+    for side, name in ((1.0, "medial"), (-1.0, "lateral")):
+        cam = render3d.look_from(centre, ext, side * 0.8 * skin.medial + 0.6 * skin.up, skin.up)
+        mesh = {
+            "mesh": surf,
+            "scalars": "v",
+            "cmap": cmap,
+            "clim": (rng.vmin, rng.vmax),
+            "nan_color": rules.NO_DATA_COLOUR,
+        }
+        img, used = render3d.render([mesh], cam, window=(700, 560))
+        views.append((img, used, name))
+    head = title + ("; grey: no data" if np.isnan(values).any() else "")
+    fig, _ = render3d.views_figure(
+        views, head, values=values, rng=rng, cmap=cmap, quantity=quantity, unit=unit
+    )
+    return fig
+
+
 def skin_map_png(
     path: Path, vertices, skin: Skin, values, title: str, cmap: str, symmetric: bool
 ) -> str:
-    """A picture of a per-vertex value on the skin (medial and lateral views side by side)."""
-    import pyvista as pv
+    """Write :func:`skin_map_figure` to ``path`` (PNG, atomically, rule-checked); returns
+    the file name."""
+    from biofoot.viz import rules
 
-    from biofoot.geometry.deviation import _polydata
-    from biofoot.io.atomic import atomic_path
-
-    surf = _polydata(vertices, skin.faces)
-    surf.point_data["v"] = np.asarray(values, float)
-    finite = np.asarray(values, float)[np.isfinite(values)]
-    clim = None
-    if finite.size:
-        top = float(np.percentile(np.abs(finite), 98)) or 1.0
-        clim = [-top, top] if symmetric else [0.0, top]
-    p = pv.Plotter(off_screen=True, window_size=(1200, 500), shape=(1, 2))
-    centre = np.asarray(surf.center)
-    ext = float(np.linalg.norm(np.ptp(np.asarray(surf.points), axis=0)))
-    for col, side in enumerate((1.0, -1.0)):
-        p.subplot(0, col)
-        p.add_mesh(
-            surf.copy(),
-            scalars="v",
-            cmap=cmap,
-            clim=clim,
-            nan_color="lightgrey",
-            scalar_bar_args={"title": title},
-        )
-        eye = centre + ext * 1.3 * (side * 0.8 * skin.medial + 0.6 * skin.up)
-        p.camera_position = [tuple(eye), tuple(centre), tuple(skin.up)]
-        p.add_text("medial" if side > 0 else "lateral", font_size=10)
-    with atomic_path(path) as tmp:
-        p.screenshot(str(tmp))
-    p.close()
+    rules.save(skin_map_figure(vertices, skin, values, title, cmap, symmetric), path)
     return path.name
