@@ -125,9 +125,9 @@ def test_fit_profiles_and_history_figures():
     assert _labels(fig) == ["visit (date)", "foot_length (mm)"]
 
 
-def test_sweep_figures_label_every_axis_with_a_unit():
+def test_sweep_figures_label_every_axis_with_a_unit(tmp_path, caplog):
     from biofoot.sweep.spec import Parameter
-    from biofoot.sweep.table import axis_label, outputs_figure, tornado_figure
+    from biofoot.sweep.table import axis_label, outputs_figure, tornado_figure, write_outputs
 
     params = (
         Parameter("insole_E", "materials.insole_soft.E", (0.15, 0.3, 0.6)),
@@ -165,6 +165,11 @@ def test_sweep_figures_label_every_axis_with_a_unit():
     )
     bars = fig.axes[0].patches
     assert len(bars) == 2 and max(b.get_width() for b in bars) > 0
+    with caplog.at_level("ERROR", logger="biofoot.viz.rules"):
+        files = write_outputs(tmp_path, sweep, records)
+    assert files["plots"] == "outputs_vs_parameters.png" and files["tornado"] == "tornado.png"
+    assert (tmp_path / "tornado.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [r for r in caplog.records if "picture rule broken" in r.getMessage()]
 
 
 def test_validate_skin_map_range_from_zero_or_symmetric_with_no_data_grey():
