@@ -245,7 +245,7 @@ def distance_figure(pd: np.ndarray, frame, title: str = ""):
     pd = np.asarray(pd, float)
     q = (pd[:, :3] - c) @ ax.T
     rng = rules.colour_range(pd[:, 3], symmetric=True)
-    fig, axs = rules.new_figure(10, 4.4, ncols=2)
+    fig, axs = rules.new_figure(10, 4.0, ncols=2)
     views = (
         ((0, 1), "plantar", "length (mm)", "width (mm)"),
         ((0, 2), "medial", "length (mm)", "height (mm)"),
