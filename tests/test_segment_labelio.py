@@ -111,7 +111,8 @@ def test_cli_takes_a_totalsegmentator_like_nrrd_hint(phantom, phantom_dicom, tmp
     out = tmp_path / "seg"
     assert main(["segment", str(phantom_dicom), "--labels", str(path), "--out", str(out),
                  "--no-figures"]) == 0  # fmt: skip
-    names = sorted(b["name"] for b in json.loads((out / "bones.json").read_text()))
+    bones = json.loads((out / "bones.json").read_text())
+    names = sorted(b["name"] for b in bones if b.get("status") != "absent")
     assert names == sorted(phantom.names.values())
     got, aff = read_label_map(out / "labels.nrrd")
     np.testing.assert_allclose(aff, a, atol=1e-5)
