@@ -313,8 +313,8 @@ def segment_ct(
         raise InputError(
             f"label map grid {np.shape(label_map)} does not match the CT grid {volume.shape}"
         )
-    check_volume(volume)
     check_seeds_inside(volume, seeds)
+    check_volume(volume)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if levels is None:
