@@ -4,6 +4,8 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.biofoot-installed
+# pytest-xdist workers for `make test` (one test module per worker at a time): auto = one per core
+JOBS   ?= auto
 
 .PHONY: test test-heavy demo lint format install clean
 
@@ -19,7 +21,7 @@ install: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest; rc=$$?; \
+	$(BIN)/python -m pytest -n $(JOBS) --dist loadfile; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
 
 ## make test-heavy: the tests of minutes each (the 3 x 3 sweep on a LocalCluster)

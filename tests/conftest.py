@@ -14,6 +14,28 @@ SHARED = ROOT.parent / "shared" / "data"
 VHF = SHARED / "ct" / "vhf-feet"
 
 
+#: The modules of a minute or more, run first so that the pytest-xdist workers of `make test`
+#: (one module at a time each) do not end with one long module running alone.
+SLOW_FIRST = (
+    "test_demo",
+    "test_validate",
+    "test_segment_phantom",
+    "test_segment_realdata",
+    "test_model_foot",
+    "test_segment_errors",
+    "test_segment_corpus",
+    "test_segment_calibrate",
+    "test_phantom",
+    "test_geometry_rebuild",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Put the slow modules first; the rest keep their order (a stable sort)."""
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda it: rank.get(it.path.stem, len(rank)))
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     if not SHARED.is_dir():
@@ -86,10 +108,25 @@ def _record_cli_messages():
     cli._error, cli._Formatter.format = error, fmt
 
 
+WORKER_BAD: list[str] = []
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """pytest-xdist, on the controller: collect the bad CLI lines a worker found."""
+    WORKER_BAD.extend(getattr(node, "workeroutput", {}).get("bad_cli_messages", []))
+
+
 def pytest_sessionfinish(session, exitstatus):
     """Fail the run when any CLI message of the whole suite names a temp folder or a Python
-    API spelling instead of a CLI flag (issue 19)."""
+    API spelling instead of a CLI flag (issue 19). Under pytest-xdist each worker hands its
+    lines to the controller, which decides."""
     bad = [b for m in CLI_MESSAGES for b in _bad(m)]
+    workeroutput = getattr(session.config, "workeroutput", None)
+    if workeroutput is not None:
+        workeroutput["bad_cli_messages"] = bad
+        return
+    bad += WORKER_BAD
     if bad:
         sys.stderr.write("\nCLI messages naming temp folders or API spellings:\n")
         sys.stderr.write("".join(f"  {b}\n" for b in bad))
