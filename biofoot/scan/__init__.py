@@ -2,7 +2,8 @@
 
 - :mod:`.fpp` — fringe projection profilometry (``biofoot scan fpp``).
 - :mod:`.stereo` — multi-camera stereo on markers (``biofoot scan stereo``).
-- :mod:`.silhouette` — shape from silhouette, visual hull (``biofoot scan silhouette``).
+- :mod:`.silhouette` — shape from silhouette, visual hull (``biofoot scan silhouette``), and
+  two mirrors with one uncalibrated camera (``biofoot scan mirrors``).
 - :mod:`.laser` — laser-stripe triangulation (``biofoot scan laser``).
 - Shared: :mod:`.camera` (pinhole devices), :mod:`.calibio` (calibration files),
   :mod:`.cloud` (point clouds, PLY), :mod:`.surface` (meshes from points and voxels),

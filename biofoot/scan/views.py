@@ -104,3 +104,63 @@ def load_views(images: list[Path], ct: Table, where: str) -> list[View]:
             views.append(View(img, Camera(K, size, R, t * scale, dist)))
     ct.done()
     return views
+
+
+class ManifestReader:
+    """The parts every multi-view scanner manifest shares (stereo, silhouette, mirrors,
+    laser): the top-level ``root``, ``name`` and ``description`` keys, ``[images] files``
+    and sections whose relative paths resolve against ``root``.
+
+    Parameters
+    ----------
+    path : the manifest (TOML)
+    root : a data folder overriding the manifest's ``root`` key (paths are relative to it)
+    """
+
+    def __init__(self, path: str | Path, root: str | Path | None = None):
+        self.path = Path(path)
+        self.top = Table.from_file(self.path)
+        base = self.top.path("root", self.path.parent)
+        self.base = Path(root) if root is not None else base
+        self.top.raw("name", "")
+        self.top.raw("description", "")
+
+    def section(self, key: str, optional: bool = False) -> Table:
+        """``[key]`` as a :class:`Table` (``optional``: an absent table reads as empty)."""
+        data = self.top.raw(key, {}) if optional else self.top.raw(key)
+        return Table(data, f"{self.path} [{key}]", self.base)
+
+    def images(self, extra: tuple[str, ...] = ()) -> tuple[list[Path], dict]:
+        """``[images] files`` (a glob or a list) and the optional lists named in ``extra``
+        (``None`` where absent); reads ``[images]`` to the end."""
+        it = self.section("images")
+        files = image_list(it.raw("files"), self.base, f"{self.path} [images] files")
+        more = {}
+        for k in extra:
+            more[k] = (
+                image_list(it.raw(k), self.base, f"{self.path} [images] {k}") if it.has(k) else None
+            )
+        it.done()
+        return files, more
+
+    def views(self, images: list[Path]) -> list[View]:
+        """Calibrated views of ``images`` from ``[calibration]`` (:func:`load_views`)."""
+        return load_views(images, self.section("calibration"), str(self.path))
+
+    def done(self) -> None:
+        """Unknown top-level keys are errors."""
+        self.top.done()
+
+
+def threshold_value(st: Table, key: str = "threshold", otsu: bool = True):
+    """A threshold as a fraction of full scale in (0, 1), or ``None`` for ``"otsu"`` (the
+    default where ``otsu`` is allowed; otherwise the default is ``None``: automatic)."""
+    thr = st.raw(key, "otsu" if otsu else None)
+    if otsu and thr == "otsu":
+        return None
+    if not otsu and thr is None:
+        return None
+    if isinstance(thr, bool) or not isinstance(thr, int | float) or not 0 < thr < 1:
+        alt = ' or "otsu"' if otsu else ""
+        raise ConfigError(f"{st.where} {key}: expected a fraction in (0, 1){alt}, got {thr!r}")
+    return float(thr)

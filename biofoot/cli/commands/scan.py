@@ -1,4 +1,4 @@
-"""``biofoot scan fpp|stereo|silhouette|laser MANIFEST.toml [--out DIR]``,
+"""``biofoot scan fpp|stereo|silhouette|mirrors|laser MANIFEST.toml [--out DIR]``,
 ``biofoot scan compare REF SCAN...`` and ``biofoot scan patterns``."""
 
 from __future__ import annotations
@@ -7,12 +7,16 @@ import argparse
 import sys
 
 NAME = "scan"
-HELP = "scanner reconstructions (fpp, stereo, silhouette, laser), compare, patterns"
+HELP = "scanner reconstructions (fpp, stereo, silhouette, mirrors, laser), compare, patterns"
 
 #: scanner route -> (module with ``run(manifest, out, root=...)``, help)
 ROUTES = {
     "stereo": ("biofoot.scan.stereo.pipeline", "multi-camera markers: points.ply, mesh, summary"),
     "silhouette": ("biofoot.scan.silhouette.pipeline", "visual hull: mesh.ply/stl, masks"),
+    "mirrors": (
+        "biofoot.scan.silhouette.mirrors_pipeline",
+        "two mirrors, one uncalibrated camera: self-calibration + visual hull",
+    ),
     "laser": ("biofoot.scan.laser.pipeline", "laser stripe sweep: points.ply, mesh, summary"),
 }
 

@@ -6,7 +6,7 @@
 - :mod:`.rig` — the thesis FPP rig; :mod:`.synth` — FPP datasets on disk.
 - :mod:`.views` — rings of calibrated cameras, silhouettes and marker images (stereo,
   silhouette); :mod:`.markers` — skin markers for stereo; :mod:`.laser` — the laser-stripe
-  rig.
+  rig; :mod:`.mirrors` — one camera and two mirrors (five views in one image).
 """
 
 from biofoot.scan.virtual.fringe import (

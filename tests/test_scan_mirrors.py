@@ -1,0 +1,104 @@
+"""Two mirrors, one uncalibrated camera: the closed form on exact epipoles, the shipped
+example on the virtual rig (focal length, mirror angle, the hull holds the phantom skin), and
+bad input."""
+
+import importlib.util
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from biofoot.errors import ConfigError, InputError
+from biofoot.scan.silhouette import mirrors as mr
+from biofoot.scan.silhouette import mirrors_pipeline
+from biofoot.scan.virtual import mirrors as vm
+from tests.conftest import ROOT
+
+
+def _example():
+    spec = importlib.util.spec_from_file_location("scan_mirrors", ROOT / "examples/scan_mirrors.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def example(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mirrors")
+    ex = _example()
+    summary, skin, rig = ex.run(out)
+    return ex, out, summary, skin, rig
+
+
+def test_closed_form_is_exact_on_exact_epipoles():
+    rig = vm.standard_rig((480, 360), opening_deg=63.0)
+    n1, n2 = rig.normals() @ rig.camera.R.T  # camera frame
+    n21 = n2 - 2 * (n2 @ n1) * n1  # mirror 2 seen in mirror 1
+    n12 = n1 - 2 * (n1 @ n2) * n2
+    f = rig.camera.K[0, 0] / 480  # normalised coordinates: principal point 0, size 1
+    eps = {
+        k: np.array([f * n[0], f * n[1], n[2]])
+        for k, n in (("e1", n1), ("e2", n2), ("e3", n21), ("e4", n12))
+    }
+    theta, f_est = mr.closed_form(eps)
+    assert abs(theta - 63.0) < 1e-9 and abs(f_est / f - 1) < 1e-9
+
+
+def test_example_recovers_focal_angle_and_holds_the_skin(example):
+    import trimesh
+
+    ex, out, s, skin, rig = example
+    t = s["truth"]
+    assert abs(s["focal_px"] / t["focal_px"] - 1) <= 0.02, s["focal_px"]
+    assert abs(s["mirror_angle_deg"] - t["mirror_angle_deg"]) <= 0.5, s["mirror_angle_deg"]
+    assert s["tangency_rms_px"] < 0.3 and s["watertight"]
+    for f in ("points.ply", "mesh.ply", "mesh.stl", "mirrors.png", "summary.json"):
+        assert (out / "result" / f).is_file(), f
+    # the truth in the mirror frame (origin on the hinge at the camera's height, x towards
+    # the camera, z up the hinge), scaled by the manifest's camera distance
+    c = rig.camera.center
+    x = np.r_[c[:2], 0] / np.hypot(*c[:2])
+    z = np.array([0.0, 0.0, 1.0])
+    V = (skin.vertices - [0, 0, c[2]]) @ np.column_stack([x, np.cross(z, x), z])
+    hull = trimesh.load(out / "result" / "mesh.ply")
+    # depth of each skin vertex inside the hull along the nearest hull vertex's normal
+    # (dense marching-cubes vertices; trimesh's exact signed distance is too slow here)
+    _, i = cKDTree(hull.vertices).query(V)
+    d = np.einsum("ij,ij->i", hull.vertices[i] - V, hull.vertex_normals[i])
+    assert d.min() >= -ex.VOXEL_MM / 2, d.min()  # every vertex inside (half a voxel)
+    err = s["volume_mm3"] / t["volume_mm3"] - 1
+    assert 0 < err < 0.8, err  # five views from one side: a loose hull, never smaller
+
+
+def _copy(example, tmp_path):
+    out = example[1]
+    dst = tmp_path / "d"
+    shutil.copytree(out / "data", dst)
+    return dst
+
+
+def test_fewer_than_five_silhouettes_names_the_file(example, tmp_path):
+    dst = _copy(example, tmp_path)
+    img = cv2.imread(str(dst / "snapshot_0.png"), cv2.IMREAD_UNCHANGED)
+    _, lab, stats, _ = cv2.connectedComponentsWithStats((img > 30).astype(np.uint8))
+    big = np.argsort(-stats[1:, cv2.CC_STAT_AREA])[:5] + 1
+    img[lab == big[-1]] = 8  # one reflection lost (a mirror too small)
+    cv2.imwrite(str(dst / "snapshot_0.png"), img)
+    with pytest.raises(
+        InputError, match=r"snapshot_0\.png: found 4 silhouette\(s\).*expected five"
+    ):
+        mirrors_pipeline.run(dst / "manifest.toml", tmp_path / "o")
+
+
+def test_a_snapshot_with_no_silhouette_names_the_file(example, tmp_path):
+    dst = _copy(example, tmp_path)
+    cv2.imwrite(str(dst / "snapshot_0.png"), np.full((360, 480), 8, np.uint8))
+    with pytest.raises(InputError, match=r"snapshot_0\.png: found 0 silhouette\(s\)"):
+        mirrors_pipeline.run(dst / "manifest.toml", tmp_path / "o")
+    (dst / "manifest.toml").write_text(
+        (dst / "manifest.toml").read_text().replace("axis_distance_mm", "axis_distance")
+    )
+    with pytest.raises(ConfigError, match=r"\[scale\]: missing required key 'axis_distance_mm'"):
+        mirrors_pipeline.load(dst / "manifest.toml")
