@@ -1,6 +1,7 @@
 """Laser stripe: sub-pixel centres on synthetic profiles, rejection rules, a virtual sweep
 of a foot-sized solid on a stage (RMS to the true surface), and bad input."""
 
+import importlib.util
 import json
 
 import cv2
@@ -12,7 +13,6 @@ from biofoot.errors import InputError
 from biofoot.scan.cloud import read_ply
 from biofoot.scan.laser import pipeline
 from biofoot.scan.laser.stripe import centres
-from biofoot.scan.virtual import laser, views
 
 
 def _profile(rows, cols, centre, sigma=1.2, peak=180.0):
@@ -40,22 +40,26 @@ def test_saturated_double_and_missing_peaks_are_rejected():
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
-    import trimesh
+    """The shipped example's data (examples/scan_laser_sweep.py)."""
+    from tests.conftest import ROOT
 
-    solid = views.foot_solid(subdivisions=3)
-    solid.apply_translation((0, 0, 35.0))  # resting on the stage
-    scene = trimesh.util.concatenate([solid, laser.stage()])
-    rig = laser.standard_rig(size=(256, 192))
+    path = ROOT / "examples" / "scan_laser_sweep.py"
+    spec = importlib.util.spec_from_file_location("scan_laser_sweep", path)
+    ex = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ex)
     folder = tmp_path_factory.mktemp("laser")
-    man = laser.write_laser_dataset(folder, scene, rig, frames=4, step=40.0, start=-60.0)
-    return scene, folder, man
+    scene, man = ex.make_data(folder)
+    assert man.read_text() == ex.MANIFEST.read_text()  # the shipped manifest is the rig's
+    return scene, folder, ex.MANIFEST
 
 
 def test_virtual_sweep_rms_below_0_2_mm(sweep, tmp_path):
+    """The example manifest through the CLI route on the virtual rig's images."""
     import trimesh
 
-    scene, _, man = sweep
-    assert main(["scan", "laser", str(man), "--out", str(tmp_path)]) == 0
+    scene, folder, man = sweep
+    args = ["scan", "laser", str(man), "--root", str(folder), "--out", str(tmp_path)]
+    assert main(args) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     p = read_ply(tmp_path / "points.ply").points
     _, d, _ = trimesh.proximity.closest_point(scene, p[::4])

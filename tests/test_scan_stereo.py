@@ -1,6 +1,7 @@
 """Marker stereo: a virtual ring of cameras around a foot-sized solid with skin markers
 (RMS against the true marker centres), triangulation on exact data, and bad input."""
 
+import importlib.util
 import json
 
 import numpy as np
@@ -12,24 +13,36 @@ from biofoot.errors import ConfigError, InputError
 from biofoot.scan.cloud import read_ply
 from biofoot.scan.stereo import pipeline
 from biofoot.scan.stereo import triangulate as tr
-from biofoot.scan.virtual import markers, views
 
 NOISE = 1.0  # grey levels of read noise in the virtual images (stated for the RMS bound)
 
 
+def _example():
+    from tests.conftest import ROOT
+
+    path = ROOT / "examples" / "scan_stereo_markers.py"
+    spec = importlib.util.spec_from_file_location("scan_stereo_markers", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    solid = views.foot_solid(subdivisions=3)
-    cams = views.ring(12, size=(256, 192), fov_deg=34.0, radius=500, height=350)
-    mk = markers.marker_points(solid, 120, min_z=-10)
+    """The shipped example's data (examples/scan_stereo_markers.py)."""
+    ex = _example()
+    assert ex.NOISE == NOISE
     folder = tmp_path_factory.mktemp("markers")
-    man = markers.write_marker_dataset(folder, solid, cams, mk, noise=NOISE, supersample=2)
-    return solid, cams, mk, folder, man
+    solid, cams, mk, man = ex.make_data(folder)
+    assert man.read_text() == ex.MANIFEST.read_text()  # the shipped manifest is the rig's
+    return solid, cams, mk, folder, ex.MANIFEST
 
 
 def test_virtual_markers_rms_below_0_3_mm(rig, tmp_path):
-    _, _, mk, _, man = rig
-    assert main(["scan", "stereo", str(man), "--out", str(tmp_path)]) == 0
+    """The example manifest through the CLI route on the virtual rig's images."""
+    _, _, mk, folder, man = rig
+    args = ["scan", "stereo", str(man), "--root", str(folder), "--out", str(tmp_path)]
+    assert main(args) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     p = read_ply(tmp_path / "points.ply").points
     d, _ = cKDTree(mk).query(p)

@@ -138,6 +138,7 @@ def write_laser_dataset(
         )
     write_camera(folder / "camera.yml", rig.cam)
     text = f"""# virtual laser-stripe sweep, written by biofoot.scan.virtual.laser
+# (examples/scans/virtual_laser.toml: make its data with examples/scan_laser_sweep.py)
 name = "virtual-laser"
 
 [images]

@@ -96,6 +96,7 @@ def write_marker_dataset(
             )
         write_camera(folder / "calib" / f"view_{k:02d}.yml", cam)
     text = f"""# virtual marker stereo ({len(cams)} cameras), biofoot.scan.virtual.markers
+# (examples/scans/virtual_markers.toml: make its data with examples/scan_stereo_markers.py)
 name = "virtual-markers"
 
 [images]
