@@ -164,3 +164,17 @@ def threshold_value(st: Table, key: str = "threshold", otsu: bool = True):
         alt = ' or "otsu"' if otsu else ""
         raise ConfigError(f"{st.where} {key}: expected a fraction in (0, 1){alt}, got {thr!r}")
     return float(thr)
+
+
+def bounds_value(t: Table, key: str = "bounds") -> np.ndarray:
+    """A search box ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` (mm) as ``(2, 3)`` floats."""
+    b = t.raw(key)
+    try:
+        bounds = np.asarray(b, float)
+    except (TypeError, ValueError):
+        bounds = np.zeros(0)
+    if bounds.shape != (2, 3) or not (bounds[1] > bounds[0]).all():
+        raise ConfigError(
+            f"{t.where} {key}: expected [[xmin, ymin, zmin], [xmax, ymax, zmax]] mm, got {b!r}"
+        )
+    return bounds

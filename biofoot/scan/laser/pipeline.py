@@ -21,10 +21,9 @@ from biofoot.config import Table
 from biofoot.errors import ConfigError, InputError
 from biofoot.scan import calibio, surface
 from biofoot.scan.camera import Camera
-from biofoot.scan.fpp.manifest import image_list
 from biofoot.scan.laser import geometry as geo
 from biofoot.scan.laser.stripe import centres
-from biofoot.scan.views import check_camera, read_image
+from biofoot.scan.views import ManifestReader, check_camera, read_image
 
 
 def _plane(v, where):
@@ -39,24 +38,17 @@ def _plane(v, where):
 
 def load(path, root=None) -> dict:
     """Parse and check a laser manifest into a dict of checked values."""
-    path = Path(path)
-    t = Table.from_file(path)
-    base = t.path("root", path.parent)
-    if root is not None:
-        base = Path(root)
-    t.raw("name", "")
-    t.raw("description", "")
-    it = Table(t.raw("images"), f"{path} [images]", base)
-    frames = image_list(it.raw("files"), base, f"{path} [images] files")
-    it.done()
-    ct = Table(t.raw("calibration"), f"{path} [calibration]", base)
+    rd = ManifestReader(path, root)
+    path = rd.path
+    frames, _ = rd.images()
+    ct = rd.section("calibration")
     cal = ct.path("file")
     keys = ct.raw("keys", {})
     unknown = sorted(set(keys) - set(calibio.CAMERA_KEYS)) if isinstance(keys, dict) else ["?"]
     if unknown:
         raise ConfigError(f"{path} [calibration] keys: unknown role(s) {unknown}")
     ct.done()
-    st = Table(t.raw("stripe", {}), f"{path} [stripe]", base)
+    st = rd.section("stripe", optional=True)
     pos = {"check": lambda v: v > 0, "expect": "> 0"}
     stripe = {
         "min_peak": st.number("min_peak", 40.0, **pos),
@@ -70,7 +62,7 @@ def load(path, root=None) -> dict:
         "method": st.string("method", "gaussian", choices=("gaussian", "com")),
     }
     st.done()
-    wt = Table(t.raw("sweep"), f"{path} [sweep]", base)
+    wt = rd.section("sweep")
     kind = wt.string("kind", choices=("linear", "turntable"))
     sweep = {"kind": kind, "allow_empty": wt.boolean("allow_empty", False)}
     if kind == "linear":
@@ -86,7 +78,7 @@ def load(path, root=None) -> dict:
             axis_dir=wt.vector("axis_dir", 3),
         )
     wt.done()
-    lt = Table(t.raw("laser"), f"{path} [laser]", base)
+    lt = rd.section("laser")
     if lt.has("plane") == lt.has("targets"):
         raise ConfigError(f"{path} [laser]: give exactly one of 'plane' or [[laser.targets]]")
     laser = {}
@@ -98,16 +90,16 @@ def load(path, root=None) -> dict:
             raise ConfigError(f"{path} [[laser.targets]]: expected tables with image and plane")
         laser["targets"] = []
         for k, row in enumerate(tg):
-            tt = Table(row, f"{path} [[laser.targets]] #{k + 1}", base)
+            tt = Table(row, f"{path} [[laser.targets]] #{k + 1}", rd.base)
             laser["targets"].append(
                 (tt.path("image", must_exist=True), _plane(tt.raw("plane"), f"{tt.where} plane"))
             )
             tt.done()
     lt.done()
-    ft = Table(t.raw("surface", {}), f"{path} [surface]", base)
+    ft = rd.section("surface", optional=True)
     max_edge = ft.number("max_edge_mm", 10.0, **pos)
     ft.done()
-    t.done()
+    rd.done()
     return {
         "path": path,
         "frames": frames,

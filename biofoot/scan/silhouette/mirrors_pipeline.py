@@ -29,7 +29,7 @@ from biofoot.scan import surface
 from biofoot.scan.camera import Camera
 from biofoot.scan.silhouette import mirrors as mr
 from biofoot.scan.silhouette.hull import carve
-from biofoot.scan.views import ManifestReader, read_image, threshold_value
+from biofoot.scan.views import ManifestReader, bounds_value, read_image, threshold_value
 
 log = logging.getLogger(__name__)
 
@@ -73,16 +73,7 @@ def load(path: str | Path, root: str | Path | None = None) -> MirrorsManifest:
     mv = ht.number("min_views", 5, integer=True, check=lambda v: 1 <= v <= 5, expect="1..5")
     bounds = None
     if ht.has("bounds"):
-        b = ht.raw("bounds")
-        try:
-            bounds = np.asarray(b, float)
-        except (TypeError, ValueError):
-            bounds = np.zeros(0)
-        if bounds.shape != (2, 3) or not (bounds[1] > bounds[0]).all():
-            raise ConfigError(
-                f"{path} [hull] bounds: expected [[xmin, ymin, zmin], [xmax, ymax, zmax]] mm, "
-                f"got {b!r}"
-            )
+        bounds = bounds_value(ht)
     ht.done()
     rd.done()
     return MirrorsManifest(path, images, thr, min_area, dist, voxel, levels, mv, bounds)

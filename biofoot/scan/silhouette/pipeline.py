@@ -19,13 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from biofoot.config import Table
 from biofoot.errors import ConfigError, InputError
 from biofoot.scan import surface
-from biofoot.scan.fpp.manifest import image_list
 from biofoot.scan.silhouette.hull import carve
 from biofoot.scan.silhouette.masks import silhouette
-from biofoot.scan.views import View, load_views, read_image
+from biofoot.scan.views import ManifestReader, View, bounds_value, read_image, threshold_value
 
 log = logging.getLogger(__name__)
 
@@ -46,56 +44,31 @@ class SilhouetteManifest:
 
 def load(path: str | Path, root: str | Path | None = None) -> SilhouetteManifest:
     """Parse and check a silhouette manifest."""
-    path = Path(path)
-    t = Table.from_file(path)
-    base = t.path("root", path.parent)
-    if root is not None:
-        base = Path(root)
-    t.raw("name", "")
-    t.raw("description", "")
-    it = Table(t.raw("images"), f"{path} [images]", base)
-    images = image_list(it.raw("files"), base, f"{path} [images] files")
-    masks = None
-    if it.has("masks"):
-        masks = image_list(it.raw("masks"), base, f"{path} [images] masks")
-        if len(masks) != len(images):
-            raise ConfigError(f"{path} [images] masks: {len(masks)} masks for {len(images)} images")
-    it.done()
-    views = load_views(
-        images, Table(t.raw("calibration"), f"{path} [calibration]", base), str(path)
-    )
-    st = Table(t.raw("silhouette", {}), f"{path} [silhouette]", base)
-    thr = st.raw("threshold", "otsu")
-    if thr != "otsu" and (
-        isinstance(thr, bool) or not isinstance(thr, int | float) or not 0 < thr < 1
-    ):
-        raise ConfigError(
-            f'{path} [silhouette] threshold: expected a fraction in (0, 1) or "otsu", got {thr!r}'
-        )
+    rd = ManifestReader(path, root)
+    path = rd.path
+    images, more = rd.images(("masks",))
+    masks = more["masks"]
+    if masks is not None and len(masks) != len(images):
+        raise ConfigError(f"{path} [images] masks: {len(masks)} masks for {len(images)} images")
+    views = rd.views(images)
+    st = rd.section("silhouette", optional=True)
+    thr = threshold_value(st)
     nonneg = {"integer": True, "check": lambda v: v >= 0, "expect": ">= 0 px"}
     dil = st.number("dilate_px", 0, **nonneg)
     ero = st.number("erode_px", 0, **nonneg)
     st.done()
-    ht = Table(t.raw("hull"), f"{path} [hull]", base)
-    b = ht.raw("bounds")
-    try:
-        bounds = np.asarray(b, float)
-    except (TypeError, ValueError):
-        bounds = np.zeros(0)
-    if bounds.shape != (2, 3) or not (bounds[1] > bounds[0]).all():
-        raise ConfigError(
-            f"{path} [hull] bounds: expected [[xmin, ymin, zmin], [xmax, ymax, zmax]] mm, got {b!r}"
-        )
+    ht = rd.section("hull")
+    bounds = bounds_value(ht)
     voxel = ht.number("voxel_mm", 1.0, check=lambda v: v > 0, expect="> 0 mm")
     levels = ht.number("levels", 3, integer=True, check=lambda v: 0 <= v <= 8, expect="0..8")
     mv = ht.number("min_views", 2, integer=True, check=lambda v: v >= 1, expect=">= 1")
     ht.done()
-    t.done()
+    rd.done()
     return SilhouetteManifest(
         path,
         views,
         masks,
-        None if thr == "otsu" else float(thr),
+        thr,
         dil,
         ero,
         bounds,

@@ -16,41 +16,26 @@ from pathlib import Path
 
 import numpy as np
 
-from biofoot.config import Table
 from biofoot.errors import ConfigError, InputError
 from biofoot.scan import surface
-from biofoot.scan.fpp.manifest import image_list
 from biofoot.scan.stereo import markers as mk
 from biofoot.scan.stereo import triangulate as tr
-from biofoot.scan.views import load_views, read_image
+from biofoot.scan.views import ManifestReader, read_image, threshold_value
 
 
 def load(path: str | Path, root=None) -> dict:
     """Parse and check a stereo manifest into a plain dict of checked values."""
-    path = Path(path)
-    t = Table.from_file(path)
-    base = t.path("root", path.parent)
-    if root is not None:
-        base = Path(root)
-    t.raw("name", "")
-    t.raw("description", "")
-    it = Table(t.raw("images"), f"{path} [images]", base)
-    images = image_list(it.raw("files"), base, f"{path} [images] files")
-    it.done()
+    rd = ManifestReader(path, root)
+    path = rd.path
+    images, _ = rd.images()
     if len(images) < 2:
         raise ConfigError(
             f"{path} [images] files: stereo needs at least two views, got {len(images)}"
         )
-    views = load_views(
-        images, Table(t.raw("calibration"), f"{path} [calibration]", base), str(path)
-    )
+    views = rd.views(images)
     pos = {"check": lambda v: v > 0, "expect": "> 0"}
-    mt = Table(t.raw("markers", {}), f"{path} [markers]", base)
-    thr = mt.raw("threshold", None)
-    if thr is not None and (
-        isinstance(thr, bool) or not isinstance(thr, int | float) or not 0 < thr < 1
-    ):
-        raise ConfigError(f"{path} [markers] threshold: expected a fraction in (0, 1), got {thr!r}")
+    mt = rd.section("markers", optional=True)
+    thr = threshold_value(mt, otsu=False)
     marker = {
         "polarity": mt.string("polarity", "dark", choices=("dark", "bright")),
         "threshold": thr,
@@ -58,7 +43,7 @@ def load(path: str | Path, root=None) -> dict:
         "max_area_px": mt.number("max_area_px", 400, integer=True, **pos),
     }
     mt.done()
-    at = Table(t.raw("match", {}), f"{path} [match]", base)
+    at = rd.section("match", optional=True)
     match = {
         "epipolar_px": at.number("epipolar_px", 1.5, **pos),
         "support_px": at.number("support_px", 1.5, **pos),
@@ -67,7 +52,7 @@ def load(path: str | Path, root=None) -> dict:
         ),
     }
     at.done()
-    ft = Table(t.raw("filter", {}), f"{path} [filter]", base)
+    ft = rd.section("filter", optional=True)
     filt = {
         "max_rms_px": ft.number("max_rms_px", 1.0, **pos),
         "min_views": ft.number("min_views", 2, integer=True, check=lambda v: v >= 2, expect=">= 2"),
@@ -75,13 +60,13 @@ def load(path: str | Path, root=None) -> dict:
         "std_ratio": ft.number("std_ratio", 3.0, **pos),
     }
     ft.done()
-    st = Table(t.raw("surface", {}), f"{path} [surface]", base)
+    st = rd.section("surface", optional=True)
     surf = {
         "max_edge_mm": st.number("max_edge_mm", 40.0, **pos),
         "watertight": st.boolean("watertight", False),
     }
     st.done()
-    t.done()
+    rd.done()
     return {
         "path": path,
         "views": views,
