@@ -38,6 +38,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("manifest", metavar="MANIFEST.toml", help="scan manifest (docs/scan.md)")
     f.add_argument("--out", default=None, help="output folder (default out/scan/<manifest>)")
     f.add_argument("--root", default=None, help="data folder overriding the manifest's root")
+    f.add_argument(
+        "--save-phase",
+        action="store_true",
+        help="also write absolute phase, fringe order, modulation and mask (NPY + PNG)",
+    )
     for name, (_, hlp) in ROUTES.items():
         r = sub.add_parser(name, help=hlp)
         r.add_argument("manifest", metavar="MANIFEST.toml", help="scan manifest (docs/scan.md)")
@@ -134,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / "scan" / Path(args.manifest).stem
     check_out_dir(out, "scan fpp", force=args.force)
     with owned_dir(out, "scan fpp", force=args.force) as tmp:
-        summary = run_fpp(args.manifest, tmp, root=args.root)
+        summary = run_fpp(args.manifest, tmp, root=args.root, save_phase=args.save_phase)
     keep = {k: v for k, v in summary.items() if k not in ("timing_s",)}
     sys.stdout.write(json.dumps(keep, indent=1) + f"\noutputs in {out}\n")
     return 0

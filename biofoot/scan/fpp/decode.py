@@ -28,12 +28,23 @@ class Decoded:
     mask : (rows, cols) bool
     modulation : (rows, cols) float32 grey levels (finest pattern)
     rejected : dict reason -> pixel count
+    wrapped : (rows, cols) float32 rad, wrapped phase of the finest pattern (or None)
+    mean : (rows, cols) float32 grey levels, mean intensity of the finest pattern (or None)
     """
 
     phase: np.ndarray
     mask: np.ndarray
     modulation: np.ndarray
     rejected: dict[str, int]
+    wrapped: np.ndarray | None = None
+    mean: np.ndarray | None = None
+
+    @property
+    def fringe_order(self) -> np.ndarray:
+        """``(rows, cols) int32`` fringe order of the finest pattern: (absolute - wrapped) /
+        2 pi, rounded; -1 where the phase is not valid."""
+        k = np.rint((self.phase - self.wrapped) / (2 * np.pi))
+        return np.where(self.mask & np.isfinite(k), k, -1).astype(np.int32)
 
     def projector_coord(self, pattern: Pattern) -> np.ndarray:
         """Projector column (vertical fringes) or row, px."""
@@ -128,10 +139,15 @@ def decode(
     min_modulation: float = 5.0,
     saturation: float = 255.0,
     gray_min_contrast: float = 0.0,
+    min_intensity: float = 0.0,
     what: str = "images",
     decimate: int = 1,
 ) -> Decoded:
-    """Absolute phase of a capture stack (see module docstring for the image order)."""
+    """Absolute phase of a capture stack (see module docstring for the image order).
+
+    ``min_intensity`` (grey levels) rejects pixels whose mean intensity over the finest
+    pattern's images is below it (``low_intensity``: shadow, background), next to the
+    modulation and saturation tests."""
     check_count(images, pattern, what)
     wps = wrapped_phases(images, pattern, decimate=decimate)
     fine = wps[-1]
@@ -142,6 +158,10 @@ def decode(
         low = w.modulation < min_modulation
         rejected["low_modulation"] += int((low & mask).sum())
         mask &= ~low
+    if min_intensity > 0:
+        dark = fine.mean < min_intensity
+        rejected["low_intensity"] = int((dark & mask).sum())
+        mask &= ~dark
     u = pattern.unwrap
     if u == "hierarchical":
         absolute = uw.hierarchical([w.phase for w in wps], list(pattern.counts))
@@ -167,7 +187,14 @@ def decode(
     else:
         absolute = fine.phase
     mask &= np.isfinite(absolute)
-    return Decoded(absolute.astype(np.float32), mask, fine.modulation, rejected)
+    return Decoded(
+        absolute.astype(np.float32),
+        mask,
+        fine.modulation,
+        rejected,
+        np.asarray(fine.phase, np.float32),
+        np.asarray(fine.mean, np.float32),
+    )
 
 
 def sorted_files(folder: str | os.PathLike[str], pattern: str) -> list[Path]:

@@ -24,11 +24,14 @@ MANIFEST_PARAMS = {
     "min_modulation": Param("grey levels", 0.0, 65535.0, plausible=(0.0, 128.0)),
     "saturation": Param("grey levels", 0.0, 65535.0, plausible=(128.0, 65535.0)),
     "gray_min_contrast": Param("grey levels", 0.0, 65535.0, plausible=(0.0, 128.0)),
+    "min_intensity": Param("grey levels", 0.0, 65535.0, plausible=(0.0, 200.0)),
+    "sigma_px": Param("px", 0.0, 100.0, plausible=(0.5, 20.0), open_lo=True),
+    "sigma_mm": Param("mm", 0.0, 1000.0, plausible=(0.01, 20.0), open_lo=True),
     "pixel_mm": Param("mm", 0.0, 1000.0, plausible=(1e-3, 10.0), open_lo=True),
     "mm_per_rad": Param("mm/rad", -1e6, 1e6, plausible=(-1e3, 1e3)),
 }
 
-METHODS = ("stereo", "procam", "du-wang", "reference-plane", "procam-calibration")
+METHODS = ("stereo", "procam", "du-wang", "reference-plane", "procam-calibration", "decode")
 KINDS = ("phase-shift", "ftp")
 UNWRAPS = ("hierarchical", "heterodyne", "gray", "complementary-gray", "spatial", "none")
 IMAGE_ROLES = {
@@ -37,6 +40,7 @@ IMAGE_ROLES = {
     "du-wang": ("camera",),
     "reference-plane": ("object", "reference"),
     "procam-calibration": (),
+    "decode": ("camera",),
 }
 
 
@@ -85,6 +89,9 @@ class Manifest:
     square_mm: float = 1.0
     poses: tuple[str, ...] = ()
     extras: dict = field(default_factory=dict)
+    min_intensity: float = 0.0
+    depth_range: tuple[float, float] | None = None
+    bilateral: tuple[float, float] | None = None  # (sigma_px, sigma_mm) when on
 
 
 def _natural(p: str):
@@ -154,7 +161,28 @@ def load_manifest(
     min_mod = mt.param("min_modulation", mp["min_modulation"], 5.0)
     sat = mt.param("saturation", mp["saturation"], 255.0)
     gmc = mt.param("gray_min_contrast", mp["gray_min_contrast"], 0.0)
+    min_int = mt.param("min_intensity", mp["min_intensity"], 0.0)
+    depth_range = None
+    if mt.has("depth_range"):
+        depth_range = mt.vector("depth_range", 2)
+        if not depth_range[0] < depth_range[1]:
+            raise ConfigError(
+                f"{mt.where}: key 'depth_range' must be [low, high] mm with low < high, "
+                f"got {list(depth_range)}"
+            )
     mt.done()
+    ft = Table(t.raw("filter", {}), f"{path} [filter]", root)
+    bilateral = None
+    if ft.boolean("bilateral", False):
+        bilateral = (
+            ft.param("sigma_px", mp["sigma_px"], 2.0),
+            ft.param("sigma_mm", mp["sigma_mm"], 1.0),
+        )
+    else:
+        for k in ("sigma_px", "sigma_mm"):
+            if ft.has(k):
+                raise ConfigError(f"{ft.where}: key '{k}' needs bilateral = true")
+    ft.done()
     ot = Table(t.raw("scale", {}), f"{path} [scale]", root)
     pixel_mm = ot.param("pixel_mm", MANIFEST_PARAMS["pixel_mm"], 1.0)
     mm_per_rad = ot.param("mm_per_rad", MANIFEST_PARAMS["mm_per_rad"], 1.0)
@@ -179,6 +207,9 @@ def load_manifest(
         board=board,
         square_mm=square,
         poses=tuple(str(root / p) for p in poses),
+        min_intensity=min_int,
+        depth_range=depth_range,
+        bilateral=bilateral,
     )
 
 

@@ -23,8 +23,11 @@ BACKGROUND_MARGIN_PX = 4  # erosion of that region, away from object edges and s
 
 
 class _Clock:
+    """Stage timings; also collects each role's :class:`Decoded` (for ``--save-phase``)."""
+
     def __init__(self):
         self.times: dict[str, float] = {}
+        self.decoded: dict = {}
         self._t = time.perf_counter()
 
     def lap(self, name: str) -> None:
@@ -42,16 +45,26 @@ def _decode_role(m: Manifest, role: str, clock: _Clock):
         min_modulation=m.min_modulation,
         saturation=m.saturation,
         gray_min_contrast=m.gray_min_contrast,
+        min_intensity=m.min_intensity,
         what=f"{m.path} [images] {role}",
     )
     clock.lap("phase+unwrap")
+    clock.decoded[role] = d
     return imgs, d
 
 
-def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Path | None = None):
+def run(
+    manifest: Manifest | str | Path,
+    out_dir: str | Path,
+    *,
+    root: str | Path | None = None,
+    save_phase: bool = False,
+):
     """Process one manifest; returns (and writes) the summary dictionary.
 
-    ``root`` overrides the manifest's data folder (see :func:`load_manifest`).
+    ``root`` overrides the manifest's data folder (see :func:`load_manifest`);
+    ``save_phase`` also writes each decoded role's absolute phase, fringe order, modulation
+    and mask (:func:`write_phase`; always on for ``method = "decode"``).
     """
     m = manifest if isinstance(manifest, Manifest) else load_manifest(manifest, root)
     out = Path(out_dir)
@@ -61,8 +74,16 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Pat
     summary: dict = {"manifest": str(m.path), "method": m.method, "biofoot_version": __version__}
     if m.method == "procam-calibration":
         summary.update(_procam_calibration(m, out, clock))
+    elif m.method == "decode":
+        _, d = _decode_role(m, "camera", clock)
+        summary.update(pixels=int(d.mask.size), valid_pixels=int(d.mask.sum()), rejected=d.rejected)
     else:
         grid, mask, depth, rejected, extra = _METHODS[m.method](m, clock)
+        if m.depth_range is not None:
+            lo, hi = m.depth_range
+            outside = ~((depth >= lo) & (depth <= hi))
+            rejected["depth_range"] = int((mask & outside).sum())
+            mask = mask & ~outside
         pc = cloud.from_grid(grid, mask)
         cloud.write_ply(out / "points.ply", pc)
         frame = extra.get("frame", "camera")
@@ -76,6 +97,16 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Pat
         )
         rng = rules.colour_range(depth[np.asarray(mask, bool) & np.isfinite(depth)])
         extra["depth_range"] = [rng.vmin, rng.vmax]  # colour range of depth.png, mm
+        extra.update(_plane_rms(grid, mask))
+        if m.bilateral is not None:
+            fgrid = bilateral_depth(grid, mask, depth, *m.bilateral, frame=frame)
+            cloud.write_ply(out / "points_filtered.ply", cloud.from_grid(fgrid, mask))
+            extra["filter"] = {
+                "bilateral": {"sigma_px": m.bilateral[0], "sigma_mm": m.bilateral[1]},
+                "points": "points_filtered.ply (points.ply is the raw cloud)",
+                **_plane_rms(fgrid, mask),
+            }
+            clock.lap("filter")
         clock.lap("write")
         summary.update(
             pixels=int(mask.size),
@@ -84,11 +115,101 @@ def run(manifest: Manifest | str | Path, out_dir: str | Path, *, root: str | Pat
             points=len(pc.points),
             **extra,
         )
+    if save_phase or m.method == "decode":
+        summary["phase_files"] = write_phase(out / "phase", clock.decoded, m.pattern)
+        clock.lap("write")
     summary["timing_s"] = clock.times
     write_text(out / "manifest.toml", Path(m.path).read_text())  # what made these outputs
     write_json(out / "summary.json", summary)
     log.info("scan %s: %s", m.method, {k: v for k, v in summary.items() if k != "timing_s"})
     return summary
+
+
+LOCAL_PLANE_PX = 11  # window of the local-plane RMS (non-overlapping, px)
+
+
+def _plane_rms(grid: np.ndarray, mask: np.ndarray) -> dict:
+    """Median RMS (mm) of 11 x 11 px plane fits over the valid points (a noise figure)."""
+    from biofoot.scan.fpp.binocular import local_plane_rms
+
+    pts = np.where(mask[..., None], grid, np.nan)
+    rms = local_plane_rms(pts, LOCAL_PLANE_PX)
+    return {
+        "local_plane_rms_median_mm": float(np.median(rms)) if rms.size else None,
+        "local_plane_windows": int(rms.size),
+    }
+
+
+def bilateral_depth(
+    grid: np.ndarray,
+    mask: np.ndarray,
+    depth: np.ndarray,
+    sigma_px: float,
+    sigma_mm: float,
+    *,
+    frame: str = "camera",
+) -> np.ndarray:
+    """Edge-preserving smoothing of a range grid: OpenCV's bilateral filter on the depth
+    (spatial sigma ``sigma_px``, range sigma ``sigma_mm``); invalid pixels take no part.
+
+    Points move along their camera ray (camera frames: scaled by new / old depth) or along
+    z (height frames). Returns a new ``(rows, cols, 3)`` grid; the input is not modified.
+    """
+    import cv2
+
+    ok = mask & np.isfinite(depth)
+    if not ok.any():
+        return grid.copy()
+    far = float(np.nanmax(np.abs(depth[ok]))) + 1e3 * sigma_mm  # outside every range kernel
+    d = np.where(ok, depth, far).astype(np.float32)
+    r = int(np.ceil(2 * sigma_px))
+    f = cv2.bilateralFilter(d, 2 * r + 1, float(sigma_mm), float(sigma_px))
+    f = np.where(ok, f, depth)
+    out = grid.copy()
+    if "reference" in frame:
+        out[..., 2] = np.where(ok, f, grid[..., 2])
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(ok, f / depth, 1.0)
+        out *= s[..., None]
+    return out
+
+
+def write_phase(folder: Path, decoded: dict, pattern) -> dict:
+    """Per decoded role: ``<role>_phase.npy`` (absolute phase of the finest pattern, rad,
+    float32), ``<role>_fringe_order.npy`` (int32, -1 invalid), ``<role>_modulation.npy``
+    (grey levels), ``<role>_mask.npy`` (bool), and a PNG of each (phase as 16 bit over
+    0..2 pi times the finest count, order as 16 bit order + 1, modulation 8 bit clipped,
+    mask 0/255). Returns role -> file names."""
+    import cv2
+
+    from biofoot.io.atomic import atomic_path
+
+    files = {}
+    full = 2 * np.pi * float(pattern.counts[-1]) if pattern is not None else 2 * np.pi
+    for role, d in decoded.items():
+        order = d.fringe_order
+        arrays = {
+            "phase": np.asarray(d.phase, np.float32),
+            "fringe_order": order,
+            "modulation": np.asarray(d.modulation, np.float32),
+            "mask": np.asarray(d.mask, bool),
+        }
+        pngs = {
+            "phase": np.clip(np.nan_to_num(d.phase) / full * 65535, 0, 65535).astype(np.uint16),
+            "fringe_order": np.clip(order + 1, 0, 65535).astype(np.uint16),
+            "modulation": np.clip(np.nan_to_num(d.modulation), 0, 255).astype(np.uint8),
+            "mask": d.mask.astype(np.uint8) * 255,
+        }
+        names = []
+        for k, a in arrays.items():
+            with atomic_path(folder / f"{role}_{k}.npy") as tmp, open(tmp, "wb") as fh:
+                np.save(fh, a)
+            with atomic_path(folder / f"{role}_{k}.png") as tmp:
+                cv2.imwrite(str(tmp), pngs[k])
+            names += [f"{role}_{k}.npy", f"{role}_{k}.png"]
+        files[role] = names
+    return files
 
 
 def _stereo(m: Manifest, clock: _Clock):
@@ -106,7 +227,6 @@ def _stereo(m: Manifest, clock: _Clock):
     pts = stereo.triangulate(cal, disp)
     clock.lap("match+triangulate")
     mask = np.isfinite(pts).all(axis=-1)
-    rms = stereo.local_plane_rms(pts)
     rejected = {
         "left": dl.rejected,
         "right": dr.rejected,
@@ -114,8 +234,6 @@ def _stereo(m: Manifest, clock: _Clock):
     }
     extra = {
         "baseline_mm": cal.baseline,
-        "local_plane_rms_median_mm": float(np.median(rms)),
-        "local_plane_windows": int(rms.size),
         "frame": "rectified left camera",
     }
     del li
@@ -144,6 +262,7 @@ def _procam(m: Manifest, clock: _Clock):
     _check_principal(
         proj, proj.size, f"{where} key '{keys['proj_K']}'", f"{m.path} [pattern] projector_size"
     )
+    _check_swapped(proj, f"{where} key '{keys['proj_K']}'", f"{m.path} [pattern] projector_size")
     clock.lap("calibration")
     coord = d.projector_coord(m.pattern)
     axis = "u" if m.pattern.direction == "vertical" else "v"
@@ -169,6 +288,23 @@ def _check_principal(dev, size, where: str, what: str) -> None:
         raise InputError(
             f"{where}: principal point ({cx:g}, {cy:g}) px lies outside the {size[0]} x "
             f"{size[1]} px {what}: a calibration for another size, or a swapped width/height?"
+        )
+
+
+def _check_swapped(dev, where: str, what: str) -> None:
+    """A principal point at the centre of the swapped size (height x width) but far from the
+    centre of the given one: ``projector_size`` is swapped (it would run and give a cloud at
+    the wrong distance)."""
+    w, h = dev.size
+    if w == h:
+        return
+    cx, cy = dev.K[0, 2], dev.K[1, 2]
+    here = abs(cx - (w - 1) / 2) + abs(cy - (h - 1) / 2)
+    swapped = abs(cx - (h - 1) / 2) + abs(cy - (w - 1) / 2)
+    if here > 0.1 * min(w, h) and swapped < 0.25 * here:
+        raise InputError(
+            f"{what} = [{w}, {h}] but {where} has its principal point ({cx:g}, {cy:g}) px at "
+            f"the centre of a {h} x {w} px image: projector_size swapped? expected [{h}, {w}]"
         )
 
 
@@ -233,6 +369,15 @@ def _reference_plane(m: Manifest, clock: _Clock):
         dphi = diffs[0]
     mask, rejected = quality_mask(
         wo[-1], stacks["object"], min_modulation=m.min_modulation, saturation=m.saturation
+    )
+    if m.min_intensity > 0:
+        dark = wo[-1].mean < m.min_intensity
+        rejected["low_intensity"] = int((dark & mask).sum())
+        mask &= ~dark
+    from biofoot.scan.fpp.decode import Decoded
+
+    clock.decoded["object-reference"] = Decoded(
+        dphi.astype(np.float32), mask, wo[-1].modulation, rejected, diffs[-1], wo[-1].mean
     )
     clock.lap("phase+unwrap")
     height = dphi * m.mm_per_rad
