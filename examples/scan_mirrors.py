@@ -1,10 +1,11 @@
 """Two mirrors, one uncalibrated camera, end to end through the shipped manifest.
 
 Renders the phantom foot's skin between two mirrors (70 degree wedge) with the virtual rig
-(:mod:`biofoot.scan.virtual.mirrors`), writes the snapshot, checks that the rig's manifest is
-the shipped ``examples/scans/virtual_mirrors.toml``, runs ``biofoot scan mirrors`` on it and
-prints the recovered focal length and mirror angle against the truth and the hull's volume
-error. ``run()`` returns the summary (plus the truth), the skin and the rig.
+(:mod:`biofoot.scan.virtual.mirrors`) from two camera poses, writes both snapshots, checks
+that the rig's manifest is the shipped ``examples/scans/virtual_mirrors.toml``, runs
+``biofoot scan mirrors`` on it (ten views) and prints the recovered focal length and mirror
+angle against the truth and the hull's volume error. ``run()`` returns the summary (plus
+the truth), the skin and the first rig.
 
     PYTHONPATH=. python examples/scan_mirrors.py [OUT_DIR]
 """
@@ -20,15 +21,26 @@ SKIN_STEP_MM = 6.0
 VOXEL_MM = 3.0
 
 
+def rigs():
+    """The two camera poses: the standard rig, then 900 mm out, 750 mm up, 10 degrees to
+    the other side of the bisector."""
+    from biofoot.scan.virtual import mirrors
+
+    return [
+        mirrors.standard_rig(SIZE),
+        mirrors.standard_rig(SIZE, distance=900.0, height=750.0, offset_deg=-10.0),
+    ]
+
+
 def make_data(folder: Path):
-    """The phantom skin placed in the wedge, the rig, and the written manifest."""
+    """The phantom skin placed in the wedge, the first rig, and the written manifest."""
     from biofoot.fit.synthetic import phantom_skin
     from biofoot.scan.virtual import mirrors
 
-    rig = mirrors.standard_rig(SIZE)
+    rs = rigs()
     skin = mirrors.place_object(phantom_skin(SKIN_STEP_MM))
-    man = mirrors.write_mirror_dataset(folder, skin, rig, voxel=VOXEL_MM)
-    return skin, rig, man
+    man = mirrors.write_mirror_dataset(folder, skin, rs, voxel=VOXEL_MM)
+    return skin, rs[0], man
 
 
 def run(out: Path | None = None):

@@ -1,6 +1,6 @@
 """Two mirrors, one uncalibrated camera: the closed form on exact epipoles, the shipped
-example on the virtual rig (focal length, mirror angle, the hull holds the phantom skin), and
-bad input."""
+example on the virtual rig (two snapshots: focal length, mirror angle, the second camera's
+scale and height, the hull holds the phantom skin), one snapshot alone, and bad input."""
 
 import importlib.util
 import shutil
@@ -46,36 +46,55 @@ def test_closed_form_is_exact_on_exact_epipoles():
     assert abs(theta - 63.0) < 1e-9 and abs(f_est / f - 1) < 1e-9
 
 
-def test_example_recovers_focal_angle_and_holds_the_skin(example):
+def _inside(mesh_path, skin, rig):
+    """Depth (mm) of each skin vertex inside the hull along the nearest hull vertex's normal
+    (dense marching-cubes vertices; trimesh's exact signed distance is too slow here), the
+    skin moved into the wedge frame (origin on the hinge at the first camera's height)."""
     import trimesh
 
+    hull = trimesh.load(mesh_path)
+    V = skin.vertices - [0.0, 0.0, rig.camera.center[2]]  # the rig's bisector is world x
+    _, i = cKDTree(hull.vertices).query(V)
+    return np.einsum("ij,ij->i", hull.vertices[i] - V, hull.vertex_normals[i])
+
+
+def test_example_two_snapshots_recover_focal_angle_and_hold_the_skin(example):
     ex, out, s, skin, rig = example
     t = s["truth"]
-    assert abs(s["focal_px"] / t["focal_px"] - 1) <= 0.02, s["focal_px"]
-    assert abs(s["mirror_angle_deg"] - t["mirror_angle_deg"]) <= 0.5, s["mirror_angle_deg"]
-    assert s["tangency_rms_px"] < 0.3 and s["watertight"]
-    for f in ("points.ply", "mesh.ply", "mesh.stl", "mirrors.png", "summary.json"):
+    assert s["views"] == 10 and len(s["snapshots"]) == 2
+    for sn in s["snapshots"]:  # both cameras have the same lens
+        assert abs(sn["focal_px"] / t["focal_px"] - 1) <= 0.02, sn["focal_px"]
+        assert abs(sn["mirror_angle_deg"] - t["mirror_angle_deg"]) <= 0.5, sn
+        assert sn["tangency_rms_px"] < 0.3
+    r1 = ex.rigs()[1]
+    assert abs(s["merge"]["scale_ratio"] - r1.axis_distance() / rig.axis_distance()) < 0.01
+    assert abs(s["merge"]["hinge_shift_mm"] - (r1.camera.center[2] - rig.camera.center[2])) < 5
+    assert s["watertight"]
+    for f in ("points.ply", "mesh.ply", "mesh.stl", "mirrors.png", "mirrors_1.png"):
         assert (out / "result" / f).is_file(), f
-    # the truth in the mirror frame (origin on the hinge at the camera's height, x towards
-    # the camera, z up the hinge), scaled by the manifest's camera distance
-    c = rig.camera.center
-    x = np.r_[c[:2], 0] / np.hypot(*c[:2])
-    z = np.array([0.0, 0.0, 1.0])
-    V = (skin.vertices - [0, 0, c[2]]) @ np.column_stack([x, np.cross(z, x), z])
-    hull = trimesh.load(out / "result" / "mesh.ply")
-    # depth of each skin vertex inside the hull along the nearest hull vertex's normal
-    # (dense marching-cubes vertices; trimesh's exact signed distance is too slow here)
-    _, i = cKDTree(hull.vertices).query(V)
-    d = np.einsum("ij,ij->i", hull.vertices[i] - V, hull.vertex_normals[i])
-    assert d.min() >= -ex.VOXEL_MM / 2, d.min()  # every vertex inside (half a voxel)
+    d = _inside(out / "result" / "mesh.ply", skin, rig)
+    assert d.min() >= -ex.VOXEL_MM / 2, d.min()  # every skin vertex inside (half a voxel)
     err = s["volume_mm3"] / t["volume_mm3"] - 1
-    assert 0 < err < 0.8, err  # five views from one side: a loose hull, never smaller
+    assert 0 < err < 0.6, err  # ten views from above: a loose hull, never smaller
+
+
+def test_one_snapshot_works_alone(example, tmp_path):
+    ex, out, s2, skin, rig = example
+    man = out / "data" / "one.toml"
+    man.write_text(ex.MANIFEST.read_text().replace("snapshot_*.png", "snapshot_0.png"))
+    s = mirrors_pipeline.run(man, tmp_path / "o")
+    assert s["views"] == 5 and "merge" not in s
+    assert abs(s["focal_px"] / s2["truth"]["focal_px"] - 1) <= 0.02
+    assert abs(s["mirror_angle_deg"] - s2["truth"]["mirror_angle_deg"]) <= 0.5
+    assert _inside(tmp_path / "o" / "mesh.ply", skin, rig).min() >= -ex.VOXEL_MM / 2
+    assert s["volume_mm3"] > s2["volume_mm3"]  # five views carve less than ten
 
 
 def _copy(example, tmp_path):
     out = example[1]
     dst = tmp_path / "d"
     shutil.copytree(out / "data", dst)
+    (dst / "snapshot_1.png").unlink()  # one snapshot is enough to test its errors
     return dst
 
 

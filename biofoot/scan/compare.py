@@ -169,30 +169,53 @@ def compare_one(
 
 
 def repeatability(rows: list[dict]) -> dict:
-    """Standard deviation of each dimension over re-scans (thesis form: mean +- std)."""
+    """Standard deviation of each dimension over re-scans (thesis form: mean +- std).
+
+    Scans without a value (NaN: a ball section with fewer than three points) are left out;
+    ``n`` says how many re-scans gave one."""
     out = {}
-    for k in ("length_mm", "width_mm", "height_mm", "ball_girth_mm"):
+    for k in DIMENSIONS:
         v = np.array([r[k] for r in rows], float)
-        out[k] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0}
+        v = v[np.isfinite(v)]
+        out[k] = {
+            "mean": float(v.mean()) if v.size else float("nan"),
+            "std": float(v.std(ddof=1)) if v.size > 1 else 0.0 if v.size else float("nan"),
+            "n": int(v.size),
+        }
     return out
 
 
-def table(ref_dims: dict, rows: dict[str, dict]) -> str:
-    """Markdown table: deviation statistics and dimensions of every scan vs the reference."""
+DIMENSIONS = ("length_mm", "width_mm", "height_mm", "ball_girth_mm")
+
+
+def _dim(r: dict, k: str, rep: dict | None) -> str:
+    if rep is None:
+        return f"{r[k]:.1f}" if np.isfinite(r[k]) else "–"
+    d = rep[k]
+    return f"{d['mean']:.1f} ± {d['std']:.2f}" if d["n"] else "–"
+
+
+def table(ref_dims: dict, rows: dict[str, dict], repeat: dict[str, dict] | None = None) -> str:
+    """Markdown table: deviation statistics and dimensions of every scan vs the reference.
+
+    ``repeat`` (scan name -> :func:`repeatability`) turns the dimension columns into mean +-
+    std over the re-scans (thesis form); the deviation columns stay those of ``rows``."""
+    what = " (mean ± std over re-scans)" if repeat else ""
     head = (
         "| scan | points | mean mm | std mm | p95 mm | <=0.5 % | <=1 % | <=2 % | length mm "
-        "| width mm | ball girth mm |\n|---|---|---|---|---|---|---|---|---|---|---|\n"
+        f"| width mm | ball girth mm |{what}\n|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = [
         f"| reference | | | | | | | | {ref_dims['length_mm']:.1f} | {ref_dims['width_mm']:.1f} "
         f"| {ref_dims['ball_girth_mm']:.1f} |"
     ]
     for name, r in rows.items():
+        rep = repeat.get(name) if repeat else None
         lines.append(
             f"| {name} | {r['points']} | {r['mean_mm']:+.2f} | {r['std_mm']:.2f} | "
             f"{r['p95_abs_mm']:.2f} | {r['within_0.5_mm_pct']:.0f} | {r['within_1_mm_pct']:.0f} "
-            f"| {r['within_2_mm_pct']:.0f} | {r['length_mm']:.1f} | {r['width_mm']:.1f} | "
-            f"{r['ball_girth_mm']:.1f} |"
+            f"| {r['within_2_mm_pct']:.0f} | {_dim(r, 'length_mm', rep)} | "
+            f"{_dim(r, 'width_mm', rep)} | {_dim(r, 'ball_girth_mm', rep)} |"
         )
     return head + "\n".join(lines) + "\n"
 

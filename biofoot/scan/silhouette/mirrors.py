@@ -263,7 +263,8 @@ def labellings(outl: list[Outline], keep: int = 4) -> list[tuple[tuple[int, ...]
 
     Returns
     -------
-    The ``keep`` best ``(order, epipoles, score)``: ``order`` the outline index of each view,
+    The ``keep`` best ``(order, epipoles, score)`` within 1.5 x the best score: ``order``
+    the outline index of each view,
     ``epipoles`` name -> (3,) unit homogeneous point (normalised coordinates).
     """
     bit = {}
@@ -282,7 +283,8 @@ def labellings(outl: list[Outline], keep: int = 4) -> list[tuple[tuple[int, ...]
         _, s, _ = np.linalg.svd(np.vstack([eps[k] for k in ("e3", "e1", "e2", "e4")]))
         found.append((perm, eps, score + s[-1]))
     found.sort(key=lambda x: x[2])
-    return found[:keep]
+    # assignments far worse than the best (1.5 x its score) are not worth a pose scan
+    return [x for x in found[:keep] if x[2] <= 1.5 * found[0][2]]
 
 
 def closed_form(eps: dict) -> tuple[float, float]:
@@ -434,6 +436,50 @@ def _depth(p, ordered: list[Outline]) -> float:
     return float(X[2] / X[3])
 
 
+_PATHS = ((), (0,), (1,), (0, 1), (1, 0))  # mirrors met by the camera ray, camera side first
+
+
+def _triangulate(p, ordered: list[Outline]) -> np.ndarray:
+    Ps, _ = _projections(p)
+    rows = []
+    for P, o in zip(Ps, ordered, strict=True):
+        rows += [o.centroid[0] * P[2] - P[0], o.centroid[1] * P[2] - P[1]]
+    X = np.linalg.svd(np.asarray(rows))[2][-1]
+    return X[:3] / X[3]
+
+
+def physical(p, ordered: list[Outline]) -> bool:
+    """Whether a solution can be a real rig: the object (its triangulated centroid) in front
+    of the camera and inside the wedge, and the ray to every reflected copy meeting the
+    mirror half-planes in that view's order (a camera sees a reflection only through the
+    mirror itself). Wrong assignments of the silhouettes often fit the tangencies of a
+    narrower wedge but fail this."""
+    _, a, point, n = _geometry(p)
+    X = _triangulate(p, ordered)
+    if X[2] <= 0:
+        return False
+    m = [_unit(np.cross(n[0], a)), _unit(np.cross(a, n[1]))]  # half-plane directions
+    m = [mi if mi @ (X - point) > 0 else -mi for mi in m]
+    if not all(ni @ (X - point) > 0 for ni in n):
+        return False
+    for M, path in zip(_transforms(n, point), _PATHS, strict=True):
+        if not path:
+            continue
+        start, end = np.zeros(3), M[:3, :3] @ X + M[:3, 3]
+        for i in path:
+            seg = end - start
+            den = seg @ n[i]
+            if abs(den) < 1e-12:
+                return False
+            s = (point - start) @ n[i] / den
+            q = start + s * seg
+            if not (0 < s < 1 and (q - point) @ m[i] >= 0):
+                return False
+            end = end - 2 * n[i] * ((end - point) @ n[i])
+            start = q
+    return True
+
+
 def _refine(ordered: list[Outline], eps: dict, f0: float, gamma_steps: int, refine=True):
     """Start values from the epipoles at ``f0`` (four wedge choices, a scan of the camera's
     angle in the wedge), then Levenberg-Marquardt on the tangency residuals."""
@@ -448,17 +494,31 @@ def _refine(ordered: list[Outline], eps: dict, f0: float, gamma_steps: int, refi
     for b1, b2 in itertools.product((psi[0], psi[0] + np.pi), (psi[1], psi[1] + np.pi)):
         th = (b2 - b1 + np.pi) % (2 * np.pi) - np.pi
         for g in np.linspace(0.03, 0.97, gamma_steps):
-            p = np.array([f0, ta, pa, b1, th, b1 + g * th])
+            p = _in_front(np.array([f0, ta, pa, b1, th, b1 + g * th]), ordered)
+            if not physical(p, ordered):
+                continue
             c = float(np.sum(_residuals(p, ordered) ** 2))
             if best is None or c < best[0]:
                 best = (c, p)
-    if not refine:
+    if not refine or best is None:
         return best
-    return least_squares(_residuals, best[1], args=(ordered,), method="lm", x_scale="jac")
+    sol = least_squares(_residuals, best[1], args=(ordered,), method="lm", x_scale="jac")
+    sol.x = _in_front(sol.x, ordered)
+    return sol
+
+
+def _in_front(p, ordered):
+    """The solution with the object in front of the camera (the point reflection of the
+    whole rig through the camera centre gives the same images)."""
+    if _depth(p, ordered) < 0:
+        p = p.copy()
+        p[3] += np.pi
+        p[5] += np.pi
+    return p
 
 
 def calibrate(
-    outl: list[Outline], size: tuple[int, int], *, gamma_steps: int = 12, labellings_tried: int = 4
+    outl: list[Outline], size: tuple[int, int], *, gamma_steps: int = 12, labellings_tried: int = 6
 ):
     """Focal length, mirrors and the five views from five outlines (see the module text).
 
@@ -480,30 +540,30 @@ def calibrate(
         except InputError as exc:
             log.info("labelling %s: %s", order, exc)
             continue
-        c, _ = _refine([outl[i] for i in order], eps, f0, gamma_steps, refine=False)
-        starts.append((c, order, eps, score, theta0, f0))
-    starts.sort(key=lambda x: x[0])
-    best = None
-    for _, order, eps, score, theta0, f0 in starts[:2]:  # the two best starts are refined
-        sol = _refine([outl[i] for i in order], eps, f0, gamma_steps)
-        log.info(
-            "labelling %s: closed form f = %.1f px, angle %.2f deg; refined rms %.3g px",
-            order,
-            f0 * s,
-            theta0,
-            np.sqrt(np.mean(sol.fun**2)) * s,
+        start = _refine([outl[i] for i in order], eps, f0, gamma_steps, refine=False)
+        if start is None:
+            log.info("labelling %s: no physical rig (closed-form angle %.2f deg)", order, theta0)
+            continue
+        starts.append((start[0], order, eps, score, theta0, f0))
+    if not starts:
+        raise InputError(
+            "no assignment of the five silhouettes to the object and its reflections fits "
+            "a real two-mirror rig (object inside the wedge, reflections seen through the "
+            "mirrors)"
         )
-        if best is None or sol.cost < best[0].cost:
-            best = (sol, order, f0, theta0, score)
-    if best is None:
-        raise InputError("no assignment of the five silhouettes to the views fits two mirrors")
-    sol, order, f0, theta0, score = best
-    p = sol.x.copy()
-    if _depth(p, [outl[i] for i in order]) < 0:
-        # the point reflection of everything through the camera centre gives the same
-        # images: keep the solution with the object in front of the camera
-        p[3] += np.pi
-        p[5] += np.pi
+    _, order, eps, score, theta0, f0 = min(starts, key=lambda x: x[0])
+    ordered = [outl[i] for i in order]
+    sol = _refine(ordered, eps, f0, gamma_steps)
+    log.info(
+        "labelling %s: closed form f = %.1f px, angle %.2f deg; refined rms %.3g px",
+        order,
+        f0 * s,
+        theta0,
+        np.sqrt(np.mean(sol.fun**2)) * s,
+    )
+    p = sol.x
+    if not physical(p, ordered):
+        log.warning("the refined two-mirror rig fails the visibility check")
     f, axis, point, normals = _geometry(p)
     normals = normals * np.sign(normals @ -point)[:, None]  # into the wedge: camera side
     opening = abs(np.degrees(p[4])) % 360
@@ -528,3 +588,116 @@ def calibrate(
         size=(int(size[0]), int(size[1])),
     )
     return cal, order
+
+
+# -- two snapshots: ten views -------------------------------------------------------------
+
+
+def wedge_frame(cal: MirrorCalibration) -> tuple[np.ndarray, np.ndarray]:
+    """The wedge frame of a snapshot: origin on the hinge at the camera's height, z up the
+    hinge, x along the wedge's bisector (the same for every snapshot of one rig, up to the
+    shift along the hinge); ``x_cam = R @ X + t`` (unit lengths)."""
+    R0, t0 = cal.frame()
+    xc, z = R0[:, 0], R0[:, 2]
+    ms = []
+    for n in cal.normals:
+        m = _unit(np.cross(z, n))
+        ms.append(m if m @ xc > 0 else -m)  # the half-planes' directions: camera side
+    b = _unit(ms[0] + ms[1])
+    return np.column_stack([b, np.cross(z, b), z]), t0
+
+
+def _snapshot_cameras(cal, R, t, sigma, dz):
+    """The five cameras of a snapshot as (R, t) in the common wedge frame (mm):
+    ``x_cam = R_w (X - dz e_z) + sigma t_w``, then each view's reflection or rotation."""
+    out = []
+    shift = np.array([0.0, 0.0, dz])
+    for M in cal.transforms(sigma):
+        A, bk = M[:3, :3], M[:3, 3]
+        out.append((A @ R, A @ (sigma * t - R @ shift) + bk))
+    return out
+
+
+def _normalised_P(cal, Rt):
+    f = cal.focal_px / float(max(cal.size))
+    return [np.diag([f, f, 1.0]) @ np.column_stack([R, t]) for R, t in Rt]
+
+
+def _cross_residuals(x, cal0, cams0, cal1, R1, t1, sigma0, out0, out1):
+    rho, dz = np.exp(x[0]), x[1] * sigma0
+    P0 = _normalised_P(cal0, cams0)
+    P1 = _normalised_P(cal1, _snapshot_cameras(cal1, R1, t1, sigma0 * rho, dz))
+    C0 = [np.linalg.svd(P)[2][-1] for P in P0]
+    C1 = [np.linalg.svd(P)[2][-1] for P in P1]
+    pinv0 = [np.linalg.pinv(P.T) for P in P0]
+    pinv1 = [np.linalg.pinv(P.T) for P in P1]
+    res = []
+    for a in range(5):
+        for b in range(5):
+            pa, la = tangents(P0[a] @ C1[b], out0[a])
+            pb, lb = tangents(P1[b] @ C0[a], out1[b])
+            for lines, Ps, pinv_d, pts in ((la, P0[a], pinv1[b], pb), (lb, P1[b], pinv0[a], pa)):
+                lt = (pinv_d @ (lines @ Ps).T).T
+                lt = lt / np.hypot(lt[:, 0], lt[:, 1])[:, None]
+                d = lt @ pts.T
+                if d[0, 0] ** 2 + d[1, 1] ** 2 <= d[0, 1] ** 2 + d[1, 0] ** 2:
+                    res += [d[0, 0], d[1, 1]]
+                else:
+                    res += [d[0, 1], d[1, 0]]
+    return np.asarray(res)
+
+
+def _centroid(cal, Rt, outl):
+    """The object's centroid triangulated linearly from silhouette centroids."""
+    rows = []
+    for P, o in zip(_normalised_P(cal, Rt), outl, strict=True):
+        rows += [o.centroid[0] * P[2] - P[0], o.centroid[1] * P[2] - P[1]]
+    X = np.linalg.svd(np.asarray(rows))[2][-1]
+    return X[:3] / X[3]
+
+
+def merge(
+    cals: list[MirrorCalibration], outlines: list[list[Outline]], sigma0: float
+) -> tuple[list[Camera], dict]:
+    """Ten views from two snapshots of the same mirrors and object (the camera moved).
+
+    Each snapshot fixes its cameras relative to the mirrors (the wedge frame: hinge and
+    bisector) up to its own unit of length and a shift along the hinge (its camera's
+    height). The first snapshot's unit is ``sigma0`` mm; the second's scale ratio and shift
+    come from the epipolar tangencies of the 25 pairs of views across the snapshots (start:
+    the triangulated silhouette centroids; then Levenberg-Marquardt).
+
+    Parameters
+    ----------
+    cals : two calibrations (:func:`calibrate`)
+    outlines : each snapshot's five outlines in view order (:data:`VIEWS`)
+    sigma0 : mm per unit of the first snapshot (its camera's distance from the hinge)
+
+    Returns
+    -------
+    cameras : ten cameras (each snapshot's five, in view order) in the first snapshot's
+        wedge frame, mm
+    info : scale ratio, hinge shift (mm), cross-snapshot tangency RMS (px), the start
+    """
+    from scipy.optimize import least_squares
+
+    (R0, t0), (R1, t1) = wedge_frame(cals[0]), wedge_frame(cals[1])
+    cams0 = _snapshot_cameras(cals[0], R0, t0, sigma0, 0.0)
+    X0 = _centroid(cals[0], cams0, outlines[0])
+    X1 = _centroid(cals[1], _snapshot_cameras(cals[1], R1, t1, 1.0, 0.0), outlines[1])
+    rho0 = np.linalg.norm(X0[:2]) / np.linalg.norm(X1[:2]) / sigma0
+    dz0 = (X0[2] - X1[2] * sigma0 * rho0) / sigma0
+    args = (cals[0], cams0, cals[1], R1, t1, sigma0, outlines[0], outlines[1])
+    x0 = np.array([np.log(rho0), dz0])
+    sol = least_squares(_cross_residuals, x0, args=args, method="lm", x_scale="jac")
+    rho, dz = float(np.exp(sol.x[0])), float(sol.x[1] * sigma0)
+    cams1 = _snapshot_cameras(cals[1], R1, t1, sigma0 * rho, dz)
+    cameras = [Camera(cals[0].K, cals[0].size, R, t) for R, t in cams0]
+    cameras += [Camera(cals[1].K, cals[1].size, R, t) for R, t in cams1]
+    info = {
+        "scale_ratio": rho,
+        "hinge_shift_mm": dz,
+        "start": {"scale_ratio": float(rho0), "hinge_shift_mm": float(dz0 * sigma0)},
+        "cross_tangency_rms_px": float(np.sqrt(np.mean(sol.fun**2))) * float(max(cals[0].size)),
+    }
+    return cameras, info

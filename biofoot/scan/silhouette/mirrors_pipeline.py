@@ -1,18 +1,18 @@
-"""``biofoot scan mirrors MANIFEST.toml``: one snapshot of an object between two mirrors ->
-five silhouettes -> epipoles, focal length, mirror angle and the five views
-(:mod:`.mirrors`) -> octree visual hull -> points.ply, mesh.ply/stl, mirrors.png,
-summary.json.
+"""``biofoot scan mirrors MANIFEST.toml``: one or two snapshots of an object between two
+mirrors -> five silhouettes each -> epipoles, focal length, mirror angle and the five views
+(:mod:`.mirrors`) -> (two snapshots: ten views in one frame) -> octree visual hull ->
+points.ply, mesh.ply/stl, mirrors.png (mirrors_1.png), summary.json.
 
 Manifest (TOML, unknown keys are errors, paths relative to the manifest or ``root``)::
 
-    [images]       files = "snapshot_0.png"  (one snapshot)
+    [images]       files = "snapshot_*.png"  (one or two snapshots, the camera moved)
     [silhouette]   threshold = 0.12 (fraction of full scale) or "otsu", min_area_px
-    [scale]        axis_distance_mm = 1000.0  (camera centre to the mirrors' hinge)
-    [hull]         voxel_mm, levels, min_views, bounds (mm, mirror frame; default: from the
+    [scale]        axis_distance_mm = 1000.0  (first snapshot's camera centre to the hinge)
+    [hull]         voxel_mm, levels, min_views, bounds (mm, wedge frame; default: from the
                    silhouettes)
 
-The mirror frame: origin on the hinge at the camera's height, z along the hinge (up in the
-image), x towards the camera.
+The wedge frame: origin on the hinge at the (first) camera's height, z along the hinge (up
+in the image), x along the bisector of the mirror wedge.
 """
 
 from __future__ import annotations
@@ -55,10 +55,9 @@ def load(path: str | Path, root: str | Path | None = None) -> MirrorsManifest:
     rd = ManifestReader(path, root)
     path = rd.path
     images, _ = rd.images()
-    if len(images) != 1:
+    if len(images) not in (1, 2):
         raise ConfigError(
-            f"{path} [images] files: expected one snapshot, got {len(images)} "
-            "(merging snapshots into ten views is not implemented)"
+            f"{path} [images] files: expected one or two snapshots, got {len(images)}"
         )
     st = rd.section("silhouette", optional=True)
     thr = threshold_value(st)
@@ -70,7 +69,7 @@ def load(path: str | Path, root: str | Path | None = None) -> MirrorsManifest:
     ht = rd.section("hull", optional=True)
     voxel = ht.number("voxel_mm", 2.0, check=lambda v: v > 0, expect="> 0 mm")
     levels = ht.number("levels", 3, integer=True, check=lambda v: 0 <= v <= 8, expect="0..8")
-    mv = ht.number("min_views", 5, integer=True, check=lambda v: 1 <= v <= 5, expect="1..5")
+    mv = ht.number("min_views", 5, integer=True, check=lambda v: 1 <= v <= 10, expect="1..10")
     bounds = None
     if ht.has("bounds"):
         bounds = bounds_value(ht)
@@ -107,27 +106,56 @@ def auto_bounds(cams: list[Camera], outl: list[mr.Outline], s: float) -> np.ndar
     return np.vstack([X - 1.3 * r, X + 1.3 * r])
 
 
-def reconstruct(m: MirrorsManifest):
-    """Calibration, masks and hull of a manifest's snapshot."""
-    times = {}
+def _snapshot(m: MirrorsManifest, f: Path) -> dict:
+    """Silhouettes and self-calibration of one snapshot."""
     t0 = time.perf_counter()
-    f = m.images[0]
     img = read_image(f, str(m.path))
     h, w = img.shape[:2]
     thr = m.threshold if m.threshold is not None else _otsu(img)
     outl, labels, contours = mr.outlines(img, thr, min_area_px=m.min_area_px, where=str(f))
-    times["silhouettes"] = round(time.perf_counter() - t0, 3)
-    t0 = time.perf_counter()
+    t1 = time.perf_counter()
     try:
         cal, order = mr.calibrate(outl, (w, h))
     except InputError as exc:
         raise InputError(f"{f}: {exc}") from exc
-    times["calibration"] = round(time.perf_counter() - t0, 3)
-    s = float(max(w, h))
-    cams = cal.cameras(m.axis_distance_mm)
-    masks = [labels == i for i in order]
-    ordered = [outl[i] for i in order]
-    bounds = m.bounds if m.bounds is not None else auto_bounds(cams, ordered, s)
+    return {
+        "file": f,
+        "image": img,
+        "threshold": thr,
+        "calibration": cal,
+        "outlines": [outl[i] for i in order],
+        "contours": [contours[i] for i in order],
+        "masks": [labels == i for i in order],
+        "timing_s": {
+            "silhouettes": round(t1 - t0, 3),
+            "calibration": round(time.perf_counter() - t1, 3),
+        },
+    }
+
+
+def reconstruct(m: MirrorsManifest):
+    """Calibration, masks and hull of a manifest's snapshot(s)."""
+    snaps = [_snapshot(m, f) for f in m.images]
+    times = {}
+    for k, sn in enumerate(snaps):
+        times.update({f"{name}_{k}": v for name, v in sn["timing_s"].items()})
+    cal0 = snaps[0]["calibration"]
+    merged = None
+    if len(snaps) == 1:
+        R, t = mr.wedge_frame(cal0)
+        rt = mr._snapshot_cameras(cal0, R, t, m.axis_distance_mm, 0.0)
+        cams = [Camera(cal0.K, cal0.size, R, t) for R, t in rt]
+    else:
+        t0 = time.perf_counter()
+        cams, merged = mr.merge(
+            [sn["calibration"] for sn in snaps],
+            [sn["outlines"] for sn in snaps],
+            m.axis_distance_mm,
+        )
+        times["merge"] = round(time.perf_counter() - t0, 3)
+    masks = [mk for sn in snaps for mk in sn["masks"]]
+    s = float(max(cal0.size))
+    bounds = m.bounds if m.bounds is not None else auto_bounds(cams[:5], snaps[0]["outlines"], s)
     t0 = time.perf_counter()
     hull = carve(
         list(zip(cams, masks, strict=True)), bounds, m.voxel, levels=m.levels, min_views=m.min_views
@@ -135,14 +163,9 @@ def reconstruct(m: MirrorsManifest):
     times["carve"] = round(time.perf_counter() - t0, 3)
     mesh = surface.marching_cubes(hull.field, hull.origin, hull.voxel)
     return {
-        "image": img,
-        "threshold": thr,
-        "calibration": cal,
-        "order": order,
-        "outlines": ordered,
-        "contours": [contours[i] for i in order],
+        "snapshots": snaps,
         "cameras": cams,
-        "masks": masks,
+        "merge": merged,
         "bounds": bounds,
         "hull": hull,
         "mesh": mesh,
@@ -150,29 +173,39 @@ def reconstruct(m: MirrorsManifest):
     }
 
 
+def _snapshot_summary(sn: dict) -> dict:
+    cal = sn["calibration"]
+    return {
+        "image": str(Path(sn["file"]).name),
+        "image_size_px": list(sn["image"].shape[1::-1][-2:]),
+        "threshold": round(float(sn["threshold"]), 4),
+        "silhouette_pixels": [int(k.sum()) for k in sn["masks"]],
+        "focal_px": round(cal.focal_px, 4),
+        "mirror_angle_deg": round(cal.opening_deg, 4),
+        "closed_form": {k: round(float(v), 4) for k, v in cal.initial.items()},
+        "epipoles_px": {k: [round(float(x), 4) for x in v] for k, v in cal.epipoles_px.items()},
+        "tangency_rms_px": round(cal.rms_px, 5),
+    }
+
+
 def run(manifest, out_dir, *, root=None) -> dict:
-    """Self-calibrate and carve a two-mirror snapshot; writes the outputs, returns the
+    """Self-calibrate and carve a two-mirror capture; writes the outputs, returns the
     summary."""
     m = manifest if isinstance(manifest, MirrorsManifest) else load(manifest, root)
     out = Path(out_dir)
     r = reconstruct(m)
-    cal, mesh = r["calibration"], r["mesh"]
-    _mirrors_png(out / "mirrors.png", r)
-    eps = {k: [round(float(x), 4) for x in v] for k, v in cal.epipoles_px.items()}  # homogeneous px
+    mesh = r["mesh"]
+    snaps = [_snapshot_summary(sn) for sn in r["snapshots"]]
+    for k, sn in enumerate(r["snapshots"]):
+        _mirrors_png(out / ("mirrors.png" if k == 0 else f"mirrors_{k}.png"), sn)
     summary = {
         "scanner": "mirrors",
-        "image": str(m.images[0].name),
-        "image_size_px": list(r["image"].shape[1::-1][-2:]),
-        "threshold": round(float(r["threshold"]), 4),
-        "views": list(mr.VIEWS),
-        "silhouette_pixels": [int(k.sum()) for k in r["masks"]],
-        "focal_px": round(cal.focal_px, 4),
-        "mirror_angle_deg": round(cal.opening_deg, 4),
-        "closed_form": {k: round(float(v), 4) for k, v in cal.initial.items()},
-        "epipoles_px": eps,
-        "tangency_rms_px": round(cal.rms_px, 5),
+        "views": len(r["cameras"]),
+        "view_names": list(mr.VIEWS),
+        **{k: snaps[0][k] for k in ("focal_px", "mirror_angle_deg", "tangency_rms_px")},
+        "snapshots": snaps,
         "axis_distance_mm": m.axis_distance_mm,
-        "camera_center_mm": np.round(r["cameras"][0].center, 4).tolist(),
+        "camera_centers_mm": [np.round(c.center, 4).tolist() for c in r["cameras"][::5]],
         "bounds_mm": np.round(r["bounds"], 3).tolist(),
         "voxel_mm": r["hull"].voxel,
         "volume_mm3": float(mesh.volume),
@@ -181,6 +214,10 @@ def run(manifest, out_dir, *, root=None) -> dict:
         "bbox_mm": mesh.bounds.tolist(),
         "timing_s": r["timing_s"],
     }
+    if r["merge"] is not None:
+        summary["merge"] = {
+            k: (round(v, 5) if isinstance(v, float) else v) for k, v in r["merge"].items()
+        }
     return surface.write_outputs(out, mesh.vertices, mesh, summary, m.path)
 
 

@@ -183,21 +183,21 @@ def render(mesh, rig: MirrorRig, *, noise=1.0, reflectance=0.9, supersample=2, s
     return np.clip(np.round(img), 0, 255).astype(np.uint8), lab
 
 
-MANIFEST_TEXT = """# Two mirrors, one camera (Forbes et al. 2006): the virtual rig's snapshot.
-# Written by biofoot.scan.virtual.mirrors.write_mirror_dataset; make the image and run it with
+MANIFEST_TEXT = """# Two mirrors, one camera (Forbes et al. 2006): the virtual rig's snapshots.
+# Written by biofoot.scan.virtual.mirrors.write_mirror_dataset; make the images and run it with
 #   python examples/scan_mirrors.py
 # (or: biofoot scan mirrors examples/scans/virtual_mirrors.toml --root DATA --out DIR)
-# {opening:g} degree mirror wedge, camera {dist:.3f} mm from the hinge, f = {f:.3f} px
+# {opening:g} degree mirror wedge\n# {cams}
 name = "virtual-mirrors"
 
 [images]
-files = "snapshot_0.png"
+files = "{files}"
 
 [silhouette]
 threshold = {threshold}
 min_area_px = 200
 
-[scale]                # the known length: camera centre to the mirrors' hinge
+[scale]                # the known length: the first camera's centre to the mirrors' hinge
 axis_distance_mm = {dist:.3f}
 
 [hull]
@@ -207,20 +207,29 @@ levels = 3
 
 
 def write_mirror_dataset(
-    folder: str | os.PathLike[str], mesh, rig: MirrorRig, *, voxel=3.0, noise=1.0, seed=0
+    folder: str | os.PathLike[str], mesh, rigs, *, voxel=3.0, noise=1.0, seed=0
 ) -> Path:
-    """Render one snapshot into ``folder/snapshot_0.png`` and write ``folder/manifest.toml``
-    (the known length: the camera's distance from the hinge). Returns the manifest path."""
+    """Render one snapshot per rig (the same mirrors, the camera moved) into
+    ``folder/snapshot_<k>.png`` and write ``folder/manifest.toml`` (the known length: the
+    first camera's distance from the hinge). Returns the manifest path."""
     import cv2
 
     folder = Path(folder)
-    img, _ = render(mesh, rig, noise=noise, seed=seed)
-    with atomic_path(folder / "snapshot_0.png") as tmp:
-        cv2.imwrite(str(tmp), img)
+    rigs = [rigs] if isinstance(rigs, MirrorRig) else list(rigs)
+    for k, rig in enumerate(rigs):
+        img, _ = render(mesh, rig, noise=noise, seed=seed + k)
+        with atomic_path(folder / f"snapshot_{k}.png") as tmp:
+            cv2.imwrite(str(tmp), img)
+    cams = "\n# ".join(
+        f"camera {k}: {r.axis_distance():.1f} mm from the hinge, {r.camera.center[2]:.1f} mm up, "
+        f"f = {r.camera.K[0, 0]:.3f} px"
+        for k, r in enumerate(rigs)
+    )
     text = MANIFEST_TEXT.format(
-        opening=rig.opening_deg,
-        dist=rig.axis_distance(),
-        f=rig.camera.K[0, 0],
+        opening=rigs[0].opening_deg,
+        cams=cams,
+        files="snapshot_0.png" if len(rigs) == 1 else "snapshot_*.png",
+        dist=rigs[0].axis_distance(),
         threshold=0.12,
         voxel=voxel,
     )
