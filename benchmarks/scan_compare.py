@@ -37,7 +37,7 @@ def scan_silhouette(solid, folder):
 
     cams = views.ring(12, size=(320, 240), fov_deg=32.0)
     cams += views.ring(6, size=(320, 240), fov_deg=32.0, height=-250.0, start_deg=30.0)
-    man = views.write_silhouette_dataset(folder, solid, cams, voxel=1.0)
+    man = views.write_silhouette_dataset(folder, solid, cams, voxel=QUICK.get("voxel", 1.0))
     pipeline.run(man, folder / "out")
     return folder / "out" / "mesh.ply"
 
@@ -46,11 +46,31 @@ def scan_stereo(solid, folder):
     from biofoot.scan.stereo import pipeline
     from biofoot.scan.virtual import markers, views
 
-    cams = views.ring(12, size=(400, 300), fov_deg=34.0, radius=500, height=350)
+    cams = views.ring(
+        12, size=QUICK.get("stereo_size", (400, 300)), fov_deg=34.0, radius=500, height=350
+    )
     mk = markers.marker_points(solid, 300, min_z=solid.bounds[0][2] + 10)
     man = markers.write_marker_dataset(folder, solid, cams, mk)
     pipeline.run(man, folder / "out")
     return folder / "out" / "points.ply"
+
+
+def scan_mirrors(solid, folder):
+    """Two snapshots of the foot between two mirrors (the example's rigs, 480 x 360 px)."""
+    import importlib.util
+
+    from biofoot.scan.silhouette import mirrors_pipeline
+    from biofoot.scan.virtual import mirrors
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "scan_mirrors.py"
+    spec = importlib.util.spec_from_file_location("scan_mirrors", path)
+    ex = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ex)
+    m = solid.copy()
+    m.apply_translation((260.0, 0.0, 0.0))  # 260 mm out on the wedge's bisector
+    man = mirrors.write_mirror_dataset(folder, m, ex.rigs(), voxel=QUICK.get("voxel", 1.0))
+    mirrors_pipeline.run(man, folder / "out")
+    return folder / "out" / "mesh.ply"
 
 
 def scan_laser(solid, folder):
@@ -60,9 +80,10 @@ def scan_laser(solid, folder):
     from biofoot.scan.virtual import laser
 
     scene = trimesh.util.concatenate([solid, laser.stage()])
-    rig = laser.standard_rig(size=(320, 240))
-    step = 1.37 * 4  # thesis: 1.37 mm slice spacing; 4x coarser here to keep it short
-    man = laser.write_laser_dataset(folder, scene, rig, frames=50, step=step, start=-135.0)
+    rig = laser.standard_rig(size=QUICK.get("laser_size", (320, 240)))
+    step = 1.37 * QUICK.get("laser_coarser", 4)  # thesis: 1.37 mm slice spacing; coarser here
+    frames = int(np.ceil(270.0 / step))
+    man = laser.write_laser_dataset(folder, scene, rig, frames=frames, step=step, start=-135.0)
     pipeline.run(man, folder / "out")
     pts = _above_stage(folder / "out" / "points.ply", folder / "foot_points.ply")
     return pts
@@ -74,7 +95,7 @@ def scan_fpp(solid, folder):
 
     lo, hi = solid.bounds
     c = (lo + hi) / 2
-    cam, proj = rig.thesis_rig((640, 480), target=(c[0], c[1], lo[2]))
+    cam, proj = rig.thesis_rig(QUICK.get("fpp_size", (640, 480)), target=(c[0], c[1], lo[2]))
     scene = [fringe.Plane((0.0, 0.0, lo[2] - 0.01)), fringe.Mesh(solid)]
     imgs, _ = synth.capture(scene, cam, proj)
     man = synth.write_dataset(folder, imgs, cam, proj)
@@ -94,9 +115,21 @@ def _above_stage(src, dst, z0=1.0):
     return dst
 
 
+#: lighter rigs for ``--quick`` (repeatability runs): silhouette 2 mm voxels, stereo 256 x 192
+#: px, laser 256 x 192 px at 10 x the thesis slice spacing, FPP 320 x 240 px
+QUICK_RIGS = {
+    "voxel": 2.0,
+    "stereo_size": (256, 192),
+    "laser_size": (256, 192),
+    "laser_coarser": 10,
+    "fpp_size": (320, 240),
+}
+QUICK: dict = {}
+
 SCANNERS = {
     "stereo": scan_stereo,
     "silhouette": scan_silhouette,
+    "mirrors": scan_mirrors,
     "laser": scan_laser,
     "fpp": scan_fpp,
 }
@@ -110,7 +143,10 @@ def main():
     ap.add_argument("--out", default="out/bench/scan_compare")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--only", nargs="*", default=list(SCANNERS), choices=list(SCANNERS))
+    ap.add_argument("--quick", action="store_true", help="lighter rigs (QUICK_RIGS)")
     args = ap.parse_args()
+    if args.quick:
+        QUICK.update(QUICK_RIGS)
     out = Path(args.out)
     solid = foot_solid()
     solid.apply_translation((0, 0, -solid.bounds[0][2]))  # resting on z = 0
@@ -134,6 +170,13 @@ def main():
         np.asarray(solid.vertices), compare.foot_frame(np.asarray(solid.vertices))
     )
     print(compare.table(ref, {n: r["first"] for n, r in results.items()}))
+    text = compare.table(
+        ref,
+        {n: r["first"] for n, r in results.items()},
+        repeat={n: r["repeatability"] for n, r in results.items()},
+    )
+    print(text)
+    (out / "table.md").write_text(text)
     for n, r in results.items():
         rep = r["repeatability"]
         print(n, " ".join(f"{k} {v['mean']:.1f} +/- {v['std']:.2f}" for k, v in rep.items()))

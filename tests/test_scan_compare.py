@@ -72,7 +72,14 @@ def test_repeatability_of_five_reposed_rescans(solid):
     # length is an extent: 3000 noisy samples land within ~1 mm of the tips (thesis re-scans
     # of a real foot: 257.7 +/- 0.8 mm)
     assert rep["length_mm"]["std"] < 1.0 and abs(rep["length_mm"]["mean"] - 250.0) < 2.0
-    assert rep["ball_girth_mm"]["std"] < 1.5
+    assert rep["ball_girth_mm"]["std"] < 1.5 and rep["length_mm"]["n"] == 5
+    # the comparison table in thesis form: mean +- std of each dimension over the re-scans
+    dims = compare.dimensions(np.asarray(solid.vertices), compare.foot_frame(solid.vertices))
+    text = compare.table(dims, {"virtual": rows[0]}, repeat={"virtual": rep})
+    L = rep["length_mm"]
+    assert f"| {L['mean']:.1f} ± {L['std']:.2f} |" in text and "re-scans" in text
+    gap = dict(rows[0], ball_girth_mm=float("nan"))  # a scan without a ball section
+    assert compare.repeatability([gap, gap])["ball_girth_mm"]["n"] == 0
 
 
 def test_reference_without_faces_is_refused(tmp_path):

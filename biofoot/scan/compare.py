@@ -192,7 +192,10 @@ def _dim(r: dict, k: str, rep: dict | None) -> str:
     if rep is None:
         return f"{r[k]:.1f}" if np.isfinite(r[k]) else "–"
     d = rep[k]
-    return f"{d['mean']:.1f} ± {d['std']:.2f}" if d["n"] else "–"
+    if not d["n"]:
+        return "–"
+    most = max(v["n"] for v in rep.values())
+    return f"{d['mean']:.1f} ± {d['std']:.2f}" + (f" (n = {d['n']})" if d["n"] < most else "")
 
 
 def table(ref_dims: dict, rows: dict[str, dict], repeat: dict[str, dict] | None = None) -> str:
@@ -202,8 +205,9 @@ def table(ref_dims: dict, rows: dict[str, dict], repeat: dict[str, dict] | None 
     std over the re-scans (thesis form); the deviation columns stay those of ``rows``."""
     what = " (mean ± std over re-scans)" if repeat else ""
     head = (
-        "| scan | points | mean mm | std mm | p95 mm | <=0.5 % | <=1 % | <=2 % | length mm "
-        f"| width mm | ball girth mm |{what}\n|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "| scan | points | mean mm | std mm | p95 mm | <=0.5 % | <=1 % | <=2 % | length mm"
+        f"{what} | width mm{what} | ball girth mm{what} |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = [
         f"| reference | | | | | | | | {ref_dims['length_mm']:.1f} | {ref_dims['width_mm']:.1f} "

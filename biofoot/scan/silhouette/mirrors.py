@@ -263,8 +263,9 @@ def labellings(outl: list[Outline], keep: int = 4) -> list[tuple[tuple[int, ...]
 
     Returns
     -------
-    The ``keep`` best ``(order, epipoles, score)`` within 1.5 x the best score: ``order``
-    the outline index of each view,
+    The ``keep`` best ``(order, epipoles, score)`` (wrong assignments can score better than
+    the right one: :func:`calibrate` keeps only physical rigs): ``order`` the outline index
+    of each view,
     ``epipoles`` name -> (3,) unit homogeneous point (normalised coordinates).
     """
     bit = {}
@@ -283,8 +284,7 @@ def labellings(outl: list[Outline], keep: int = 4) -> list[tuple[tuple[int, ...]
         _, s, _ = np.linalg.svd(np.vstack([eps[k] for k in ("e3", "e1", "e2", "e4")]))
         found.append((perm, eps, score + s[-1]))
     found.sort(key=lambda x: x[2])
-    # assignments far worse than the best (1.5 x its score) are not worth a pose scan
-    return [x for x in found[:keep] if x[2] <= 1.5 * found[0][2]]
+    return found[:keep]
 
 
 def closed_form(eps: dict) -> tuple[float, float]:
