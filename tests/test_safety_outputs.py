@@ -65,6 +65,7 @@ def _commands(tmp: Path, out: Path) -> dict[str, list[str]]:
             str(out),
         ],
         "scan stereo": ["scan", "stereo", str(tmp / "in" / "stereo.toml"), "--out", str(out)],
+        "scan mirrors": ["scan", "mirrors", str(tmp / "in" / "mirrors.toml"), "--out", str(out)],
         "scan laser": ["scan", "laser", str(tmp / "in" / "laser.toml"), "--out", str(out)],
         "scan compare": ["scan", "compare", str(stl), str(stl), "--out", str(out)],
         "fit measure": ["fit", "measure", str(stl), "--out", str(out)],
