@@ -16,8 +16,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 MANIFEST = HERE / "scans" / "virtual_mirrors.toml"
-SIZE = (480, 360)
-SKIN_STEP_MM = 6.0
+SIZE = (400, 300)
+SKIN_STEP_MM = 7.0
 VOXEL_MM = 3.0
 
 
