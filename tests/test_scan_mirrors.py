@@ -90,6 +90,27 @@ def test_one_snapshot_works_alone(example, tmp_path):
     assert s["volume_mm3"] > s2["volume_mm3"]  # five views carve less than ten
 
 
+def test_masks_and_a_given_principal_point(example, tmp_path):
+    """Silhouettes drawn as masks (here: the threshold's), and the principal point given."""
+    ex, out, s2, _, _ = example
+    img = cv2.imread(str(out / "data" / "snapshot_0.png"), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(out / "data" / "mask_0.png"), (img > 31).astype(np.uint8) * 255)
+    w, h = ex.SIZE
+    text = ex.MANIFEST.read_text().replace("snapshot_*.png", "snapshot_0.png")
+    text = text.replace(
+        'files = "snapshot_0.png"', 'files = "snapshot_0.png"\nmasks = "mask_0.png"'
+    )
+    text += f"[camera]\nprincipal_point_px = [{(w - 1) / 2}, {(h - 1) / 2}]\n"
+    man = out / "data" / "masks.toml"
+    man.write_text(text)
+    s = mirrors_pipeline.run(man, tmp_path / "o")
+    assert abs(s["focal_px"] / s2["truth"]["focal_px"] - 1) <= 0.02
+    assert abs(s["mirror_angle_deg"] - s2["truth"]["mirror_angle_deg"]) <= 0.5
+    man.write_text(text.replace(f"[{(w - 1) / 2}, ", f"[{w + 5.0}, "))
+    with pytest.raises(InputError, match=r"principal_point_px: .* lies outside the 400 x 300"):
+        mirrors_pipeline.run(man, tmp_path / "o2")
+
+
 def _copy(example, tmp_path):
     out = example[1]
     dst = tmp_path / "d"

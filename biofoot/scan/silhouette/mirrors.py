@@ -94,13 +94,12 @@ class MirrorCalibration:
     rms_px: float
     initial: dict
     size: tuple[int, int]
+    principal: tuple[float, float] | None = None
 
     @property
     def K(self) -> np.ndarray:
-        w, h = self.size
-        return np.array(
-            [[self.focal_px, 0, (w - 1) / 2], [0, self.focal_px, (h - 1) / 2], [0, 0, 1]]
-        )
+        cx, cy = principal_point(self.size, self.principal)
+        return np.array([[self.focal_px, 0, cx], [0, self.focal_px, cy], [0, 0, 1]])
 
     def transforms(self, scale: float = 1.0) -> list[np.ndarray]:
         """``4 x 4`` maps ``M_k`` (camera frame, lengths times ``scale``) of the five views."""
@@ -126,6 +125,13 @@ class MirrorCalibration:
         return out
 
 
+def principal_point(size, principal=None) -> tuple[float, float]:
+    """The principal point (px): given, or the image centre ``((w - 1) / 2, (h - 1) / 2)``."""
+    if principal is not None:
+        return float(principal[0]), float(principal[1])
+    return (size[0] - 1) / 2, (size[1] - 1) / 2
+
+
 def _transforms(normals: np.ndarray, point: np.ndarray) -> list[np.ndarray]:
     refl = []
     for n in normals:
@@ -141,7 +147,12 @@ def _transforms(normals: np.ndarray, point: np.ndarray) -> list[np.ndarray]:
 
 
 def outlines(
-    image: np.ndarray, threshold: float, *, min_area_px: int = 200, where: str = "image"
+    image: np.ndarray,
+    threshold: float,
+    *,
+    min_area_px: int = 200,
+    where: str = "image",
+    principal: tuple[float, float] | None = None,
 ) -> tuple[list[Outline], np.ndarray, list[np.ndarray]]:
     """The five largest silhouettes of a bright object and its reflections on a dark ground.
 
@@ -150,6 +161,8 @@ def outlines(
     image : (rows, cols) or (rows, cols, 3) uint8 / uint16
     threshold : fraction of full scale of the brightest channel
     min_area_px : smaller blobs are noise
+    principal : principal point (px) the normalised coordinates are centred on (default:
+        the image centre)
 
     Returns
     -------
@@ -184,7 +197,7 @@ def outlines(
         log.info("%s: %d blobs, keeping the five largest", where, len(big))
     big = big[np.argsort(-areas[big - 1], kind="stable")[:5]]
     h, w = g.shape
-    cx, cy, s = (w - 1) / 2, (h - 1) / 2, float(max(w, h))
+    (cx, cy), s = principal_point((w, h), principal), float(max(w, h))
     out, labels, contours = [], np.full(lab.shape, -1), []
     for k, c in enumerate(big):
         sel = lab == c
@@ -428,12 +441,7 @@ def _residuals(p, outl: list[Outline]) -> np.ndarray:
 
 def _depth(p, ordered: list[Outline]) -> float:
     """Depth (camera z) of the object's centroid triangulated linearly from the five views."""
-    Ps, _ = _projections(p)
-    rows = []
-    for P, o in zip(Ps, ordered, strict=True):
-        rows += [o.centroid[0] * P[2] - P[0], o.centroid[1] * P[2] - P[1]]
-    X = np.linalg.svd(np.asarray(rows))[2][-1]
-    return float(X[2] / X[3])
+    return float(_triangulate(p, ordered)[2])
 
 
 _PATHS = ((), (0,), (1,), (0, 1), (1, 0))  # mirrors met by the camera ray, camera side first
@@ -518,7 +526,12 @@ def _in_front(p, ordered):
 
 
 def calibrate(
-    outl: list[Outline], size: tuple[int, int], *, gamma_steps: int = 12, labellings_tried: int = 6
+    outl: list[Outline],
+    size: tuple[int, int],
+    *,
+    gamma_steps: int = 12,
+    labellings_tried: int = 6,
+    principal: tuple[float, float] | None = None,
 ):
     """Focal length, mirrors and the five views from five outlines (see the module text).
 
@@ -526,6 +539,8 @@ def calibrate(
     ----------
     outl : five outlines from :func:`outlines` (any order)
     size : (width, height) px of the image
+    principal : the principal point (px) the outlines were normalised with (default: the
+        image centre)
 
     Returns
     -------
@@ -569,7 +584,8 @@ def calibrate(
     opening = abs(np.degrees(p[4])) % 360
     rms = float(np.sqrt(np.mean(sol.fun**2))) * s
     # epipoles in px: the vanishing points of the four plane normals
-    K = np.array([[f * s, 0, (size[0] - 1) / 2], [0, f * s, (size[1] - 1) / 2], [0, 0, 1]])
+    cx, cy = principal_point(size, principal)
+    K = np.array([[f * s, 0, cx], [0, f * s, cy], [0, 0, 1]])
     n_21 = normals[1] - 2 * (normals[1] @ normals[0]) * normals[0]  # mirror 2 seen in mirror 1
     n_12 = normals[0] - 2 * (normals[0] @ normals[1]) * normals[1]  # mirror 1 seen in mirror 2
     eps_px = {}
@@ -586,6 +602,7 @@ def calibrate(
         rms_px=rms,
         initial={"focal_px": float(f0 * s), "mirror_angle_deg": theta0, "score": score},
         size=(int(size[0]), int(size[1])),
+        principal=None if principal is None else principal_point(size, principal),
     )
     return cal, order
 

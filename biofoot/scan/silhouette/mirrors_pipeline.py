@@ -5,7 +5,9 @@ points.ply, mesh.ply/stl, mirrors.png (mirrors_1.png), summary.json.
 
 Manifest (TOML, unknown keys are errors, paths relative to the manifest or ``root``)::
 
-    [images]       files = "snapshot_*.png"  (one or two snapshots, the camera moved)
+    [images]       files = "snapshot_*.png"  (one or two snapshots, the camera moved),
+                   masks = "mask_*.png" (optional: silhouettes drawn by hand, > 0 inside)
+    [camera]       principal_point_px = [cx, cy] (optional; default the image centre)
     [silhouette]   threshold = 0.12 (fraction of full scale) or "otsu", min_area_px
     [scale]        axis_distance_mm = 1000.0  (first snapshot's camera centre to the hinge)
     [hull]         voxel_mm, levels, min_views, bounds (mm, wedge frame; default: from the
@@ -41,6 +43,8 @@ COLOURS = ((0, 255, 0), (255, 160, 0), (0, 160, 255), (255, 0, 255), (0, 255, 25
 class MirrorsManifest:
     path: Path
     images: list[Path]
+    masks: list[Path] | None
+    principal: tuple[float, float] | None
     threshold: float | None
     min_area_px: int
     axis_distance_mm: float
@@ -54,11 +58,17 @@ def load(path: str | Path, root: str | Path | None = None) -> MirrorsManifest:
     """Parse and check a two-mirror manifest."""
     rd = ManifestReader(path, root)
     path = rd.path
-    images, _ = rd.images()
+    images, more = rd.images(("masks",))
+    masks = more["masks"]
+    if masks is not None and len(masks) != len(images):
+        raise ConfigError(f"{path} [images] masks: {len(masks)} masks for {len(images)} images")
     if len(images) not in (1, 2):
         raise ConfigError(
             f"{path} [images] files: expected one or two snapshots, got {len(images)}"
         )
+    ct = rd.section("camera", optional=True)
+    principal = ct.vector("principal_point_px", 2, None)
+    ct.done()
     st = rd.section("silhouette", optional=True)
     thr = threshold_value(st)
     min_area = st.number("min_area_px", 200, integer=True, check=lambda v: v > 0, expect="> 0")
@@ -75,7 +85,9 @@ def load(path: str | Path, root: str | Path | None = None) -> MirrorsManifest:
         bounds = bounds_value(ht)
     ht.done()
     rd.done()
-    return MirrorsManifest(path, images, thr, min_area, dist, voxel, levels, mv, bounds)
+    return MirrorsManifest(
+        path, images, masks, principal, thr, min_area, dist, voxel, levels, mv, bounds
+    )
 
 
 def _otsu(img: np.ndarray) -> float:
@@ -106,20 +118,35 @@ def auto_bounds(cams: list[Camera], outl: list[mr.Outline], s: float) -> np.ndar
     return np.vstack([X - 1.3 * r, X + 1.3 * r])
 
 
-def _snapshot(m: MirrorsManifest, f: Path) -> dict:
-    """Silhouettes and self-calibration of one snapshot."""
+def _snapshot(m: MirrorsManifest, k: int) -> dict:
+    """Silhouettes and self-calibration of snapshot ``k``."""
     t0 = time.perf_counter()
+    f = m.images[k]
     img = read_image(f, str(m.path))
     h, w = img.shape[:2]
-    thr = m.threshold if m.threshold is not None else _otsu(img)
-    outl, labels, contours = mr.outlines(img, thr, min_area_px=m.min_area_px, where=str(f))
+    src, thr = img, m.threshold if m.threshold is not None else _otsu(img)
+    if m.masks is not None:  # the silhouettes as drawn: > 0 inside
+        f = m.masks[k]
+        mask = read_image(f, str(m.path))
+        mask = mask.max(axis=2) if mask.ndim == 3 else mask
+        if mask.shape != (h, w):
+            raise InputError(f"{f}: mask is {mask.shape[1]} x {mask.shape[0]} px, image {w} x {h}")
+        src, thr = (mask > 0).astype(np.uint8) * 255, 0.5
+    if m.principal is not None and not (0 <= m.principal[0] < w and 0 <= m.principal[1] < h):
+        raise InputError(
+            f"{m.path} [camera] principal_point_px: {list(m.principal)} lies outside the "
+            f"{w} x {h} px image {m.images[k].name}"
+        )
+    outl, labels, contours = mr.outlines(
+        src, thr, min_area_px=m.min_area_px, where=str(f), principal=m.principal
+    )
     t1 = time.perf_counter()
     try:
-        cal, order = mr.calibrate(outl, (w, h))
+        cal, order = mr.calibrate(outl, (w, h), principal=m.principal)
     except InputError as exc:
         raise InputError(f"{f}: {exc}") from exc
     return {
-        "file": f,
+        "file": m.images[k],
         "image": img,
         "threshold": thr,
         "calibration": cal,
@@ -135,7 +162,7 @@ def _snapshot(m: MirrorsManifest, f: Path) -> dict:
 
 def reconstruct(m: MirrorsManifest):
     """Calibration, masks and hull of a manifest's snapshot(s)."""
-    snaps = [_snapshot(m, f) for f in m.images]
+    snaps = [_snapshot(m, k) for k in range(len(m.images))]
     times = {}
     for k, sn in enumerate(snaps):
         times.update({f"{name}_{k}": v for name, v in sn["timing_s"].items()})
