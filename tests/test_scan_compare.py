@@ -49,11 +49,15 @@ def test_noisy_copy_matches_reference(solid, tmp_path):
                 str(tmp_path / "big.ply"),
                 "--out",
                 str(out),
+                "--rescans",
             ]
         )
         == 0
     )
     res = json.loads((out / "compare.json").read_text())
+    lengths = [res["scans"][k]["length_mm"] for k in ("copy", "big")]
+    assert abs(res["repeatability"]["length_mm"]["std"] - np.std(lengths, ddof=1)) < 1e-9
+    assert "| re-scans |" in (out / "compare.md").read_text()
     r, big, dims = res["scans"]["copy"], res["scans"]["big"], res["reference_dimensions"]
     assert abs(r["mean_mm"]) < 0.05 and abs(r["std_mm"] - NOISE_MM) < 0.05
     assert r["within_0.5_mm_pct"] > 97 and r["within_2_mm_pct"] == 100

@@ -224,8 +224,22 @@ def table(ref_dims: dict, rows: dict[str, dict], repeat: dict[str, dict] | None 
     return head + "\n".join(lines) + "\n"
 
 
-def run(reference, scans, out_dir, *, icp: bool = True) -> str:
-    """``biofoot scan compare``: writes compare.json, compare.md, PNGs; returns the table."""
+def repeat_table(rep: dict, n: int) -> str:
+    """Markdown: each dimension of ``n`` re-scans as mean ± std (:func:`repeatability`)."""
+    cells = " | ".join(
+        f"{rep[k]['mean']:.1f} ± {rep[k]['std']:.2f}" if rep[k]["n"] else "–" for k in DIMENSIONS
+    )
+    return (
+        "| re-scans | length mm | width mm | height mm | ball girth mm |\n|---|---|---|---|---|\n"
+        f"| {n} | {cells} |\n"
+    )
+
+
+def run(reference, scans, out_dir, *, icp: bool = True, rescans: bool = False) -> str:
+    """``biofoot scan compare``: writes compare.json, compare.md, PNGs; returns the table.
+
+    ``rescans``: the scans are re-scans of one object; the repeatability of each dimension
+    (mean ± std, thesis form) is added to the table and to compare.json."""
     ref_pts, ref = load_points(reference)
     if ref is None:
         raise InputError(f"{reference}: the reference must be a mesh with faces")
@@ -243,10 +257,12 @@ def run(reference, scans, out_dir, *, icp: bool = True) -> str:
         distance_png(out / f"{name}_distance.png", pd, frame, f"{name}: signed distance")
     histogram_png(out / "histogram.png", dists)
     text = table(ref_dims, rows)
-    write_json(
-        out / "compare.json",
-        {"reference": str(reference), "reference_dimensions": ref_dims, "scans": rows},
-    )
+    result = {"reference": str(reference), "reference_dimensions": ref_dims, "scans": rows}
+    if rescans:
+        rep = repeatability(list(rows.values()))
+        text += "\n" + repeat_table(rep, len(rows))
+        result["repeatability"] = rep
+    write_json(out / "compare.json", result)
     write_text(out / "compare.md", text)
     return text
 

@@ -54,6 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument("scans", metavar="SCAN", nargs="+", help="scan meshes or point clouds")
     c.add_argument("--out", default="out/scan/compare", help="output folder")
     c.add_argument("--no-icp", action="store_true", help="scans are already registered")
+    c.add_argument(
+        "--rescans",
+        action="store_true",
+        help="the scans are re-scans of one object: add mean ± std of each dimension",
+    )
     _force(c)
     _force(f)
     g = sub.add_parser("patterns", help="write fringe / Gray-code patterns as PNG files")
@@ -131,7 +136,9 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out)
         check_out_dir(out, "scan compare", force=args.force)
         with owned_dir(out, "scan compare", force=args.force) as tmp:
-            table = run_compare(args.reference, args.scans, tmp, icp=not args.no_icp)
+            table = run_compare(
+                args.reference, args.scans, tmp, icp=not args.no_icp, rescans=args.rescans
+            )
         sys.stdout.write(table + f"\noutputs in {args.out}\n")
         return 0
     from biofoot.scan.fpp import run as run_fpp
