@@ -49,11 +49,15 @@ def test_noisy_copy_matches_reference(solid, tmp_path):
                 str(tmp_path / "big.ply"),
                 "--out",
                 str(out),
+                "--rescans",
             ]
         )
         == 0
     )
     res = json.loads((out / "compare.json").read_text())
+    lengths = [res["scans"][k]["length_mm"] for k in ("copy", "big")]
+    assert abs(res["repeatability"]["length_mm"]["std"] - np.std(lengths, ddof=1)) < 1e-9
+    assert "| re-scans |" in (out / "compare.md").read_text()
     r, big, dims = res["scans"]["copy"], res["scans"]["big"], res["reference_dimensions"]
     assert abs(r["mean_mm"]) < 0.05 and abs(r["std_mm"] - NOISE_MM) < 0.05
     assert r["within_0.5_mm_pct"] > 97 and r["within_2_mm_pct"] == 100
@@ -72,7 +76,14 @@ def test_repeatability_of_five_reposed_rescans(solid):
     # length is an extent: 3000 noisy samples land within ~1 mm of the tips (thesis re-scans
     # of a real foot: 257.7 +/- 0.8 mm)
     assert rep["length_mm"]["std"] < 1.0 and abs(rep["length_mm"]["mean"] - 250.0) < 2.0
-    assert rep["ball_girth_mm"]["std"] < 1.5
+    assert rep["ball_girth_mm"]["std"] < 1.5 and rep["length_mm"]["n"] == 5
+    # the comparison table in thesis form: mean +- std of each dimension over the re-scans
+    dims = compare.dimensions(np.asarray(solid.vertices), compare.foot_frame(solid.vertices))
+    text = compare.table(dims, {"virtual": rows[0]}, repeat={"virtual": rep})
+    L = rep["length_mm"]
+    assert f"| {L['mean']:.1f} ± {L['std']:.2f} |" in text and "re-scans" in text
+    gap = dict(rows[0], ball_girth_mm=float("nan"))  # a scan without a ball section
+    assert compare.repeatability([gap, gap])["ball_girth_mm"]["n"] == 0
 
 
 def test_reference_without_faces_is_refused(tmp_path):

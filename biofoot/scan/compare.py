@@ -169,36 +169,77 @@ def compare_one(
 
 
 def repeatability(rows: list[dict]) -> dict:
-    """Standard deviation of each dimension over re-scans (thesis form: mean +- std)."""
+    """Standard deviation of each dimension over re-scans (thesis form: mean +- std).
+
+    Scans without a value (NaN: a ball section with fewer than three points) are left out;
+    ``n`` says how many re-scans gave one."""
     out = {}
-    for k in ("length_mm", "width_mm", "height_mm", "ball_girth_mm"):
+    for k in DIMENSIONS:
         v = np.array([r[k] for r in rows], float)
-        out[k] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0}
+        v = v[np.isfinite(v)]
+        out[k] = {
+            "mean": float(v.mean()) if v.size else float("nan"),
+            "std": float(v.std(ddof=1)) if v.size > 1 else 0.0 if v.size else float("nan"),
+            "n": int(v.size),
+        }
     return out
 
 
-def table(ref_dims: dict, rows: dict[str, dict]) -> str:
-    """Markdown table: deviation statistics and dimensions of every scan vs the reference."""
+DIMENSIONS = ("length_mm", "width_mm", "height_mm", "ball_girth_mm")
+
+
+def _dim(r: dict, k: str, rep: dict | None) -> str:
+    if rep is None:
+        return f"{r[k]:.1f}" if np.isfinite(r[k]) else "–"
+    d = rep[k]
+    if not d["n"]:
+        return "–"
+    most = max(v["n"] for v in rep.values())
+    return f"{d['mean']:.1f} ± {d['std']:.2f}" + (f" (n = {d['n']})" if d["n"] < most else "")
+
+
+def table(ref_dims: dict, rows: dict[str, dict], repeat: dict[str, dict] | None = None) -> str:
+    """Markdown table: deviation statistics and dimensions of every scan vs the reference.
+
+    ``repeat`` (scan name -> :func:`repeatability`) turns the dimension columns into mean +-
+    std over the re-scans (thesis form); the deviation columns stay those of ``rows``."""
+    what = " (mean ± std over re-scans)" if repeat else ""
     head = (
-        "| scan | points | mean mm | std mm | p95 mm | <=0.5 % | <=1 % | <=2 % | length mm "
-        "| width mm | ball girth mm |\n|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "| scan | points | mean mm | std mm | p95 mm | <=0.5 % | <=1 % | <=2 % | length mm"
+        f"{what} | width mm{what} | ball girth mm{what} |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = [
         f"| reference | | | | | | | | {ref_dims['length_mm']:.1f} | {ref_dims['width_mm']:.1f} "
         f"| {ref_dims['ball_girth_mm']:.1f} |"
     ]
     for name, r in rows.items():
+        rep = repeat.get(name) if repeat else None
         lines.append(
             f"| {name} | {r['points']} | {r['mean_mm']:+.2f} | {r['std_mm']:.2f} | "
             f"{r['p95_abs_mm']:.2f} | {r['within_0.5_mm_pct']:.0f} | {r['within_1_mm_pct']:.0f} "
-            f"| {r['within_2_mm_pct']:.0f} | {r['length_mm']:.1f} | {r['width_mm']:.1f} | "
-            f"{r['ball_girth_mm']:.1f} |"
+            f"| {r['within_2_mm_pct']:.0f} | {_dim(r, 'length_mm', rep)} | "
+            f"{_dim(r, 'width_mm', rep)} | {_dim(r, 'ball_girth_mm', rep)} |"
         )
     return head + "\n".join(lines) + "\n"
 
 
-def run(reference, scans, out_dir, *, icp: bool = True) -> str:
-    """``biofoot scan compare``: writes compare.json, compare.md, PNGs; returns the table."""
+def repeat_table(rep: dict, n: int) -> str:
+    """Markdown: each dimension of ``n`` re-scans as mean ± std (:func:`repeatability`)."""
+    cells = " | ".join(
+        f"{rep[k]['mean']:.1f} ± {rep[k]['std']:.2f}" if rep[k]["n"] else "–" for k in DIMENSIONS
+    )
+    return (
+        "| re-scans | length mm | width mm | height mm | ball girth mm |\n|---|---|---|---|---|\n"
+        f"| {n} | {cells} |\n"
+    )
+
+
+def run(reference, scans, out_dir, *, icp: bool = True, rescans: bool = False) -> str:
+    """``biofoot scan compare``: writes compare.json, compare.md, PNGs; returns the table.
+
+    ``rescans``: the scans are re-scans of one object; the repeatability of each dimension
+    (mean ± std, thesis form) is added to the table and to compare.json."""
     ref_pts, ref = load_points(reference)
     if ref is None:
         raise InputError(f"{reference}: the reference must be a mesh with faces")
@@ -216,10 +257,12 @@ def run(reference, scans, out_dir, *, icp: bool = True) -> str:
         distance_png(out / f"{name}_distance.png", pd, frame, f"{name}: signed distance")
     histogram_png(out / "histogram.png", dists)
     text = table(ref_dims, rows)
-    write_json(
-        out / "compare.json",
-        {"reference": str(reference), "reference_dimensions": ref_dims, "scans": rows},
-    )
+    result = {"reference": str(reference), "reference_dimensions": ref_dims, "scans": rows}
+    if rescans:
+        rep = repeatability(list(rows.values()))
+        text += "\n" + repeat_table(rep, len(rows))
+        result["repeatability"] = rep
+    write_json(out / "compare.json", result)
     write_text(out / "compare.md", text)
     return text
 

@@ -1,4 +1,4 @@
-"""``biofoot scan fpp|stereo|silhouette|laser MANIFEST.toml [--out DIR]``,
+"""``biofoot scan fpp|stereo|silhouette|mirrors|laser MANIFEST.toml [--out DIR]``,
 ``biofoot scan compare REF SCAN...`` and ``biofoot scan patterns``."""
 
 from __future__ import annotations
@@ -7,12 +7,16 @@ import argparse
 import sys
 
 NAME = "scan"
-HELP = "scanner reconstructions (fpp, stereo, silhouette, laser), compare, patterns"
+HELP = "scanner reconstructions (fpp, stereo, silhouette, mirrors, laser), compare, patterns"
 
 #: scanner route -> (module with ``run(manifest, out, root=...)``, help)
 ROUTES = {
     "stereo": ("biofoot.scan.stereo.pipeline", "multi-camera markers: points.ply, mesh, summary"),
     "silhouette": ("biofoot.scan.silhouette.pipeline", "visual hull: mesh.ply/stl, masks"),
+    "mirrors": (
+        "biofoot.scan.silhouette.mirrors_pipeline",
+        "two mirrors, one uncalibrated camera: self-calibration + visual hull",
+    ),
     "laser": ("biofoot.scan.laser.pipeline", "laser stripe sweep: points.ply, mesh, summary"),
 }
 
@@ -34,6 +38,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("manifest", metavar="MANIFEST.toml", help="scan manifest (docs/scan.md)")
     f.add_argument("--out", default=None, help="output folder (default out/scan/<manifest>)")
     f.add_argument("--root", default=None, help="data folder overriding the manifest's root")
+    f.add_argument(
+        "--save-phase",
+        action="store_true",
+        help="also write absolute phase, fringe order, modulation and mask (NPY + PNG)",
+    )
     for name, (_, hlp) in ROUTES.items():
         r = sub.add_parser(name, help=hlp)
         r.add_argument("manifest", metavar="MANIFEST.toml", help="scan manifest (docs/scan.md)")
@@ -45,6 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument("scans", metavar="SCAN", nargs="+", help="scan meshes or point clouds")
     c.add_argument("--out", default="out/scan/compare", help="output folder")
     c.add_argument("--no-icp", action="store_true", help="scans are already registered")
+    c.add_argument(
+        "--rescans",
+        action="store_true",
+        help="the scans are re-scans of one object: add mean ± std of each dimension",
+    )
     _force(c)
     _force(f)
     g = sub.add_parser("patterns", help="write fringe / Gray-code patterns as PNG files")
@@ -122,7 +136,9 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out)
         check_out_dir(out, "scan compare", force=args.force)
         with owned_dir(out, "scan compare", force=args.force) as tmp:
-            table = run_compare(args.reference, args.scans, tmp, icp=not args.no_icp)
+            table = run_compare(
+                args.reference, args.scans, tmp, icp=not args.no_icp, rescans=args.rescans
+            )
         sys.stdout.write(table + f"\noutputs in {args.out}\n")
         return 0
     from biofoot.scan.fpp import run as run_fpp
@@ -130,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / "scan" / Path(args.manifest).stem
     check_out_dir(out, "scan fpp", force=args.force)
     with owned_dir(out, "scan fpp", force=args.force) as tmp:
-        summary = run_fpp(args.manifest, tmp, root=args.root)
+        summary = run_fpp(args.manifest, tmp, root=args.root, save_phase=args.save_phase)
     keep = {k: v for k, v in summary.items() if k not in ("timing_s",)}
     sys.stdout.write(json.dumps(keep, indent=1) + f"\noutputs in {out}\n")
     return 0
