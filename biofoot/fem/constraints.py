@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import logging
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -10,6 +13,8 @@ from biofoot.errors import InputError
 from biofoot.fem.model import Model
 from biofoot.fem.solvers import rigid_modes
 from biofoot.fem.springs import spring_vector
+
+log = logging.getLogger(__name__)
 
 MODE_NAMES = (
     "translation x",
@@ -161,3 +166,100 @@ def check_constrained(
 
 def _elements_of(model: Model, lab: np.ndarray, p: int) -> np.ndarray:
     return np.flatnonzero(lab[model.mesh.elements[:, 0]] == p)
+
+
+def prescribed_dofs(model: Model, K: sp.spmatrix) -> tuple[np.ndarray, np.ndarray, float]:
+    """The prescribed DOFs of a model with the nodes of no element held fixed, and the scale
+    of the constrained diagonal.
+
+    Parameters
+    ----------
+    model : Model
+    K : sparse (N, N)
+        The solid stiffness (N/mm).
+
+    Returns
+    -------
+    fixed : (f,) int
+        Sorted prescribed DOF ids (the model's, plus every DOF of an unused node).
+    values : (f,) float
+        Their prescribed values, mm (0 for unused nodes).
+    scale : float
+        Mean positive diagonal entry of ``K`` (N/mm): the diagonal given to prescribed DOFs
+        whose row is empty.
+    """
+    fixed, uc = model.fixed_dofs, model.fixed_values
+    diag = K.diagonal()
+    scale = float(np.mean(diag[diag > 0]))
+    unused = np.setdiff1d(np.arange(model.mesh.n_nodes), model.mesh.elements.ravel())
+    if len(unused):
+        log.warning("%d node(s) belong to no element; they are held fixed", len(unused))
+        extra = (3 * unused[:, None] + np.arange(3)).ravel()
+        keep = ~np.isin(extra, fixed)
+        fixed = np.concatenate([fixed, extra[keep]])
+        uc = np.concatenate([uc, np.zeros(keep.sum())])
+        order = np.argsort(fixed)
+        fixed, uc = fixed[order], uc[order]
+    return fixed, uc, scale
+
+
+@dataclass(frozen=True)
+class Constrained:
+    """A system with its prescribed DOFs applied (see :func:`constrain`).
+
+    Attributes
+    ----------
+    A : bsr_matrix (N, N)
+        The matrix with the prescribed rows and columns zeroed, their diagonal kept (or set to
+        the scale where it was zero).
+    b : (N,) or (N, k) float
+        The right-hand side(s), lifted by the prescribed values; the prescribed entries hold
+        ``diag x value`` so that the solution takes the prescribed values.
+    rows : (r,) int
+        Block rows holding a prescribed DOF.
+    A_rows : bsr_matrix (3 r, N)
+        Those block rows of the unconstrained matrix (for the reactions).
+    """
+
+    A: sp.bsr_matrix
+    b: np.ndarray
+    rows: np.ndarray
+    A_rows: sp.bsr_matrix
+
+    def reactions(self, x: np.ndarray, f: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+        """Reaction (f,) or (f, k) N at each prescribed DOF: ``(A x - f)`` of the unconstrained
+        rows, for solution(s) ``x`` (N,) or (N, k) and load(s) ``f`` of the same shape."""
+        dof_rows = (3 * self.rows[:, None] + np.arange(3)).ravel()
+        r = np.asarray(self.A_rows @ x) - f[dof_rows]
+        return r[3 * np.searchsorted(self.rows, fixed // 3) + fixed % 3]
+
+
+def constrain(
+    A: sp.bsr_matrix, f: np.ndarray, fixed: np.ndarray, values: np.ndarray, scale: float
+) -> Constrained:
+    """Apply prescribed DOFs to ``A x = f`` (``A`` is changed in place).
+
+    Parameters
+    ----------
+    A : bsr_matrix (N, N), 3 x 3 blocks
+        The system matrix (N/mm); its prescribed rows and columns are zeroed in place.
+    f : (N,) or (N, k) float
+        Load vector(s), N.
+    fixed : (p,) int
+        Sorted prescribed DOF ids.
+    values : (p,) float
+        Prescribed values, mm.
+    scale : float
+        Diagonal given to a prescribed DOF whose diagonal is zero (N/mm).
+    """
+    rows = np.unique(fixed // 3)
+    A_rows = bsr_rows(A, rows)
+    ufull = np.zeros(A.shape[0])
+    ufull[fixed] = values
+    lift = A @ ufull
+    b = f - (lift if f.ndim == 1 else lift[:, None])
+    eliminate(A, fixed)
+    A = set_zero_diagonal(A, fixed, scale)
+    d = A.diagonal()[fixed] * values
+    b[fixed] = d if f.ndim == 1 else d[:, None]
+    return Constrained(A, b, rows, A_rows)

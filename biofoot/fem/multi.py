@@ -19,7 +19,7 @@ import scipy.sparse as sp
 
 from biofoot.errors import InputError
 from biofoot.fem.assembly import BATCH, basis_at, gradients, lame, reference_basis
-from biofoot.fem.constraints import bsr_rows, check_constrained, eliminate, set_zero_diagonal
+from biofoot.fem.constraints import check_constrained, constrain, prescribed_dofs
 from biofoot.fem.model import Model
 from biofoot.fem.post import TET10_REF_NODES, strain_stress
 from biofoot.fem.solve import MAX_ACTIVE_SET_ITER, Result, peak_rss_mb, stiffness
@@ -114,20 +114,10 @@ def recover_many(
 
 def _solve_columns(A, F, fixed, uc, scale):
     """``A X = F`` with ``X[fixed] = uc`` for every column; returns X, info, reactions."""
-    rows = np.unique(fixed // 3)
-    Arows = bsr_rows(A, rows)
-    ufull = np.zeros(A.shape[0])
-    ufull[fixed] = uc
-    B = F - (A @ ufull)[:, None]
-    eliminate(A, fixed)
-    A = set_zero_diagonal(A, fixed, scale)
-    B[fixed] = (A.diagonal()[fixed] * uc)[:, None]
-    X, info = solve_direct_many(A, B)
+    c = constrain(A, F, fixed, uc, scale)
+    X, info = solve_direct_many(c.A, c.b)
     X[fixed] = uc[:, None]
-    pos = 3 * np.searchsorted(rows, fixed // 3) + fixed % 3
-    dof_rows = (3 * rows[:, None] + np.arange(3)).ravel()
-    R = np.asarray(Arows @ X) - F[dof_rows]
-    return X, info, R[pos]
+    return X, info, c.reactions(X, F, fixed)
 
 
 def solve_many(models: Sequence[Model]) -> list[Result]:
@@ -158,17 +148,7 @@ def solve_many(models: Sequence[Model]) -> list[Result]:
     K = stiffness(base)
     times["assembly"] = time.perf_counter() - t
     n_dofs = base.n_dofs
-    fixed, uc = base.fixed_dofs, base.fixed_values
-    diag = K.diagonal()
-    scale = float(np.mean(diag[diag > 0]))
-    unused = np.setdiff1d(np.arange(base.mesh.n_nodes), base.mesh.elements.ravel())
-    if len(unused):
-        extra = (3 * unused[:, None] + np.arange(3)).ravel()
-        keep = ~np.isin(extra, fixed)
-        fixed = np.concatenate([fixed, extra[keep]])
-        uc = np.concatenate([uc, np.zeros(keep.sum())])
-        order = np.argsort(fixed)
-        fixed, uc = fixed[order], uc[order]
+    fixed, uc, scale = prescribed_dofs(base, K)
     check_constrained(Model(**{**base.__dict__, "fixed_dofs": fixed, "fixed_values": uc}), scale)
     F = np.stack([m.f for m in models], axis=1)  # (N, k)
     k = F.shape[1]

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from biofoot.fem.assembly import assemble_stiffness
-from biofoot.fem.constraints import bsr_rows, check_constrained, eliminate, set_zero_diagonal
+from biofoot.fem.constraints import check_constrained, constrain, prescribed_dofs
 from biofoot.fem.contact import ContactError, contact_summary, update_active
 from biofoot.fem.model import Model
 from biofoot.fem.post import principal, recover, von_mises
@@ -153,21 +153,13 @@ def _constrain_and_solve(
     A, f, fixed, uc, B, name, model, scale, transfer=None, cache=None, x0=None
 ):
     """Solve ``A x = f`` with ``x[fixed] = uc``; returns x, info and the reactions (fixed,)."""
-    rows = np.unique(fixed // 3)
-    Arows = bsr_rows(A, rows)
-    ufull = np.zeros(A.shape[0])
-    ufull[fixed] = uc
-    b = f - A @ ufull
-    eliminate(A, fixed)
-    A = set_zero_diagonal(A, fixed, scale)
-    b[fixed] = A.diagonal()[fixed] * uc
+    c = constrain(A, f, fixed, uc, scale)
     if name in ("amg", "pmg") and transfer is not None:
-        x, info = SOLVERS[name](A, b, B, model.solver, transfer, fixed, cache, x0)
+        x, info = SOLVERS[name](c.A, c.b, B, model.solver, transfer, fixed, cache, x0)
     else:
-        x, info = SOLVERS[name](A, b, B, model.solver, transfer, fixed)
+        x, info = SOLVERS[name](c.A, c.b, B, model.solver, transfer, fixed)
     x[fixed] = uc
-    rf = (Arows @ x).reshape(-1, 3) - f.reshape(-1, 3)[rows]
-    return x, info, rf[np.searchsorted(rows, fixed // 3), fixed % 3]
+    return x, info, c.reactions(x, f, fixed)
 
 
 def solve(model: Model, solver: str | None = None) -> Result:
@@ -178,18 +170,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
     K = stiffness(model)
     times["assembly"] = time.perf_counter() - t
     n_dofs = model.n_dofs
-    fixed, uc = model.fixed_dofs, model.fixed_values
-    diag = K.diagonal()
-    scale = float(np.mean(diag[diag > 0]))
-    unused = np.setdiff1d(np.arange(model.mesh.n_nodes), model.mesh.elements.ravel())
-    if len(unused):
-        log.warning("%d node(s) belong to no element; they are held fixed", len(unused))
-        extra = (3 * unused[:, None] + np.arange(3)).ravel()
-        keep = ~np.isin(extra, fixed)
-        fixed = np.concatenate([fixed, extra[keep]])
-        uc = np.concatenate([uc, np.zeros(keep.sum())])
-        order = np.argsort(fixed)
-        fixed, uc = fixed[order], uc[order]
+    fixed, uc, scale = prescribed_dofs(model, K)
     c_active = [c.initial_active() for c in model.contacts]
     Kc0 = sum(c.system(a, n_dofs)[0] for c, a in zip(model.contacts, c_active, strict=True))
     check_constrained(
