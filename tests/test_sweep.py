@@ -123,3 +123,45 @@ def test_sweep_file_errors(tmp_path):
     v = np.sort([r.values["a"] for r in runs])
     # one sample in each fifth of the range (Latin hypercube)
     assert np.array_equal(np.floor((v - 100) / 100), np.arange(5))
+
+
+def _stage_a(ctx, opt):
+    seed = opt.number("seed", 0, integer=True)
+    (ctx.work / "data.txt").write_text(f"seed {seed}\n")
+    return {"seed": seed}
+
+
+def _stage_b(ctx, opt):
+    text = (ctx.upstream["a"] / "data.txt").read_text()
+    (ctx.work / "b.txt").write_text(text.upper())
+    return {}
+
+
+def test_a_run_re_running_a_linked_base_stage_never_touches_the_base(tmp_path):
+    """A run folder links the sweep's base stages; re-running one of them in the run (other
+    options, or --force) writes the run's own folder and leaves the shared base as it was."""
+    from biofoot.pipeline.runner import run_case
+    from biofoot.sweep.engine import _link_base
+
+    reg = {"a": _stage_a, "b": _stage_b}
+    case = tmp_path / "c.toml"
+    case.write_text('[case]\nname = "c"\nstages = ["a", "b"]\n')
+    base = tmp_path / "out" / "base"
+    run_case(case, base, stages=reg, until="a")
+    before = {p.name: p.read_bytes() for p in (base / "a").iterdir()}
+    for i, (ov, force) in enumerate([({"a": {"seed": 1}}, False), (None, True)]):
+        run = tmp_path / "out" / "runs" / f"run_{i:03d}"
+        run.mkdir(parents=True)
+        _link_base(run, base, ["a"])
+        run_case(case, run, stages=reg, overrides=ov, force=force)
+        assert {p.name: p.read_bytes() for p in (base / "a").iterdir()} == before
+        assert not (run / "a").is_symlink() and (run / "a" / "stage.json").is_file()
+        seed = 1 if ov else 0
+        assert (run / "a" / "data.txt").read_text() == f"seed {seed}\n"
+        assert (run / "b" / "b.txt").read_text() == f"SEED {seed}\n"
+    # an up-to-date linked stage is reused through the link
+    run = tmp_path / "out" / "runs" / "run_009"
+    run.mkdir()
+    _link_base(run, base, ["a"])
+    run_case(case, run, stages=reg)
+    assert (run / "a").is_symlink() and (run / "b" / "b.txt").read_text() == "SEED 0\n"

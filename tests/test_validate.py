@@ -1,6 +1,7 @@
 """``biofoot validate``: the closed loop with exact truth (the small foot solved, its skin
 scanned by the virtual FPP scanner before and after loading), a wrong model detected, partial
-scans, scans in other units, of the other foot, without overlap; CPD on a known field.
+scans, scans in other units, of the other foot, without overlap; the measured displacement field
+(non-rigid registration) on a known smooth field.
 
 Scanner noise: the virtual scanner's reconstruction error (|reconstructed - true point|, RMS)
 with 1 grey level camera noise, 8 bits, gamma 2.4, thesis fringes (1/3/9/36/72, 4 steps).
@@ -51,10 +52,12 @@ def scans(foot, tmp_path_factory):
     frame = (skin.up, skin.forward, skin.medial)
     su = scan_skin(skin.vertices, skin.faces, *frame, views="full")
     sl = scan_skin(skin.deformed, skin.faces, *frame, views="top", seed=100)
+    su_top = scan_skin(skin.vertices, skin.faces, *frame, views="top")
     d = tmp_path_factory.mktemp("scans")
     return {
         "unloaded": su,
         "loaded": sl,
+        "unloaded_top": su_top,
         "u_ply": _write(d / "unloaded.ply", su.points),
         "l_ply": _write(d / "loaded.ply", sl.points),
         "dir": d,
@@ -63,7 +66,7 @@ def scans(foot, tmp_path_factory):
 
 
 def test_closed_loop_recovers_the_fe_displacement(foot, scans, tmp_path):
-    s = validate(*foot, unloaded=scans["u_ply"], loaded=scans["l_ply"], out=tmp_path, cpd=False)
+    s = validate(*foot, unloaded=scans["u_ply"], loaded=scans["l_ply"], out=tmp_path)
     noise = scans["loaded"].error_rms
     print(f"scanner noise (RMS |reconstructed - true|): {noise:.4f} mm")
     # the unloaded registration undoes the scanner frame
@@ -81,6 +84,15 @@ def test_closed_loop_recovers_the_fe_displacement(foot, scans, tmp_path):
     print("normal displacement, measured vs FE:", json.dumps(nd))
     assert nd["all"]["correlation"] > 0.9
     assert nd["all"]["rms_difference_mm"] < 0.35 * nd["all"]["rms_fe_mm"]
+    # the measured vector field (non-rigid registration unloaded -> loaded scan) against the
+    # FE displacement at the skin vertices seen by both scans
+    dz = s["displacement"]["zones"]
+    print("displacement field, measured vs FE:", json.dumps(dz))
+    assert dz["all"]["n"] > 500
+    assert dz["all"]["rms_difference_mm"] < 0.2 * dz["all"]["rms_fe_mm"]  # 0.75 of 5.39 mm
+    assert dz["all"]["correlation"] > 0.97  # 0.990
+    for zone in ("heel", "midfoot", "forefoot", "dorsum", "leg"):
+        assert dz[zone]["correlation"] > 0.9, zone
     for f in ("validate.json", "validate.vtu", "validate.html", "loaded_distance.png"):
         assert (tmp_path / f).stat().st_size > 1000, f
     import meshio
@@ -100,10 +112,10 @@ def test_wrong_model_is_detected(foot, scans, sweep_3x3, tmp_path):
         foot[1],
         unloaded=scans["u_ply"],
         loaded=scans["l_ply"],
-        cpd=False,
+        field=False,
     )
     right = scans.get("right") or validate(
-        *foot, unloaded=scans["u_ply"], loaded=scans["l_ply"], cpd=False
+        *foot, unloaded=scans["u_ply"], loaded=scans["l_ply"], field=False
     )
     e_right = right["loaded"]["distance"]["all"]["rms_mm"]
     e_wrong = wrong["loaded"]["distance"]["all"]["rms_mm"]
@@ -115,10 +127,8 @@ def test_wrong_model_is_detected(foot, scans, sweep_3x3, tmp_path):
 
 
 def test_partial_scans_dorsum_and_sides(foot, scans, tmp_path):
-    skin = scans["skin"]
-    su = scan_skin(skin.vertices, skin.faces, skin.up, skin.forward, skin.medial, views="top")
-    p = _write(tmp_path / "u_top.ply", su.points)
-    s = validate(*foot, unloaded=p, loaded=scans["l_ply"], cpd=False)
+    p = _write(tmp_path / "u_top.ply", scans["unloaded_top"].points)
+    s = validate(*foot, unloaded=p, loaded=scans["l_ply"], field=False)
     assert s["unloaded"]["skin_covered"] < 0.8  # no sole
     err = s["loaded"]["distance"]["all"]["rms_mm"]
     print(f"partial scans: loaded vs deformed skin {err:.4f} mm RMS")
@@ -126,7 +136,7 @@ def test_partial_scans_dorsum_and_sides(foot, scans, tmp_path):
 
 
 def test_other_units_other_foot_no_overlap(foot, scans, tmp_path):
-    su = scans["unloaded"].points
+    su = scans["unloaded"].points[::8]  # a real scan, fewer points: the checks stay, faster
     s = validate(*foot, unloaded=_write(tmp_path / "m.ply", su, scale=1e-3))
     assert s["unloaded"]["unit"] == "m"
     assert s["unloaded"]["distance"]["all"]["rms_mm"] < 0.1
@@ -146,27 +156,42 @@ def test_other_units_other_foot_no_overlap(foot, scans, tmp_path):
         validate(*foot, unloaded=_write(tmp_path / "huge.ply", su, scale=300.0))
 
 
-@pytest.mark.xfail(
-    reason="pycpd's field misses this known translation + squash (3.6 mm RMS "
-    "error of a 3 mm field, 2026-12-17): the CPD vector field is not yet trustworthy"
-)
-def test_cpd_recovers_a_known_smooth_field():
-    from biofoot.validate.nonrigid import cpd_field
+def known_field(skin, x):
+    """A smooth displacement (n, 3) mm at points x: a translation (1.2 mm forward, 0.8 mm
+    lateral, 1.5 mm down), a vertical squash of 1.5 % about the skin's centre and a medial bulge
+    of 2 mm (Gaussian, 40 mm wide) over the midfoot."""
+    r = x - skin.vertices.mean(axis=0)
+    u = 1.2 * skin.forward - 0.8 * skin.medial - 1.5 * skin.up
+    u = u[None] - (0.015 * (r @ skin.up))[:, None] * skin.up[None]
+    s, m = r @ skin.forward, r @ skin.medial
+    bump = 2.0 * np.exp(-((s - 40.0) ** 2 + m**2) / (2 * 40.0**2))
+    return u + bump[:, None] * skin.medial[None]
 
-    rng = np.random.default_rng(1)
-    v = rng.normal(size=(900, 3))
-    pts = v / np.linalg.norm(v, axis=1, keepdims=True) * [60.0, 35.0, 25.0]  # ellipsoid, mm
 
-    def field(x):  # a translation plus a smooth squash (mm)
-        return np.column_stack(
-            [np.full(len(x), 1.5), np.full(len(x), -1.0), -2.0 - 0.02 * (x[:, 2] + 25.0)]
-        )
+def test_measured_field_recovers_a_known_smooth_field(scans):
+    """Non-rigid registration of the full unloaded scan onto a partial scan (dorsum and sides,
+    another sampling, the scanner's own noise) of the skin moved by a known smooth field."""
+    from scipy.spatial import cKDTree
 
-    target = pts + field(pts)
-    f = cpd_field(pts[::2], target[1::2], beta=30.0, alpha=0.5, w=0.0)
-    err = f(pts) - field(pts)
-    rms = float(np.sqrt(np.mean((err**2).sum(1))))
+    from biofoot.validate.nonrigid import nonrigid_field
+
+    skin, src, top = scans["skin"], scans["unloaded"], scans["unloaded_top"]
+    moved = top.points + known_field(skin, top.truth)  # the scanned surface moved, noise kept
+    f = nonrigid_field(src.points, moved)
+    truth = known_field(skin, skin.vertices)
+    d_src, _ = cKDTree(src.points).query(skin.vertices)
+    d_dst, _ = cKDTree(moved).query(skin.vertices + truth)
+    seen = (d_src < 3.0) & (d_dst < 3.0)
+    err = np.linalg.norm(f(skin.vertices[seen]) - truth[seen], axis=1)
+    rms = float(np.sqrt(np.mean(err**2)))
+    size = float(np.sqrt(np.mean((truth[seen] ** 2).sum(1))))
+    corr = float(np.corrcoef(f(skin.vertices[seen]).ravel(), truth[seen].ravel())[0, 1])
+    noise = top.error_rms
     print(
-        f"CPD on a known field: {rms:.3f} mm RMS error of a {np.abs(field(pts)).max():.2f} mm field"
+        f"known field ({size:.2f} mm RMS, {seen.sum()} vertices seen by both): "
+        f"{rms:.3f} mm RMS vector error (max {err.max():.3f}), correlation {corr:.4f}, "
+        f"scanner noise {noise:.4f} mm, fit residual {f.rms:.4f} mm"
     )
-    assert rms < 0.5
+    assert seen.sum() > 500
+    assert rms <= 0.2 + noise  # measured 0.16 - 0.18 mm of a 2.3 mm field
+    assert corr > 0.98

@@ -363,6 +363,11 @@ def run_case(
                 keys.append(key)
                 continue
         log.info("[%d/%d] %s: running", i, len(order), stage)
+        if final.is_symlink():
+            # a stage linked in from elsewhere (a sweep's shared base/<stage>): the new result
+            # goes into a folder of this case's own; the link goes, its target is never touched
+            log.info("%s: a link to %s; replaced by this case's own folder", final, final.resolve())
+            final.unlink()
         t0 = time.perf_counter()
         table = Table(options, where=f"{case_file} [stages.{stage}]", base=case_file.parent)
         try:

@@ -100,8 +100,16 @@ def _overrides(run: Run, params: list[tuple[str, str]], run_dir: Path, mat_base:
 
 
 def _link_base(run_dir: Path, base: Path | None, prefix: list[str]) -> None:
+    """Make ``run_dir`` a case output folder (claimed for ``biofoot run``, so the runner takes
+    the links as its own entries) with the base stages linked in (symlinks to ``base``; a
+    stage re-run in the run replaces its link by a folder, the base is never written)."""
+    from biofoot.io.outdir import claim_dir
+
+    claim_dir(run_dir, "run", ["case.toml", "summary.json", *prefix])
     for st in prefix:
         link = run_dir / st
+        if link.is_symlink() and not link.exists():  # dangling: the base was moved
+            link.unlink()
         if not link.exists():
             link.symlink_to((base / st).resolve(), target_is_directory=True)
 

@@ -108,7 +108,8 @@ def scan_summary(c: ScanComparison) -> dict:
 
 
 def displacement_comparison(skin: Skin, measured: np.ndarray, covered: np.ndarray) -> dict:
-    """Measured (CPD) against FE displacement at the covered skin vertices, per zone.
+    """Measured (non-rigid registration) against FE displacement at the covered skin
+    vertices, per zone.
 
     Parameters
     ----------

@@ -30,7 +30,7 @@ LOADED_FRAMES = ("unloaded", "register", "model")
 
 
 def validate_arrays(
-    skin: Skin, unloaded=None, loaded=None, *, loaded_frame: str = "unloaded", cpd: bool = True
+    skin: Skin, unloaded=None, loaded=None, *, loaded_frame: str = "unloaded", field: bool = True
 ) -> tuple[dict, dict]:
     """Compare scans (:class:`~biofoot.validate.register.Scan`) with the skin.
 
@@ -44,9 +44,10 @@ def validate_arrays(
         the unloaded scan: its rigid transform is used; default when both are given),
         ``"register"`` (its own rigid fit to the deformed skin; absorbs rigid motion) or
         ``"model"`` (already in model coordinates).
-    cpd : bool
-        With both scans, also the full displacement vector field by coherent point drift
-        (the costly part; the normal displacement is always measured).
+    field : bool
+        With both scans, also the full displacement vector field by non-rigid registration
+        (:func:`biofoot.validate.nonrigid.nonrigid_field`, a few seconds; the normal
+        displacement is always measured).
 
     Returns
     -------
@@ -109,22 +110,25 @@ def validate_arrays(
             "method": "loaded scan found along each skin normal, minus the unloaded offset",
             "zones": normal_comparison(skin, un, nrm),
         }
-    if cu is not None and cl is not None and cpd:
-        from biofoot.validate.nonrigid import cpd_field
+    if cu is not None and cl is not None and field:
+        from biofoot.validate.nonrigid import nonrigid_field
 
-        field = cpd_field(cu.points, cl.points)
-        covered = cu.covered & np.isfinite(
-            _cover(skin.deformed, cl.points)
-        )  # seen unloaded and loaded
-        measured = np.where(covered[:, None], field(skin.vertices), np.nan)
+        fld = nonrigid_field(cu.points, cl.points)
+        measured = fld(skin.vertices)
+        # seen by both scans: the unloaded one at the vertex, the loaded one where it moved
+        covered = cu.covered & np.isfinite(_cover(skin.vertices + measured, cl.points))
+        measured[~covered] = np.nan
         fields["measured_displacement"] = measured
         diff = measured - skin.displacement
         fields["displacement_difference"] = np.linalg.norm(diff, axis=1)
         summary["displacement"] = {
-            "method": "coherent point drift (pycpd), unloaded -> loaded scan",
-            "beta_mm": field.beta,
-            "sigma2_mm2": round(field.sigma2, 5),
-            "iterations": field.iterations,
+            "method": "non-rigid ICP (point-to-plane, regularised Gaussian RBF field), "
+            "unloaded -> loaded scan",
+            "beta_mm": fld.beta,
+            "control_points": len(fld.centres),
+            "residual_rms_mm": round(fld.rms, 4),
+            "pairs": fld.pairs,
+            "iterations": fld.iterations,
             "zones": displacement_comparison(skin, measured, covered),
         }
     return summary, fields
@@ -147,7 +151,7 @@ def validate(
     loaded: str | Path | None = None,
     out: str | Path | None = None,
     loaded_frame: str = "unloaded",
-    cpd: bool = True,
+    field: bool = True,
 ) -> dict:
     """Validate an FE result against scan files; write the outputs into ``out`` if given.
 
@@ -159,13 +163,13 @@ def validate(
         ``model.json`` of its mesh stage.
     unloaded, loaded : path, optional
         Scans (PLY/STL/OBJ; any unit among mm, cm, m, in, found from the extent).
-    loaded_frame : str
+    loaded_frame, field
         See :func:`validate_arrays`.
     """
     skin = read_skin(result_vtu, model_json)
     su = read_scan(unloaded, skin.vertices) if unloaded is not None else None
     sl = read_scan(loaded, skin.deformed) if loaded is not None else None
-    summary, fields = validate_arrays(skin, su, sl, loaded_frame=loaded_frame, cpd=cpd)
+    summary, fields = validate_arrays(skin, su, sl, loaded_frame=loaded_frame, field=field)
     summary = {"result": str(result_vtu), "model": str(model_json), "zones": list(ZONES)} | summary
     if out is not None:
         write_outputs(Path(out), skin, summary, fields)
@@ -227,9 +231,8 @@ def write_outputs(out: Path, skin: Skin, summary: dict, fields: dict) -> dict:
             )
     if "displacement" in summary:
         for zone, st in summary["displacement"]["zones"].items():
-            tables.setdefault("measured (CPD) vs FE displacement, per zone", {})[zone] = ", ".join(
-                f"{k} {v}" for k, v in st.items()
-            )
+            head = "measured (non-rigid) vs FE displacement, per zone"
+            tables.setdefault(head, {})[zone] = ", ".join(f"{k} {v}" for k, v in st.items())
     write_report(out / "validate.html", "FE against scans", tables, images, {}, [])
     return summary
 

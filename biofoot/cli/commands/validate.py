@@ -22,7 +22,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "already in model coordinates",
     )
     p.add_argument(
-        "--no-cpd", action="store_true", help="skip the CPD displacement vector field (slow)"
+        "--no-field",
+        "--no-cpd",
+        dest="no_field",
+        action="store_true",
+        help="skip the measured displacement vector field (non-rigid registration)",
     )
     p.add_argument("--result", default=None, help="result.vtu (default CASE_DIR/solve/)")
     p.add_argument("--model", default=None, help="model.json (default CASE_DIR/mesh/)")
@@ -80,5 +84,5 @@ def _validate(validate, args: argparse.Namespace, case, out):
         loaded=args.loaded,
         out=out,
         loaded_frame=args.loaded_frame,
-        cpd=not args.no_cpd,
+        field=not args.no_field,
     )
