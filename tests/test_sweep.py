@@ -165,3 +165,41 @@ def test_a_run_re_running_a_linked_base_stage_never_touches_the_base(tmp_path):
     _link_base(run, base, ["a"])
     run_case(case, run, stages=reg)
     assert (run / "a").is_symlink() and (run / "b" / "b.txt").read_text() == "SEED 0\n"
+
+
+def test_small_sweep_on_a_local_cluster_links_the_base_and_skips_when_re_run(tmp_path):
+    """A 2 x 1 grid on two Dask workers over the cheap stages (phantom CT at 3 mm, read,
+    truth segmentation): the base stages run once and are linked into ordinary run folders,
+    the table holds each run's own summary value, and a re-run skips both runs."""
+    import pyarrow.parquet as pq
+
+    case = tmp_path / "c.toml"
+    case.write_text(
+        '[case]\nname = "c"\nstages = ["ct", "read", "segment"]\n'
+        '[stages.ct]\nsource = "phantom"\nspacing = 3.0\n[stages.segment]\nmethod = "truth"\n'
+    )
+    (tmp_path / "s.toml").write_text(
+        '[sweep]\ncase = "c.toml"\n[[parameter]]\nname = "skin_faces"\n'
+        'target = "stages.segment.skin_faces"\nvalues = [2000, 4000]\n[[parameter]]\n'
+        'name = "gap"\ntarget = "stages.segment.joint_gap_voxels"\nvalues = [1]\n'
+        '[outputs]\nbones = "ct.n_bones"\n'
+    )
+    sw = read_sweep(tmp_path / "s.toml")
+    out = tmp_path / "out"
+    s = run_sweep(sw, out, workers=2)
+    assert s["ok"] == 2 and not s["failed"] and s["cluster"]["local_workers"] == 2, s
+    t = pq.read_table(out / "table.parquet").to_pydict()
+    assert t["run"] == ["run_000", "run_001"] and t["skin_faces"] == [2000, 4000]
+    assert t["bones"] == [14, 14]
+    for r in t["run"]:
+        run = out / "runs" / r
+        for st in ("ct", "read"):
+            assert (run / st).is_symlink() and (run / st).resolve() == (out / "base" / st)
+        assert (run / "segment" / "skin.stl").is_file() and not (run / "segment").is_symlink()
+    faces = [
+        len(__import__("trimesh").load(out / "runs" / r / "segment" / "skin.stl").faces)
+        for r in t["run"]
+    ]
+    assert faces[0] < faces[1], faces  # each run has its own option
+    again = run_sweep(sw, out, workers=2)
+    assert again["skipped_done"] == 2 and again["ok"] == 2

@@ -16,7 +16,8 @@ import pytest
 
 from biofoot.errors import InputError
 from biofoot.validate import read_skin, validate
-from biofoot.validate.synthetic import scan_skin
+from biofoot.validate.register import read_scan
+from biofoot.validate.synthetic import VIEWS, scan_skin
 
 #: The scanner frame: x_model = R x_scan + t (a rigid motion the registration must undo).
 EULER_DEG, SHIFT_MM = (8.0, -5.0, 12.0), np.array([30.0, -20.0, 15.0])
@@ -28,6 +29,11 @@ def _frame():
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_euler("xyz", EULER_DEG, degrees=True).as_matrix(), SHIFT_MM
+
+
+def _write_points(points):
+    R, t = _frame()
+    return (points - t) @ R  # model -> scanner frame
 
 
 def _write(path, points, scale=1.0, mirror=False):
@@ -52,12 +58,16 @@ def scans(foot, tmp_path_factory):
     frame = (skin.up, skin.forward, skin.medial)
     su = scan_skin(skin.vertices, skin.faces, *frame, views="full")
     sl = scan_skin(skin.deformed, skin.faces, *frame, views="top", seed=100)
-    su_top = scan_skin(skin.vertices, skin.faces, *frame, views="top")
+    # the field test's target: the skin moved by a known field, scanned from the top views
+    sk = scan_skin(
+        skin.vertices + known_field(skin, skin.vertices), skin.faces, *frame, views="top", seed=300
+    )
     d = tmp_path_factory.mktemp("scans")
     return {
         "unloaded": su,
         "loaded": sl,
-        "unloaded_top": su_top,
+        "unloaded_top": su.subset(len(VIEWS["top"])),  # = a scan from the "top" views
+        "known_field": sk,
         "u_ply": _write(d / "unloaded.ply", su.points),
         "l_ply": _write(d / "loaded.ply", sl.points),
         "dir": d,
@@ -89,8 +99,8 @@ def test_closed_loop_recovers_the_fe_displacement(foot, scans, tmp_path):
     dz = s["displacement"]["zones"]
     print("displacement field, measured vs FE:", json.dumps(dz))
     assert dz["all"]["n"] > 500
-    assert dz["all"]["rms_difference_mm"] < 0.2 * dz["all"]["rms_fe_mm"]  # 0.75 of 5.39 mm
-    assert dz["all"]["correlation"] > 0.97  # 0.990
+    assert dz["all"]["rms_difference_mm"] < 0.2 * dz["all"]["rms_fe_mm"]  # 0.92 of 5.41 mm
+    assert dz["all"]["correlation"] > 0.97  # 0.984
     for zone in ("heel", "midfoot", "forefoot", "dorsum", "leg"):
         assert dz[zone]["correlation"] > 0.9, zone
     for f in ("validate.json", "validate.vtu", "validate.html", "loaded_distance.png"):
@@ -140,8 +150,9 @@ def test_other_units_other_foot_no_overlap(foot, scans, tmp_path):
     s = validate(*foot, unloaded=_write(tmp_path / "m.ply", su, scale=1e-3))
     assert s["unloaded"]["unit"] == "m"
     assert s["unloaded"]["distance"]["all"]["rms_mm"] < 0.1
-    s = validate(*foot, unloaded=_write(tmp_path / "cm.stl.ply", su, scale=0.1))
-    assert s["unloaded"]["unit"] == "cm"
+    # the unit alone (what `validate` reads first; the registration is the same as in m)
+    cm = read_scan(_write(tmp_path / "cm.stl.ply", su, scale=0.1), scans["skin"].vertices)
+    assert cm.unit == "cm" and np.allclose(cm.points, _write_points(su), atol=1e-4)
     s = validate(*foot, unloaded=_write(tmp_path / "mirror.ply", su, mirror=True))
     assert s["unloaded"]["registration"]["mirrored"]
     assert s["unloaded"]["distance"]["all"]["rms_mm"] < 0.1
@@ -170,13 +181,13 @@ def known_field(skin, x):
 
 def test_measured_field_recovers_a_known_smooth_field(scans):
     """Non-rigid registration of the full unloaded scan onto a partial scan (dorsum and sides,
-    another sampling, the scanner's own noise) of the skin moved by a known smooth field."""
+    no sole; its own sampling and noise) of the skin moved by a known smooth field."""
     from scipy.spatial import cKDTree
 
     from biofoot.validate.nonrigid import nonrigid_field
 
-    skin, src, top = scans["skin"], scans["unloaded"], scans["unloaded_top"]
-    moved = top.points + known_field(skin, top.truth)  # the scanned surface moved, noise kept
+    skin, src, dst = scans["skin"], scans["unloaded"], scans["known_field"]
+    moved = dst.points
     f = nonrigid_field(src.points, moved)
     truth = known_field(skin, skin.vertices)
     d_src, _ = cKDTree(src.points).query(skin.vertices)
@@ -186,12 +197,12 @@ def test_measured_field_recovers_a_known_smooth_field(scans):
     rms = float(np.sqrt(np.mean(err**2)))
     size = float(np.sqrt(np.mean((truth[seen] ** 2).sum(1))))
     corr = float(np.corrcoef(f(skin.vertices[seen]).ravel(), truth[seen].ravel())[0, 1])
-    noise = top.error_rms
+    noise = dst.error_rms
     print(
         f"known field ({size:.2f} mm RMS, {seen.sum()} vertices seen by both): "
         f"{rms:.3f} mm RMS vector error (max {err.max():.3f}), correlation {corr:.4f}, "
         f"scanner noise {noise:.4f} mm, fit residual {f.rms:.4f} mm"
     )
     assert seen.sum() > 500
-    assert rms <= 0.2 + noise  # measured 0.16 - 0.18 mm of a 2.3 mm field
+    assert rms <= 0.2 + noise  # measured 0.183 mm of a 2.29 mm RMS field
     assert corr > 0.98

@@ -56,7 +56,7 @@ TARGET_POINTS = 150000
 NORMAL_NEIGHBOURS = 12
 #: Regularisation weight (per pair and control point, dimensionless) at the end, and the
 #: factors it starts from (coarse to fine): ``lambda = LAMBDA x f x pairs / controls``.
-LAMBDA = 1e-3
+LAMBDA = 1e-2
 SCHEDULE = (1e3, 1e2, 1e1, 1.0)
 #: ICP iterations per schedule step.
 ITERATIONS = 5

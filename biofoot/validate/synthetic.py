@@ -39,11 +39,19 @@ PROJECTOR_SIZE = (1024, 768)
 
 @dataclass(frozen=True)
 class VirtualScan:
-    """Points (n, 3) mm reconstructed by the virtual scanner and their true positions."""
+    """Points (n, 3) mm reconstructed by the virtual scanner, their true positions (n, 3) mm,
+    the number of views and the view (n,) int that saw each point (its index in the list of
+    :data:`VIEWS`; the first seven of ``"full"`` are ``"top"``, with the same noise seeds)."""
 
     points: np.ndarray
     truth: np.ndarray
     views: int
+    view: np.ndarray
+
+    def subset(self, n_views: int) -> VirtualScan:
+        """The scan made of the first ``n_views`` views only."""
+        m = self.view < n_views
+        return VirtualScan(self.points[m], self.truth[m], n_views, self.view[m])
 
     @property
     def error_rms(self) -> float:
@@ -102,7 +110,7 @@ def scan_skin(
     mesh = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces), process=False)
     centre = np.asarray(mesh.bounds).mean(axis=0)
     light = virtual.Lighting(noise=noise)
-    pts, tru = [], []
+    pts, tru, ids = [], [], []
     for i, (az, el) in enumerate(VIEWS[views]):
         a, e = np.radians(az), np.radians(el)
         d = np.cos(e) * (np.cos(a) * fwd + np.sin(a) * med) + np.sin(e) * up
@@ -114,4 +122,5 @@ def scan_skin(
         m = (dec.mask & truth.lit).ravel() & np.isfinite(p).all(axis=1)
         pts.append(p[m])
         tru.append(truth.points.reshape(-1, 3)[m])
-    return VirtualScan(np.vstack(pts), np.vstack(tru), len(VIEWS[views]))
+        ids.append(np.full(int(m.sum()), i))
+    return VirtualScan(np.vstack(pts), np.vstack(tru), len(VIEWS[views]), np.concatenate(ids))
