@@ -41,6 +41,7 @@ def _sweep(tmp: Path, case_dir: Path, name: str, values: list[float]) -> tuple[f
     out = d / "out"
     for st in ("ct", "read", "segment", "mesh"):
         shutil.copytree(case_dir / st, out / "base" / st)
+    shutil.copy2(case_dir / ".biofoot-output.json", out / "base")  # a run output: reusable
     t = time.perf_counter()
     s = run_sweep(read_sweep(d / "s.toml"), out, workers=1)
     wall = time.perf_counter() - t

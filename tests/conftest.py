@@ -122,5 +122,6 @@ def sweep_3x3(small_foot, tmp_path_factory):
     out = d / "out"
     for st in ("ct", "read", "segment", "mesh"):
         shutil.copytree(small_foot / st, out / "base" / st)
+    shutil.copy2(small_foot / ".biofoot-output.json", out / "base")  # a run output: reusable
     sw = read_sweep(d / "sweep.toml")
     return sw, out, run_sweep(sw, out, workers=2)

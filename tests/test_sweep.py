@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -203,3 +204,30 @@ def test_small_sweep_on_a_local_cluster_links_the_base_and_skips_when_re_run(tmp
     assert faces[0] < faces[1], faces  # each run has its own option
     again = run_sweep(sw, out, workers=2)
     assert again["skipped_done"] == 2 and again["ok"] == 2
+
+
+@pytest.mark.heavy
+def test_load_only_sweep_solves_its_runs_with_one_factorisation(small_foot, tmp_path):
+    """Two runs differing only in the ground reaction: one task, one factorisation (the solve
+    reports the direct solver, not the case's p-multigrid CG), each an ordinary case folder
+    whose contact force balances its own load (benchmarks/sweep_load_cases.py times ten)."""
+    import shutil
+
+    (tmp_path / "s.toml").write_text(
+        f'[sweep]\ncase = "{Path(__file__).parent / "data" / "small_foot.toml"}"\n'
+        "[[parameter]]\n"
+        'name = "ground_reaction_N"\ntarget = "stages.solve.ground_reaction_N"\n'
+        'values = [300.0, 450.0]\n[outputs]\nforce = "solve.pressure.contact_force_N"\n'
+    )
+    out = tmp_path / "out"
+    for st in ("ct", "read", "segment", "mesh"):
+        shutil.copytree(small_foot / st, out / "base" / st)
+    shutil.copy2(small_foot / ".biofoot-output.json", out / "base")
+    s = run_sweep(read_sweep(tmp_path / "s.toml"), out, workers=1)
+    assert s["ok"] == 2, s["failed"]
+    for run, load in (("run_000", 300.0), ("run_001", 450.0)):
+        rec = json.loads((out / "runs" / run / "run.json").read_text())
+        solve = json.loads((out / "runs" / run / "solve" / "summary.json").read_text())
+        assert solve["solver"]["name"] in ("pardiso", "superlu")
+        assert (out / "runs" / run / "solve" / "result.vtu").is_file()
+        assert rec["outputs"]["force"] == pytest.approx(load, rel=1e-6)

@@ -23,9 +23,9 @@ mixture to the *density* of the target points, so two scans of one surface sampl
 (other views, partial coverage, random sub-samples) pull the field towards the sampling
 pattern; and ``pycpd`` works in the caller's units, where its default regularisation
 ``alpha = 2`` in mm is ``2 x (40 mm)^2 = 3200`` in the normalised units of the CPD paper. On a
-known 3 mm field on an ellipsoid it gave 3.6 mm RMS error unnormalised and 7.0 mm normalised
+known 3 mm field on an ellipsoid it gave 3.6 mm RMS error unnormalised and 6.8-8.1 mm normalised
 (450 random points each side); the point-to-plane field here compares surfaces, not sampling
-(0.16-0.18 mm RMS error on a 2.3 mm field on the scanned small foot, tests/test_validate.py).
+(0.18 mm RMS error on a 2.3 mm field on the scanned small foot, tests/test_validate.py).
 
 Without surface texture only the motion normal to the surface is observed locally; a surface
 sliding along itself (the leg column moving down its own axis) looks unchanged, and the
