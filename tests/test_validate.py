@@ -39,8 +39,7 @@ def _write_points(points):
 def _write(path, points, scale=1.0, mirror=False):
     import trimesh
 
-    R, t = _frame()
-    p = (points - t) @ R  # model -> scanner frame
+    p = _write_points(points)
     if mirror:
         p = p * np.array([-1.0, 1.0, 1.0])
     trimesh.PointCloud(p * scale).export(path)
@@ -158,7 +157,7 @@ def test_other_units_other_foot_no_overlap(foot, scans, tmp_path):
     assert s["unloaded"]["distance"]["all"]["rms_mm"] < 0.1
     # a ball of the foot's size: registers to nothing
     rng = np.random.default_rng(0)
-    v = rng.normal(size=(5000, 3))
+    v = rng.normal(size=(200, 3))  # few points: k-d tree queries from inside the foot are slow
     ball = 60.0 * v / np.linalg.norm(v, axis=1, keepdims=True) + scans["skin"].vertices.mean(0)
     ball = np.vstack([ball, ball * [1, 1, 0.5]])
     with pytest.raises(InputError, match=r"too little overlap to register: \d+% of the scan"):

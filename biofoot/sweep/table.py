@@ -146,7 +146,7 @@ def tornado_figure(sweep, records: list[dict]):
         ax.axvline(float(np.median(Y[k])), color="k", lw=0.8)
         ax.set_yticks(range(len(names)), names)
         ax.set_xlabel(axis_label(k, sweep.outputs.get(k, "")) + "\nmean over the others")
-    fig.suptitle("tornado: range of each output's mean over each parameter's values;\nline: median")
+    fig.suptitle("tornado: range of each output's mean\nover each parameter's values; line: median")
     return fig
 
 
