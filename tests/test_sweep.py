@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -123,3 +124,110 @@ def test_sweep_file_errors(tmp_path):
     v = np.sort([r.values["a"] for r in runs])
     # one sample in each fifth of the range (Latin hypercube)
     assert np.array_equal(np.floor((v - 100) / 100), np.arange(5))
+
+
+def _stage_a(ctx, opt):
+    seed = opt.number("seed", 0, integer=True)
+    (ctx.work / "data.txt").write_text(f"seed {seed}\n")
+    return {"seed": seed}
+
+
+def _stage_b(ctx, opt):
+    text = (ctx.upstream["a"] / "data.txt").read_text()
+    (ctx.work / "b.txt").write_text(text.upper())
+    return {}
+
+
+def test_a_run_re_running_a_linked_base_stage_never_touches_the_base(tmp_path):
+    """A run folder links the sweep's base stages; re-running one of them in the run (other
+    options, or --force) writes the run's own folder and leaves the shared base as it was."""
+    from biofoot.pipeline.runner import run_case
+    from biofoot.sweep.engine import _link_base
+
+    reg = {"a": _stage_a, "b": _stage_b}
+    case = tmp_path / "c.toml"
+    case.write_text('[case]\nname = "c"\nstages = ["a", "b"]\n')
+    base = tmp_path / "out" / "base"
+    run_case(case, base, stages=reg, until="a")
+    before = {p.name: p.read_bytes() for p in (base / "a").iterdir()}
+    for i, (ov, force) in enumerate([({"a": {"seed": 1}}, False), (None, True)]):
+        run = tmp_path / "out" / "runs" / f"run_{i:03d}"
+        run.mkdir(parents=True)
+        _link_base(run, base, ["a"])
+        run_case(case, run, stages=reg, overrides=ov, force=force)
+        assert {p.name: p.read_bytes() for p in (base / "a").iterdir()} == before
+        assert not (run / "a").is_symlink() and (run / "a" / "stage.json").is_file()
+        seed = 1 if ov else 0
+        assert (run / "a" / "data.txt").read_text() == f"seed {seed}\n"
+        assert (run / "b" / "b.txt").read_text() == f"SEED {seed}\n"
+    # an up-to-date linked stage is reused through the link
+    run = tmp_path / "out" / "runs" / "run_009"
+    run.mkdir()
+    _link_base(run, base, ["a"])
+    run_case(case, run, stages=reg)
+    assert (run / "a").is_symlink() and (run / "b" / "b.txt").read_text() == "SEED 0\n"
+
+
+def test_small_sweep_on_a_local_cluster_links_the_base_and_skips_when_re_run(tmp_path):
+    """A 2 x 1 grid on two Dask workers over the cheap stages (phantom CT at 3 mm, read,
+    truth segmentation): the base stages run once and are linked into ordinary run folders,
+    the table holds each run's own summary value, and a re-run skips both runs."""
+    import pyarrow.parquet as pq
+
+    case = tmp_path / "c.toml"
+    case.write_text(
+        '[case]\nname = "c"\nstages = ["ct", "read", "segment"]\n'
+        '[stages.ct]\nsource = "phantom"\nspacing = 3.0\n[stages.segment]\nmethod = "truth"\n'
+    )
+    (tmp_path / "s.toml").write_text(
+        '[sweep]\ncase = "c.toml"\n[[parameter]]\nname = "skin_faces"\n'
+        'target = "stages.segment.skin_faces"\nvalues = [2000, 4000]\n[[parameter]]\n'
+        'name = "gap"\ntarget = "stages.segment.joint_gap_voxels"\nvalues = [1]\n'
+        '[outputs]\nbones = "ct.n_bones"\n'
+    )
+    sw = read_sweep(tmp_path / "s.toml")
+    out = tmp_path / "out"
+    s = run_sweep(sw, out, workers=2)
+    assert s["ok"] == 2 and not s["failed"] and s["cluster"]["local_workers"] == 2, s
+    t = pq.read_table(out / "table.parquet").to_pydict()
+    assert t["run"] == ["run_000", "run_001"] and t["skin_faces"] == [2000, 4000]
+    assert t["bones"] == [14, 14]
+    for r in t["run"]:
+        run = out / "runs" / r
+        for st in ("ct", "read"):
+            assert (run / st).is_symlink() and (run / st).resolve() == (out / "base" / st)
+        assert (run / "segment" / "skin.stl").is_file() and not (run / "segment").is_symlink()
+    faces = [
+        len(__import__("trimesh").load(out / "runs" / r / "segment" / "skin.stl").faces)
+        for r in t["run"]
+    ]
+    assert faces[0] < faces[1], faces  # each run has its own option
+    again = run_sweep(sw, out, workers=2)
+    assert again["skipped_done"] == 2 and again["ok"] == 2
+
+
+@pytest.mark.heavy
+def test_load_only_sweep_solves_its_runs_with_one_factorisation(small_foot, tmp_path):
+    """Two runs differing only in the ground reaction: one task, one factorisation (the solve
+    reports the direct solver, not the case's p-multigrid CG), each an ordinary case folder
+    whose contact force balances its own load (benchmarks/sweep_load_cases.py times ten)."""
+    import shutil
+
+    (tmp_path / "s.toml").write_text(
+        f'[sweep]\ncase = "{Path(__file__).parent / "data" / "small_foot.toml"}"\n'
+        "[[parameter]]\n"
+        'name = "ground_reaction_N"\ntarget = "stages.solve.ground_reaction_N"\n'
+        'values = [300.0, 450.0]\n[outputs]\nforce = "solve.pressure.contact_force_N"\n'
+    )
+    out = tmp_path / "out"
+    for st in ("ct", "read", "segment", "mesh"):
+        shutil.copytree(small_foot / st, out / "base" / st)
+    shutil.copy2(small_foot / ".biofoot-output.json", out / "base")
+    s = run_sweep(read_sweep(tmp_path / "s.toml"), out, workers=1)
+    assert s["ok"] == 2, s["failed"]
+    for run, load in (("run_000", 300.0), ("run_001", 450.0)):
+        rec = json.loads((out / "runs" / run / "run.json").read_text())
+        solve = json.loads((out / "runs" / run / "solve" / "summary.json").read_text())
+        assert solve["solver"]["name"] in ("pardiso", "superlu")
+        assert (out / "runs" / run / "solve" / "result.vtu").is_file()
+        assert rec["outputs"]["force"] == pytest.approx(load, rel=1e-6)

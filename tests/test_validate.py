@@ -1,6 +1,7 @@
 """``biofoot validate``: the closed loop with exact truth (the small foot solved, its skin
 scanned by the virtual FPP scanner before and after loading), a wrong model detected, partial
-scans, scans in other units, of the other foot, without overlap; CPD on a known field.
+scans, scans in other units, of the other foot, without overlap; the measured displacement field
+(non-rigid registration) on a known smooth field.
 
 Scanner noise: the virtual scanner's reconstruction error (|reconstructed - true point|, RMS)
 with 1 grey level camera noise, 8 bits, gamma 2.4, thesis fringes (1/3/9/36/72, 4 steps).
@@ -15,7 +16,8 @@ import pytest
 
 from biofoot.errors import InputError
 from biofoot.validate import read_skin, validate
-from biofoot.validate.synthetic import scan_skin
+from biofoot.validate.register import read_scan
+from biofoot.validate.synthetic import VIEWS, scan_skin
 
 #: The scanner frame: x_model = R x_scan + t (a rigid motion the registration must undo).
 EULER_DEG, SHIFT_MM = (8.0, -5.0, 12.0), np.array([30.0, -20.0, 15.0])
@@ -29,11 +31,15 @@ def _frame():
     return Rotation.from_euler("xyz", EULER_DEG, degrees=True).as_matrix(), SHIFT_MM
 
 
+def _write_points(points):
+    R, t = _frame()
+    return (points - t) @ R  # model -> scanner frame
+
+
 def _write(path, points, scale=1.0, mirror=False):
     import trimesh
 
-    R, t = _frame()
-    p = (points - t) @ R  # model -> scanner frame
+    p = _write_points(points)
     if mirror:
         p = p * np.array([-1.0, 1.0, 1.0])
     trimesh.PointCloud(p * scale).export(path)
@@ -51,10 +57,16 @@ def scans(foot, tmp_path_factory):
     frame = (skin.up, skin.forward, skin.medial)
     su = scan_skin(skin.vertices, skin.faces, *frame, views="full")
     sl = scan_skin(skin.deformed, skin.faces, *frame, views="top", seed=100)
+    # the field test's target: the skin moved by a known field, scanned from the top views
+    sk = scan_skin(
+        skin.vertices + known_field(skin, skin.vertices), skin.faces, *frame, views="top", seed=300
+    )
     d = tmp_path_factory.mktemp("scans")
     return {
         "unloaded": su,
         "loaded": sl,
+        "unloaded_top": su.subset(len(VIEWS["top"])),  # = a scan from the "top" views
+        "known_field": sk,
         "u_ply": _write(d / "unloaded.ply", su.points),
         "l_ply": _write(d / "loaded.ply", sl.points),
         "dir": d,
@@ -63,7 +75,7 @@ def scans(foot, tmp_path_factory):
 
 
 def test_closed_loop_recovers_the_fe_displacement(foot, scans, tmp_path):
-    s = validate(*foot, unloaded=scans["u_ply"], loaded=scans["l_ply"], out=tmp_path, cpd=False)
+    s = validate(*foot, unloaded=scans["u_ply"], loaded=scans["l_ply"], out=tmp_path)
     noise = scans["loaded"].error_rms
     print(f"scanner noise (RMS |reconstructed - true|): {noise:.4f} mm")
     # the unloaded registration undoes the scanner frame
@@ -81,6 +93,15 @@ def test_closed_loop_recovers_the_fe_displacement(foot, scans, tmp_path):
     print("normal displacement, measured vs FE:", json.dumps(nd))
     assert nd["all"]["correlation"] > 0.9
     assert nd["all"]["rms_difference_mm"] < 0.35 * nd["all"]["rms_fe_mm"]
+    # the measured vector field (non-rigid registration unloaded -> loaded scan) against the
+    # FE displacement at the skin vertices seen by both scans
+    dz = s["displacement"]["zones"]
+    print("displacement field, measured vs FE:", json.dumps(dz))
+    assert dz["all"]["n"] > 500
+    assert dz["all"]["rms_difference_mm"] < 0.2 * dz["all"]["rms_fe_mm"]  # 0.92 of 5.41 mm
+    assert dz["all"]["correlation"] > 0.97  # 0.984
+    for zone in ("heel", "midfoot", "forefoot", "dorsum", "leg"):
+        assert dz[zone]["correlation"] > 0.9, zone
     for f in ("validate.json", "validate.vtu", "validate.html", "loaded_distance.png"):
         assert (tmp_path / f).stat().st_size > 1000, f
     import meshio
@@ -100,10 +121,10 @@ def test_wrong_model_is_detected(foot, scans, sweep_3x3, tmp_path):
         foot[1],
         unloaded=scans["u_ply"],
         loaded=scans["l_ply"],
-        cpd=False,
+        field=False,
     )
     right = scans.get("right") or validate(
-        *foot, unloaded=scans["u_ply"], loaded=scans["l_ply"], cpd=False
+        *foot, unloaded=scans["u_ply"], loaded=scans["l_ply"], field=False
     )
     e_right = right["loaded"]["distance"]["all"]["rms_mm"]
     e_wrong = wrong["loaded"]["distance"]["all"]["rms_mm"]
@@ -115,10 +136,8 @@ def test_wrong_model_is_detected(foot, scans, sweep_3x3, tmp_path):
 
 
 def test_partial_scans_dorsum_and_sides(foot, scans, tmp_path):
-    skin = scans["skin"]
-    su = scan_skin(skin.vertices, skin.faces, skin.up, skin.forward, skin.medial, views="top")
-    p = _write(tmp_path / "u_top.ply", su.points)
-    s = validate(*foot, unloaded=p, loaded=scans["l_ply"], cpd=False)
+    p = _write(tmp_path / "u_top.ply", scans["unloaded_top"].points)
+    s = validate(*foot, unloaded=p, loaded=scans["l_ply"], field=False)
     assert s["unloaded"]["skin_covered"] < 0.8  # no sole
     err = s["loaded"]["distance"]["all"]["rms_mm"]
     print(f"partial scans: loaded vs deformed skin {err:.4f} mm RMS")
@@ -126,18 +145,19 @@ def test_partial_scans_dorsum_and_sides(foot, scans, tmp_path):
 
 
 def test_other_units_other_foot_no_overlap(foot, scans, tmp_path):
-    su = scans["unloaded"].points
+    su = scans["unloaded"].points[::8]  # a real scan, fewer points: the checks stay, faster
     s = validate(*foot, unloaded=_write(tmp_path / "m.ply", su, scale=1e-3))
     assert s["unloaded"]["unit"] == "m"
     assert s["unloaded"]["distance"]["all"]["rms_mm"] < 0.1
-    s = validate(*foot, unloaded=_write(tmp_path / "cm.stl.ply", su, scale=0.1))
-    assert s["unloaded"]["unit"] == "cm"
+    # the unit alone (what `validate` reads first; the registration is the same as in m)
+    cm = read_scan(_write(tmp_path / "cm.stl.ply", su, scale=0.1), scans["skin"].vertices)
+    assert cm.unit == "cm" and np.allclose(cm.points, _write_points(su), atol=1e-4)
     s = validate(*foot, unloaded=_write(tmp_path / "mirror.ply", su, mirror=True))
     assert s["unloaded"]["registration"]["mirrored"]
     assert s["unloaded"]["distance"]["all"]["rms_mm"] < 0.1
     # a ball of the foot's size: registers to nothing
     rng = np.random.default_rng(0)
-    v = rng.normal(size=(5000, 3))
+    v = rng.normal(size=(200, 3))  # few points: k-d tree queries from inside the foot are slow
     ball = 60.0 * v / np.linalg.norm(v, axis=1, keepdims=True) + scans["skin"].vertices.mean(0)
     ball = np.vstack([ball, ball * [1, 1, 0.5]])
     with pytest.raises(InputError, match=r"too little overlap to register: \d+% of the scan"):
@@ -146,27 +166,42 @@ def test_other_units_other_foot_no_overlap(foot, scans, tmp_path):
         validate(*foot, unloaded=_write(tmp_path / "huge.ply", su, scale=300.0))
 
 
-@pytest.mark.xfail(
-    reason="pycpd's field misses this known translation + squash (3.6 mm RMS "
-    "error of a 3 mm field, 2026-12-17): the CPD vector field is not yet trustworthy"
-)
-def test_cpd_recovers_a_known_smooth_field():
-    from biofoot.validate.nonrigid import cpd_field
+def known_field(skin, x):
+    """A smooth displacement (n, 3) mm at points x: a translation (1.2 mm forward, 0.8 mm
+    lateral, 1.5 mm down), a vertical squash of 1.5 % about the skin's centre and a medial bulge
+    of 2 mm (Gaussian, 40 mm wide) over the midfoot."""
+    r = x - skin.vertices.mean(axis=0)
+    u = 1.2 * skin.forward - 0.8 * skin.medial - 1.5 * skin.up
+    u = u[None] - (0.015 * (r @ skin.up))[:, None] * skin.up[None]
+    s, m = r @ skin.forward, r @ skin.medial
+    bump = 2.0 * np.exp(-((s - 40.0) ** 2 + m**2) / (2 * 40.0**2))
+    return u + bump[:, None] * skin.medial[None]
 
-    rng = np.random.default_rng(1)
-    v = rng.normal(size=(900, 3))
-    pts = v / np.linalg.norm(v, axis=1, keepdims=True) * [60.0, 35.0, 25.0]  # ellipsoid, mm
 
-    def field(x):  # a translation plus a smooth squash (mm)
-        return np.column_stack(
-            [np.full(len(x), 1.5), np.full(len(x), -1.0), -2.0 - 0.02 * (x[:, 2] + 25.0)]
-        )
+def test_measured_field_recovers_a_known_smooth_field(scans):
+    """Non-rigid registration of the full unloaded scan onto a partial scan (dorsum and sides,
+    no sole; its own sampling and noise) of the skin moved by a known smooth field."""
+    from scipy.spatial import cKDTree
 
-    target = pts + field(pts)
-    f = cpd_field(pts[::2], target[1::2], beta=30.0, alpha=0.5, w=0.0)
-    err = f(pts) - field(pts)
-    rms = float(np.sqrt(np.mean((err**2).sum(1))))
+    from biofoot.validate.nonrigid import nonrigid_field
+
+    skin, src, dst = scans["skin"], scans["unloaded"], scans["known_field"]
+    moved = dst.points
+    f = nonrigid_field(src.points, moved)
+    truth = known_field(skin, skin.vertices)
+    d_src, _ = cKDTree(src.points).query(skin.vertices)
+    d_dst, _ = cKDTree(moved).query(skin.vertices + truth)
+    seen = (d_src < 3.0) & (d_dst < 3.0)
+    err = np.linalg.norm(f(skin.vertices[seen]) - truth[seen], axis=1)
+    rms = float(np.sqrt(np.mean(err**2)))
+    size = float(np.sqrt(np.mean((truth[seen] ** 2).sum(1))))
+    corr = float(np.corrcoef(f(skin.vertices[seen]).ravel(), truth[seen].ravel())[0, 1])
+    noise = dst.error_rms
     print(
-        f"CPD on a known field: {rms:.3f} mm RMS error of a {np.abs(field(pts)).max():.2f} mm field"
+        f"known field ({size:.2f} mm RMS, {seen.sum()} vertices seen by both): "
+        f"{rms:.3f} mm RMS vector error (max {err.max():.3f}), correlation {corr:.4f}, "
+        f"scanner noise {noise:.4f} mm, fit residual {f.rms:.4f} mm"
     )
-    assert rms < 0.5
+    assert seen.sum() > 500
+    assert rms <= 0.2 + noise  # measured 0.183 mm of a 2.29 mm RMS field
+    assert corr > 0.98
