@@ -384,6 +384,12 @@ def _fine_step(p: np.ndarray, w: np.ndarray, faces: np.ndarray, heel_height: flo
     tm2 = p[:, 0] > p[:, 0].max() - 2 * TOE_BAND_MM
     toe = quadric_apex(p[tm2], w[tm2], 0, 1.0, TOE_BAND_MM)
     yaw = -np.arctan2(toe[1] - centre[1], toe[0] - centre[0])
+    # the toe tip's x (the foot length) from the local fit of the last few mm: the quadric of
+    # the 12 mm tip is the right shape for the axis (y, z) but a blunt toe is no quadric over
+    # 12 mm, and its apex overshot the surface by 0.6 mm (phantom), by an amount that moved
+    # 0.2 mm with the meshing
+    toe = toe.copy()
+    toe[0] = robust_extreme(p[tm2], w[tm2], 0, 1.0)[0]
     fits = {
         "heel_centre": centre,
         "heel_radius": radius,

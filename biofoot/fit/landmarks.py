@@ -53,7 +53,7 @@ MT5_WINDOW = (0.55, 0.80)
 #: fitted extreme of the points within :data:`BALL_SLAB_MM` of the station), smoothed by a
 #: Gaussian of :data:`BALL_SMOOTH_MM`, and the ball point's x is the weighted centroid of the
 #: profile within :data:`BALL_BAND_MM` of its maximum.
-BALL_STEP_MM = 1.0
+BALL_STEP_MM = 0.5
 BALL_SLAB_MM = 2.0
 BALL_SMOOTH_MM = 3.0
 BALL_BAND_MM = 2.0
@@ -76,6 +76,15 @@ ANKLE_MIN_Z = 0.3
 ANKLE_MAX_Z = 0.5
 ANKLE_TOP_MARGIN = 10.0
 ANKLE_MIN_SPAN = 15.0
+#: Instep point: the parabola fitted to the section outline within this depth of its top (mm).
+TOP_BAND_MM = 2.0
+#: Short heel girth: tilts scanned (degrees either side of the plane through (0, 0, 0)), the
+#: scan's step, the golden-section tolerance, and how far in front of the instep point the
+#: planes may cut the surface (mm).
+SHG_SCAN_DEG = 12.0
+SHG_SCAN_STEP_DEG = 2.0
+SHG_TOL_DEG = 0.1
+SHG_FRONT_MM = 60.0
 LANDMARK_NAMES = (
     "pternion",
     "toe_tip",
@@ -117,9 +126,12 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame, faces=None) -> dict[str,
     else:
         out["heel_medial"] = heel_point(p, faces, length, 1.0)
         out["heel_lateral"] = heel_point(p, faces, length, -1.0)
-    ins = np.abs(p[:, 0] - INSTEP_AT * length) < 3.0
-    out["instep"] = al.robust_extreme(p[ins], w[ins], 2, 1.0)
-    out["instep"][0] = INSTEP_AT * length  # on the station itself, not where the fit peaked
+    top = section_top(p, faces, INSTEP_AT * length) if faces is not None else None
+    if top is None:
+        ins = np.abs(p[:, 0] - INSTEP_AT * length) < 3.0
+        top = al.robust_extreme(p[ins], w[ins], 2, 1.0)
+        top[0] = INSTEP_AT * length
+    out["instep"] = top
     t1 = (x >= TOE1_WINDOW[0]) & (x <= TOE1_WINDOW[1]) & (p[:, 1] >= 0)
     out["toe1_top"] = al.robust_extreme(p[t1], w[t1], 2, 1.0)
     t5 = (x >= TOE5_WINDOW[0]) & (x <= TOE5_WINDOW[1]) & (p[:, 1] <= out["mt5"][1] + 20.0)
@@ -149,7 +161,10 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
     """
     if len(p) < 12:
         raise InputError("no surface points in a ball-point region (is the model a foot or last?)")
-    xs = np.arange(p[:, 0].min() + BALL_SLAB_MM, p[:, 0].max() - BALL_SLAB_MM, BALL_STEP_MM)
+    # stations on a grid anchored at x = 0 (the pternion), not at the window's first point,
+    # so the stations of two poses of one foot coincide
+    lo = np.ceil((p[:, 0].min() + BALL_SLAB_MM) / BALL_STEP_MM) * BALL_STEP_MM
+    xs = np.arange(lo, p[:, 0].max() - BALL_SLAB_MM, BALL_STEP_MM)
     prof, zs, keep = [], [], []
     for x0 in xs:
         m = np.abs(p[:, 0] - x0) <= BALL_SLAB_MM
@@ -217,6 +232,34 @@ def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float) -> np.n
     return best
 
 
+def section_top(v: np.ndarray, f: np.ndarray, x: float) -> np.ndarray | None:
+    """The top of the transverse section at ``x`` (3,) mm, or None without a closed loop.
+
+    The section's outline (smoothed, :func:`biofoot.fit.sections.smoothed`) is fitted by a
+    parabola ``z = a + b y + c y^2`` over its points within :data:`TOP_BAND_MM` of its highest
+    one; the parabola's vertex is the top. The point lies on the section itself: a fit of the
+    surface points of a slab peaked at the slab's back edge (the dorsum rises backward), above
+    the station, and moved 0.2 mm with the meshing.
+    """
+    from biofoot.fit.sections import smoothed
+
+    sec = sections(v, f, np.zeros(3), (1.0, 0.0, 0.0), np.array([x]), e1=(0.0, 1.0, 0.0))[0]
+    if not sec.loops:
+        return None
+    pts = np.vstack([smoothed(lp) for lp in sec.loops])
+    i = int(np.argmax(pts[:, 1]))
+    near = pts[:, 1] > pts[i, 1] - TOP_BAND_MM
+    y, z = pts[near, 0], pts[near, 1]
+    out = np.array([x, pts[i, 0], pts[i, 1]])
+    if len(y) >= 5 and np.ptp(y) > 1.0:
+        c2, c1, c0 = np.polyfit(y - pts[i, 0], z, 2)
+        if c2 < 0:
+            y0 = -c1 / (2 * c2)
+            if abs(y0) <= 0.5 * np.ptp(y):
+                out = np.array([x, pts[i, 0] + y0, c0 - c1 * c1 / (4 * c2)])
+    return out
+
+
 def read_landmarks(path: str | Path) -> dict[str, np.ndarray]:
     """Landmark overrides from a JSON file ``{"name": [x, y, z], ...}`` (frame mm)."""
     path = Path(path)
@@ -254,19 +297,65 @@ def oblique_girth(v, f, a, b, borders=None) -> Section:
     return sections(v, f, a, n, np.array([0.0]), e1=d, borders=borders)[0]
 
 
-def short_heel_girth(v, f, instep: np.ndarray, borders=None) -> tuple[float, float]:
-    """Tape girth around the back of the heel and over the instep point.
+def short_heel_girth(v, f, instep: np.ndarray, borders=None) -> tuple[float | None, float]:
+    """Tape girth over the instep point and round the back-bottom of the heel.
 
-    The plane contains the y axis, the instep point and the heel's back-bottom point
-    ``(0, 0, 0)`` (the pternion's foot on the sole). Returns (girth mm, tilt from vertical
-    degrees).
+    The planes contain the y direction and the instep point; tilted backward, their girth
+    grows while the plane's lower end slides back along the sole and shrinks again once it
+    climbs the back of the heel: the tape round the heel's back-bottom edge is the largest
+    of them. That maximum is taken (a scan of :data:`SHG_SCAN_DEG` about the plane through
+    the heel's back-bottom point (0, 0, 0), refined by golden section): being a maximum, it
+    does not change to first order with its tilt. The plane through the fixed point (0, 0, 0)
+    (the former definition) crossed the rounded heel at a grazing angle and moved 2.6 mm per
+    mm of instep height.
+
+    Parameters
+    ----------
+    v : (n, 3) float
+        Aligned vertices (mm).
+    f : (m, 3) int
+    instep : (3,) float
+        The instep point (mm).
+    borders : (b, 2) int, optional
+
+    Returns
+    -------
+    (girth mm or None, tilt of the plane from vertical in degrees)
     """
-    d = np.asarray(instep, float) * [1.0, 0.0, 1.0]
-    n = np.cross([0.0, 1.0, 0.0], d)
-    n /= np.linalg.norm(n)
-    s = sections(v, f, instep, n, np.array([0.0]), e1=(0.0, 1.0, 0.0), borders=borders)[0]
-    tilt = float(np.degrees(np.arctan2(d[0], d[2])))
-    return (s.hull_girth if s.loops else None), tilt
+    ins = np.asarray(instep, float)
+    fx = v[f, 0].min(1)
+    sub = f[fx < ins[0] + SHG_FRONT_MM]  # the planes cut nothing far in front of the instep
+
+    def girth(tilt: float) -> float:
+        t = np.radians(tilt)
+        n = np.array([np.cos(t), 0.0, -np.sin(t)])
+        s = sections(v, sub, ins, n, np.array([0.0]), e1=(0.0, 1.0, 0.0), borders=borders)[0]
+        return s.hull_girth if s.loops else -np.inf
+
+    t0 = float(np.degrees(np.arctan2(ins[0], ins[2])))
+    ts = t0 + np.arange(-SHG_SCAN_DEG, SHG_SCAN_DEG + 1e-9, SHG_SCAN_STEP_DEG)
+    gs = np.array([girth(t) for t in ts])
+    if not np.isfinite(gs).any():
+        return None, t0
+    i = int(np.argmax(gs))
+    if i in (0, len(ts) - 1):
+        log.info("short heel girth: largest at the edge of the tilt scan (%.1f deg)", ts[i])
+        return float(gs[i]), float(ts[i])
+    a, b = ts[i - 1], ts[i + 1]
+    r = (np.sqrt(5.0) - 1) / 2
+    c, d = b - r * (b - a), a + r * (b - a)
+    gc, gd = girth(c), girth(d)
+    while b - a > SHG_TOL_DEG:
+        if gc > gd:
+            b, d, gd = d, c, gc
+            c = b - r * (b - a)
+            gc = girth(c)
+        else:
+            a, c, gc = c, d, gd
+            d = a + r * (b - a)
+            gd = girth(d)
+    best = max((gs[i], ts[i]), (gc, c), (gd, d))
+    return float(best[0]), float(best[1])
 
 
 def ankle_girth(v, f, length: float, borders=None) -> float | None:

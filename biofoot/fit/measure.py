@@ -20,6 +20,7 @@ from biofoot.fit import align as al
 from biofoot.fit.io import Model
 from biofoot.fit.landmarks import dimensions, find_landmarks
 from biofoot.fit.sections import SectionTable, border_edges, transverse
+from biofoot.fit.smooth import mls_smooth
 
 log = logging.getLogger(__name__)
 
@@ -143,6 +144,9 @@ def measure(
     f = np.asarray(model.faces, np.int64)
     if frame.mirrored:
         f = f[:, ::-1]  # a mirror turns the surface inside out; keep the normals outward
+    # measured on the MLS-smoothed surface: scanner noise would lengthen girths and push
+    # widest points out (biofoot.fit.smooth)
+    v = mls_smooth(v, f)
     notes = list(model.notes) + list(frame.notes)
     shaped, why = shape_kind(v, frame.length)
     if check_kind and shaped != kind:
