@@ -141,23 +141,42 @@ def _check_repose(mesh, side, seeds, subdivide=True):
         errs = {k: round(abs(other.dimensions[k] - ref.dimensions[k]), 3) for k in DIMS}
         print(f"seed {seed}: {ang:.3f} deg, origin {off:.3f} mm, dimension errors {errs}")
         assert ang < 0.5 and off < 0.5, (seed, ang, off)
-        bad.update({k: v for k, v in errs.items() if v > 0.5})
+        bad.update({f"{k} (seed {seed})": v for k, v in errs.items() if v > 0.5})
     return bad
 
 
+# poses 0, 1, 2 on the phantom and on FIND in the default suite; all three models over 5 poses
+# in the heavy test and in benchmarks/fit_repose.py (docs/fit.md)
+TEST_SEEDS = (0, 1, 2)
+
+
 def test_repose_phantom():
-    # 3 mm marching cubes: on the 4 mm mesh the pternion alone moves ~0.4 mm between poses
-    assert not _check_repose(phantom_skin(3.0), "right", (0, 2))
+    # 3 mm marching cubes; remeshed by relaxation (the benchmark also subdivides: 4 times the
+    # faces, the same result within 0.1 mm, 3 times the time)
+    assert not _check_repose(phantom_skin(3.0), "right", TEST_SEEDS, subdivide=False)
+
+
+def _find_mesh(shared_data):
+    m = trimesh.load(shared_data / "surfaces/find-template/template.obj", force="mesh")
+    # the 2,000-face template is a coarse polyhedron: remeshing it changes its shape by more
+    # than 0.5 mm, so it is made smooth first (two loop subdivisions, 32,000 faces)
+    v, f = trimesh.remesh.subdivide_loop(m.vertices * 1000.0, m.faces, iterations=2)
+    return trimesh.Trimesh(v, f)
 
 
 @pytest.mark.realdata
 def test_repose_find(shared_data):
-    m = trimesh.load(shared_data / "surfaces/find-template/template.obj", force="mesh")
-    m.apply_scale(1000.0)  # the template is in metres
-    # the 2,000-face template is a coarse polyhedron: remeshing it changes its shape by more
-    # than 0.5 mm, so it is made smooth first (two loop subdivisions, 32,000 faces)
-    v, f = trimesh.remesh.subdivide_loop(m.vertices, m.faces, iterations=2)
-    assert not _check_repose(trimesh.Trimesh(v, f), "right", (3,), subdivide=False)
+    assert not _check_repose(_find_mesh(shared_data), "right", TEST_SEEDS, subdivide=False)
+
+
+@pytest.mark.realdata
+@pytest.mark.heavy
+def test_repose_all_models_five_poses(shared_data, vhf_dir):
+    seeds = range(5)
+    bad = _check_repose(phantom_skin(3.0), "right", seeds)
+    bad |= _check_repose(_find_mesh(shared_data), "right", seeds, subdivide=False)
+    bad |= _check_repose(_vhf_skin(vhf_dir), None, seeds, subdivide=False)
+    assert not bad, bad
 
 
 LAST_CASES = {  # name: (toe allowance, ball girth change), mm
@@ -374,7 +393,7 @@ def test_vhf_skin_repose_and_ansur(vhf_dir, shared_data):
     skin = _vhf_skin(vhf_dir)
     ref = measure(from_arrays(skin.vertices, skin.faces, name="vhf"))
     assert ref.frame.side == "right"  # detected
-    assert not _check_repose(skin, None, (5,), subdivide=False)
+    assert not _check_repose(skin, None, (0,), subdivide=False)
     ansur = _ansur(shared_data)
     for col, dim in ANSUR_MEASURES.items():
         mean, sd = float(ansur[col]["mean"]), float(ansur[col]["sd"])

@@ -10,14 +10,14 @@ from a JSON file ``{"mt1": [x, y, z], ...}``):
   The forefoot border is nearly straight along x, so the x of its single widest point is
   ill-conditioned (a 0.1 deg frame tilt or 0.2 mm of noise moves it by mm). The ball point is
   therefore taken on the smoothed half-width profile (:func:`ball_point`): its x is the centroid
-  of the band of the profile within :data:`BALL_BAND_MM` of its maximum, weighted by the height
-  above the band's floor; its y the profile there: the middle of the most prominent stretch of
-  the border, which is where the metatarsal head bulges it;
+  of the stations with soft weights ``exp((h - max h) / BALL_SOFT_MM)`` of the half-width
+  ``h``; its y the profile there: the middle of the most prominent stretch of the border,
+  which is where the metatarsal head bulges it;
 - ``heel_medial`` / ``heel_lateral``: widest heel points (first :data:`HEEL_BREADTH_WINDOW`
   of the length, below :data:`HEEL_BREADTH_MAX_Z`), the window's edges included: where the
   foot still widens there (FIND, VHF) the point is on an edge, found on exact sections
   (:func:`heel_point`), not on the last vertex inside;
-- ``instep``: highest point at :data:`INSTEP_AT` of the length;
+- ``instep``: top of the transverse section at :data:`INSTEP_AT` of the length;
 - ``toe1_top`` / ``toe5_top``: highest points of the hallux and the lateral toes.
 
 Dimensions: foot length (pternion → toe tip along x), ball-of-foot length (pternion → mt1
@@ -51,12 +51,15 @@ MT1_WINDOW = (0.62, 0.85)
 MT5_WINDOW = (0.55, 0.80)
 #: Ball points: the half-width profile is sampled every :data:`BALL_STEP_MM` (each sample the
 #: fitted extreme of the points within :data:`BALL_SLAB_MM` of the station), smoothed by a
-#: Gaussian of :data:`BALL_SMOOTH_MM`, and the ball point's x is the weighted centroid of the
-#: profile within :data:`BALL_BAND_MM` of its maximum.
+#: Gaussian of :data:`BALL_SMOOTH_MM`, and the ball point's x is the centroid of the stations
+#: weighted by :data:`BALL_SOFT_MM`.
 BALL_STEP_MM = 0.5
 BALL_SLAB_MM = 2.0
 BALL_SMOOTH_MM = 3.0
-BALL_BAND_MM = 2.0
+#: Soft weight scale (mm of half-width below the profile's maximum): a station 2 mm narrower
+#: than the widest weighs 1/e. (A hard band 2 mm under the maximum moved the point by up to
+#: 0.44 mm between poses on the phantom, 0.27 on VHF; these weights by 0.25 and 0.18.)
+BALL_SOFT_MM = 2.0
 HEEL_BREADTH_WINDOW = (0.0, 0.25)
 HEEL_BREADTH_MAX_Z = 40.0
 #: Spacing (mm) of the horizontal sections the heel points are found on.
@@ -98,23 +101,41 @@ LANDMARK_NAMES = (
 )
 
 
-def find_landmarks(p: np.ndarray, w: np.ndarray, frame, faces=None) -> dict[str, np.ndarray]:
+def find_landmarks(
+    p: np.ndarray, w: np.ndarray, frame, faces=None, ball_points=None
+) -> dict[str, np.ndarray]:
     """Automatic landmarks (name → (3,) mm) of aligned points ``p`` (n, 3) with areas ``w``.
 
     ``faces`` (m, 3) int: the surface's triangles over ``p``; with them the heel points are
     found on exact horizontal sections (:func:`heel_point`), without them on the points.
+    ``ball_points``: (points (k, 3), areas (k,)) the ball points' x is found on instead of
+    ``p``, their y and z then on ``p`` at that x (:func:`biofoot.fit.measure.measure` passes
+    the aligned surface before its MLS smoothing: on the VHF skin the smoothed border's flat
+    maximum moved the ball point's x by up to 0.38 mm between poses, the unsmoothed one by
+    0.18 mm, while the breadth is steadier on the smoothed surface, 0.14 against 0.32 mm).
     """
     length = frame.length
-    x = p[:, 0] / length
     out = {
         "pternion": np.asarray(frame.fits["pternion"], float),
         "toe_tip": np.asarray(frame.fits["toe_tip"], float),
     }
+    x = p[:, 0] / length
     low = p[:, 2] < al.BALL_MAX_Z * length
     med = (x >= MT1_WINDOW[0]) & (x <= MT1_WINDOW[1]) & low
     lat = (x >= MT5_WINDOW[0]) & (x <= MT5_WINDOW[1]) & low
-    out["mt1"] = ball_point(p[med], w[med], 1.0)
-    out["mt5"] = ball_point(p[lat], w[lat], -1.0)
+    if ball_points is None:
+        out["mt1"] = ball_point(p[med], w[med], 1.0)
+        out["mt5"] = ball_point(p[lat], w[lat], -1.0)
+    else:  # x from the unsmoothed surface, y and z from this one there
+        bp, bw = ball_points
+        bx = bp[:, 0] / length
+        blow = bp[:, 2] < al.BALL_MAX_Z * length
+        bmed = (bx >= MT1_WINDOW[0]) & (bx <= MT1_WINDOW[1]) & blow
+        blat = (bx >= MT5_WINDOW[0]) & (bx <= MT5_WINDOW[1]) & blow
+        x1 = ball_point(bp[bmed], bw[bmed], 1.0)[0]
+        x5 = ball_point(bp[blat], bw[blat], -1.0)[0]
+        out["mt1"] = ball_point(p[med], w[med], 1.0, at_x=x1)
+        out["mt5"] = ball_point(p[lat], w[lat], -1.0, at_x=x5)
     heel = (
         (x >= HEEL_BREADTH_WINDOW[0])
         & (x <= HEEL_BREADTH_WINDOW[1])
@@ -139,7 +160,7 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame, faces=None) -> dict[str,
     return out
 
 
-def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
+def ball_point(p: np.ndarray, w: np.ndarray, sign: float, at_x: float | None = None) -> np.ndarray:
     """The ball point of a forefoot border patch: the centre of its most prominent stretch.
 
     Parameters
@@ -150,14 +171,16 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
         Their areas (mm^2).
     sign : {1, -1}
         +1: the medial border (largest y); -1: the lateral one.
+    at_x : float, optional
+        Take the point at this x instead of the centroid (mm).
 
     Returns
     -------
     (3,) float
-        x: centroid of the smoothed half-width profile ``sign * y(x)`` over the band within
-        :data:`BALL_BAND_MM` of its maximum, weighted by the height above the band floor
-        (continuous in the data, so the point does not jump); y: the profile there; z: that of
-        the fitted extreme at the nearest station (mm).
+        x: centroid of the stations weighted by ``exp((h(x) - max h) / BALL_SOFT_MM)`` where
+        ``h`` is the smoothed half-width profile ``sign * y(x)`` (continuous in the data, so
+        the point does not jump); y: the profile there; z: that of the fitted extreme at the
+        nearest station (mm).
     """
     if len(p) < 12:
         raise InputError("no surface points in a ball-point region (is the model a foot or last?)")
@@ -178,8 +201,13 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
         return al.robust_extreme(p, w, 1, sign)
     xs, prof, zs = np.asarray(keep), np.asarray(prof), np.asarray(zs)
     sm = gaussian_filter1d(prof, BALL_SMOOTH_MM / BALL_STEP_MM, mode="nearest")
-    wt = np.clip(sm - (sm.max() - BALL_BAND_MM), 0.0, None)
-    x = float(np.sum(wt * xs) / np.sum(wt))
+    if at_x is None:
+        # soft weights: the profile's maximum only normalises them, so it does not move the
+        # point (a band under the maximum did: its floor followed the maximum)
+        wt = np.exp((sm - sm.max()) / BALL_SOFT_MM)
+        x = float(np.sum(wt * xs) / np.sum(wt))
+    else:
+        x = float(at_x)
     y = sign * float(np.interp(x, xs, sm))
     z = float(zs[int(np.argmin(np.abs(xs - x)))])
     return np.array([x, y, z])

@@ -146,6 +146,7 @@ def measure(
         f = f[:, ::-1]  # a mirror turns the surface inside out; keep the normals outward
     # measured on the MLS-smoothed surface: scanner noise would lengthen girths and push
     # widest points out (biofoot.fit.smooth)
+    raw = v
     v = mls_smooth(v, f)
     notes = list(model.notes) + list(frame.notes)
     shaped, why = shape_kind(v, frame.length)
@@ -155,7 +156,7 @@ def measure(
             f"pass it as a {shaped} (or --kind {kind} --no-shape-check if you are sure)"
         )
     w = al.vertex_areas(v, f)
-    lm = find_landmarks(v, w, frame, f)
+    lm = find_landmarks(v, w, frame, f, ball_points=(raw, al.vertex_areas(raw, f)))
     source = dict.fromkeys(lm, "auto")
     for k, val in (landmarks or {}).items():
         lm[k] = np.asarray(val, float)
