@@ -151,9 +151,9 @@ TEST_SEEDS = (0, 1, 2)
 
 
 def test_repose_phantom():
-    # 3 mm marching cubes; remeshed by relaxation (the benchmark also subdivides: 4 times the
-    # faces, the same result within 0.1 mm, 3 times the time)
-    assert not _check_repose(phantom_skin(3.0), "right", TEST_SEEDS, subdivide=False)
+    # 3 mm marching cubes, remeshed by midpoint subdivision + relaxation (4 times the faces);
+    # relaxation alone leaves the 0.2 mm noise on the coarse mesh, where it averages less
+    assert not _check_repose(phantom_skin(3.0), "right", TEST_SEEDS)
 
 
 def _find_mesh(shared_data):
@@ -389,11 +389,11 @@ def _vhf_skin(vhf_dir):
 
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_vhf_skin_repose_and_ansur(vhf_dir, shared_data):
+def test_vhf_skin_side_and_ansur(vhf_dir, shared_data):
+    # its re-pose robustness: test_repose_all_models_five_poses (heavy) and the benchmark
     skin = _vhf_skin(vhf_dir)
     ref = measure(from_arrays(skin.vertices, skin.faces, name="vhf"))
     assert ref.frame.side == "right"  # detected
-    assert not _check_repose(skin, None, (0,), subdivide=False)
     ansur = _ansur(shared_data)
     for col, dim in ANSUR_MEASURES.items():
         mean, sd = float(ansur[col]["mean"]), float(ansur[col]["sd"])

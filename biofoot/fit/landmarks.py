@@ -10,8 +10,8 @@ from a JSON file ``{"mt1": [x, y, z], ...}``):
   The forefoot border is nearly straight along x, so the x of its single widest point is
   ill-conditioned (a 0.1 deg frame tilt or 0.2 mm of noise moves it by mm). The ball point is
   therefore taken on the smoothed half-width profile (:func:`ball_point`): its x is the centroid
-  of the stations with soft weights ``exp((h - max h) / BALL_SOFT_MM)`` of the half-width
-  ``h``; its y the profile there: the middle of the most prominent stretch of the border,
+  of the stations with soft weights ``exp(-d / BALL_SOFT_MM) (1 - d / BALL_SOFT_CUT_MM)+`` of
+  the drop ``d`` of the half-width below its maximum; its y the profile there: the middle of the most prominent stretch of the border,
   which is where the metatarsal head bulges it;
 - ``heel_medial`` / ``heel_lateral``: widest heel points (first :data:`HEEL_BREADTH_WINDOW`
   of the length, below :data:`HEEL_BREADTH_MAX_Z`), the window's edges included: where the
@@ -46,8 +46,11 @@ from biofoot.fit.sections import Section, border_edges, sections
 log = logging.getLogger(__name__)
 
 #: Windows (shares of the length) of the medial and lateral ball points: ANSUR II ball-of-foot
-#: length is 0.74 +/- 0.02 of the foot length; the 5th metatarsal head lies farther back.
-MT1_WINDOW = (0.62, 0.85)
+#: length is 0.74 +/- 0.02 of the foot length; the 5th metatarsal head lies farther back. The
+#: medial window starts at 0.55 (the arch, narrower, does not draw the point): a last's length
+#: includes its toe allowance, and from 0.62 of a last 30 mm longer than its foot the window
+#: cut into the ball's stretch (the ball girth of a synthetic last was off by 0.42 mm).
+MT1_WINDOW = (0.55, 0.85)
 MT5_WINDOW = (0.55, 0.80)
 #: Ball points: the half-width profile is sampled every :data:`BALL_STEP_MM` (each sample the
 #: fitted extreme of the points within :data:`BALL_SLAB_MM` of the station), smoothed by a
@@ -60,6 +63,9 @@ BALL_SMOOTH_MM = 3.0
 #: than the widest weighs 1/e. (A hard band 2 mm under the maximum moved the point by up to
 #: 0.44 mm between poses on the phantom, 0.27 on VHF; these weights by 0.25 and 0.18.)
 BALL_SOFT_MM = 2.0
+#: ... tapered to 0 at this drop (mm), so the stretch of a last's toe box far in front of the
+#: ball (or a window edge) does not pull the point.
+BALL_SOFT_CUT_MM = 5.0
 HEEL_BREADTH_WINDOW = (0.0, 0.25)
 HEEL_BREADTH_MAX_Z = 40.0
 #: Spacing (mm) of the horizontal sections the heel points are found on.
@@ -85,8 +91,8 @@ TOP_BAND_MM = 2.0
 #: scan's step, the golden-section tolerance, and how far in front of the instep point the
 #: planes may cut the surface (mm).
 SHG_SCAN_DEG = 12.0
-SHG_SCAN_STEP_DEG = 2.0
-SHG_TOL_DEG = 0.1
+SHG_SCAN_STEP_DEG = 3.0
+SHG_TOL_DEG = 0.2
 SHG_FRONT_MM = 60.0
 LANDMARK_NAMES = (
     "pternion",
@@ -145,8 +151,9 @@ def find_landmarks(
         out["heel_medial"] = al.robust_extreme(p[heel], w[heel], 1, 1.0)
         out["heel_lateral"] = al.robust_extreme(p[heel], w[heel], 1, -1.0)
     else:
-        out["heel_medial"] = heel_point(p, faces, length, 1.0)
-        out["heel_lateral"] = heel_point(p, faces, length, -1.0)
+        secs = heel_sections(p, faces)
+        out["heel_medial"] = heel_point(p, faces, length, 1.0, secs)
+        out["heel_lateral"] = heel_point(p, faces, length, -1.0, secs)
     top = section_top(p, faces, INSTEP_AT * length) if faces is not None else None
     if top is None:
         ins = np.abs(p[:, 0] - INSTEP_AT * length) < 3.0
@@ -177,9 +184,9 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float, at_x: float | None = N
     Returns
     -------
     (3,) float
-        x: centroid of the stations weighted by ``exp((h(x) - max h) / BALL_SOFT_MM)`` where
-        ``h`` is the smoothed half-width profile ``sign * y(x)`` (continuous in the data, so
-        the point does not jump); y: the profile there; z: that of the fitted extreme at the
+        x: centroid of the stations weighted by ``exp(-d / BALL_SOFT_MM)`` tapered to 0 at
+        ``d = BALL_SOFT_CUT_MM``, where ``d`` is the drop of the smoothed half-width profile
+        ``sign * y(x)`` below its maximum (continuous in the data, so the point does not jump); y: the profile there; z: that of the fitted extreme at the
         nearest station (mm).
     """
     if len(p) < 12:
@@ -188,6 +195,8 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float, at_x: float | None = N
     # so the stations of two poses of one foot coincide
     lo = np.ceil((p[:, 0].min() + BALL_SLAB_MM) / BALL_STEP_MM) * BALL_STEP_MM
     xs = np.arange(lo, p[:, 0].max() - BALL_SLAB_MM, BALL_STEP_MM)
+    if at_x is not None:  # the profile near that x only (4 smoothing widths either side)
+        xs = xs[np.abs(xs - at_x) <= 4 * BALL_SMOOTH_MM]
     prof, zs, keep = [], [], []
     for x0 in xs:
         m = np.abs(p[:, 0] - x0) <= BALL_SLAB_MM
@@ -204,7 +213,8 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float, at_x: float | None = N
     if at_x is None:
         # soft weights: the profile's maximum only normalises them, so it does not move the
         # point (a band under the maximum did: its floor followed the maximum)
-        wt = np.exp((sm - sm.max()) / BALL_SOFT_MM)
+        drop = sm.max() - sm
+        wt = np.exp(-drop / BALL_SOFT_MM) * np.clip(1.0 - drop / BALL_SOFT_CUT_MM, 0.0, None)
         x = float(np.sum(wt * xs) / np.sum(wt))
     else:
         x = float(at_x)
@@ -213,7 +223,15 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float, at_x: float | None = N
     return np.array([x, y, z])
 
 
-def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float) -> np.ndarray:
+def heel_sections(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, list]:
+    """Heights (mm) and horizontal sections of the heel-point search (:func:`heel_point`)."""
+    zs = np.arange(HEEL_BREADTH_MAX_Z, 0.0, -HEEL_SECTION_STEP_MM)[::-1]
+    return zs, sections(v, f, np.zeros(3), (0.0, 0.0, 1.0), zs, e1=(1.0, 0.0, 0.0))
+
+
+def heel_point(
+    v: np.ndarray, f: np.ndarray, length: float, sign: float, secs=None
+) -> np.ndarray:
     """The widest heel point (along ``sign * y``) in the heel window, its edges included.
 
     On many feet the width still grows forward and upward at the window's edges (x =
@@ -232,14 +250,15 @@ def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float) -> np.n
         Foot length (mm).
     sign : {1, -1}
         +1: medial (largest y); -1: lateral.
+    secs : tuple, optional
+        :func:`heel_sections` of ``v, f`` (computed when not given).
 
     Returns
     -------
     (3,) float
     """
     x0, x1 = HEEL_BREADTH_WINDOW[0] * length, HEEL_BREADTH_WINDOW[1] * length
-    zs = np.arange(HEEL_BREADTH_MAX_Z, 0.0, -HEEL_SECTION_STEP_MM)[::-1]
-    secs = sections(v, f, np.zeros(3), (0.0, 0.0, 1.0), zs, e1=(1.0, 0.0, 0.0))
+    zs, secs = heel_sections(v, f) if secs is None else secs
     best = None
     for z, sec in zip(zs, secs, strict=True):
         for loop in sec.loops:

@@ -66,9 +66,13 @@ class Section:
 def border_edges(faces: np.ndarray) -> np.ndarray:
     """Edges (k, 2) used by exactly one face (the open borders of a surface)."""
     f = np.asarray(faces, np.int64)
+    if len(f) == 0:
+        return np.zeros((0, 2), np.int64)
     e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    u, c = np.unique(e, axis=0, return_counts=True)
-    return u[c == 1]
+    base = int(f.max()) + 1
+    u, c = np.unique(e[:, 0] * base + e[:, 1], return_counts=True)  # 1-D keys: fast
+    u = u[c == 1]
+    return np.column_stack([u // base, u % base])
 
 
 def crossings(vertices: np.ndarray, edges: np.ndarray, origin, normal, heights) -> np.ndarray:
@@ -187,7 +191,12 @@ def sections(vertices, faces, origin, normal, heights, e1=None, borders=None) ->
     n, a1, a2 = plane_frame(normal, e1)
     h = np.asarray(heights, float)
     o = np.asarray(origin, float)
-    planes = slice_loops(v, f, o, n, h)
+    # only the faces that some plane crosses go to the slicer (a single plane: a few thousand)
+    t = (v - o) @ n
+    tf = t[f]
+    hs = np.sort(h)
+    cut = np.searchsorted(hs, tf.max(1), side="right") > np.searchsorted(hs, tf.min(1))
+    planes = slice_loops(v, f[cut], o, n, h)
     b = border_edges(f) if borders is None else borders
     gaps = crossings(v, b, o, n, h) > 0
     out = []

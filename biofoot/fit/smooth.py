@@ -6,7 +6,7 @@ noisy points (a convex hull, a widest point) lies outside the surface by a good 
 noise. Smoothing the section outline alone (:func:`biofoot.fit.sections.smoothed`) averages
 along a line; averaging over the surface averages many more samples. Every vertex is moved
 along its local normal onto the quadric ``h = q(u, v)`` fitted (weighted least squares) to its
-neighbours within a few :data:`MLS_SIGMA_MM` (Gaussian weights times vertex areas). A quadric
+neighbours within :data:`MLS_CUTOFF` times :data:`MLS_SIGMA_MM` (Gaussian weights times vertex areas). A quadric
 is exact for a sphere or cylinder to second order, so a smooth surface stays where it is
 (unlike Laplacian smoothing, which shrinks it) while 0.2 mm of vertex noise falls to about
 0.05 mm. The result depends on the surface, not on its meshing.
@@ -58,7 +58,7 @@ def mls_smooth(
         return v.copy()
     area = vertex_areas(v, np.asarray(faces, np.int64))
     disc = np.pi * (MLS_CUTOFF * sigma) ** 2 / max(float(area.mean()), 1e-12)
-    k = int(np.clip(np.ceil(1.3 * disc), MLS_MIN_NEIGHBOURS, MLS_MAX_NEIGHBOURS))
+    k = int(np.clip(np.ceil(1.2 * disc), MLS_MIN_NEIGHBOURS, MLS_MAX_NEIGHBOURS))
     k = min(k, len(v))
     d, idx = cKDTree(v).query(v, k)
     w = area[idx] * np.exp(-0.5 * (d / sigma) ** 2) * (d < MLS_CUTOFF * sigma)
@@ -68,7 +68,7 @@ def mls_smooth(
     ws[~ok] = 1.0
     mu = np.einsum("nk,nki->ni", w, q) / ws[:, None]
     c = (q - mu[:, None]) * np.sqrt(w)[..., None]
-    _, vec = np.linalg.eigh(np.matmul(c.transpose(0, 2, 1), c))
+    ev, vec = np.linalg.eigh(np.matmul(c.transpose(0, 2, 1), c))
     frame = vec.transpose(0, 2, 1)  # rows: normal (smallest spread), two tangents
     loc = np.matmul(q, frame.transpose(0, 2, 1))  # (n, k, 3): h, u, v
     h, uu, vv = loc[..., 0], loc[..., 1], loc[..., 2]
@@ -76,11 +76,11 @@ def mls_smooth(
     aw = a * w[..., None]
     m = np.matmul(aw.transpose(0, 2, 1), a)
     b = np.einsum("nki,nk->ni", aw, h)
-    # a well-posed fit needs spread in both tangent directions; otherwise keep the vertex
+    # a well-posed fit needs 12 neighbours with weight and spread in both tangent directions
+    # (the PCA's middle eigenvalue); otherwise the vertex stays
+    ok &= (np.count_nonzero(w, axis=1) >= 12) & (ev[:, 1] > 0.05 * ev[:, 2])
     scale = np.trace(m[:, 3:, 3:], axis1=1, axis2=2)
     m += (1e-9 * np.maximum(scale, 1e-12))[:, None, None] * np.eye(6)
-    cond = np.linalg.cond(m)
-    ok &= np.isfinite(cond) & (cond < 1e12)
     coef = np.zeros((len(v), 6))
     coef[ok] = np.linalg.solve(m[ok], b[ok][..., None])[..., 0]
     return v + coef[:, :1] * frame[:, 0]
