@@ -11,8 +11,8 @@ from a JSON file ``{"mt1": [x, y, z], ...}``):
   ill-conditioned (a 0.1 deg frame tilt or 0.2 mm of noise moves it by mm). The ball point is
   therefore taken on the smoothed half-width profile (:func:`ball_point`): its x is the centroid
   of the stations with soft weights ``exp(-d / BALL_SOFT_MM) (1 - d / BALL_SOFT_CUT_MM)+`` of
-  the drop ``d`` of the half-width below its maximum; its y the profile there: the middle of the most prominent stretch of the border,
-  which is where the metatarsal head bulges it;
+  the drop ``d`` of the half-width below its maximum; its y the profile there: the middle of
+  the most prominent stretch of the border, which is where the metatarsal head bulges it;
 - ``heel_medial`` / ``heel_lateral``: widest heel points (first :data:`HEEL_BREADTH_WINDOW`
   of the length, below :data:`HEEL_BREADTH_MAX_Z`), the window's edges included: where the
   foot still widens there (FIND, VHF) the point is on an edge, found on exact sections
@@ -186,8 +186,8 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float, at_x: float | None = N
     (3,) float
         x: centroid of the stations weighted by ``exp(-d / BALL_SOFT_MM)`` tapered to 0 at
         ``d = BALL_SOFT_CUT_MM``, where ``d`` is the drop of the smoothed half-width profile
-        ``sign * y(x)`` below its maximum (continuous in the data, so the point does not jump); y: the profile there; z: that of the fitted extreme at the
-        nearest station (mm).
+        ``sign * y(x)`` below its maximum (continuous in the data, so the point does not
+        jump); y: the profile there; z: that of the fitted extreme at the nearest station (mm).
     """
     if len(p) < 12:
         raise InputError("no surface points in a ball-point region (is the model a foot or last?)")
@@ -229,9 +229,7 @@ def heel_sections(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, list]:
     return zs, sections(v, f, np.zeros(3), (0.0, 0.0, 1.0), zs, e1=(1.0, 0.0, 0.0))
 
 
-def heel_point(
-    v: np.ndarray, f: np.ndarray, length: float, sign: float, secs=None
-) -> np.ndarray:
+def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float, secs=None) -> np.ndarray:
     """The widest heel point (along ``sign * y``) in the heel window, its edges included.
 
     On many feet the width still grows forward and upward at the window's edges (x =

@@ -6,7 +6,8 @@ noisy points (a convex hull, a widest point) lies outside the surface by a good 
 noise. Smoothing the section outline alone (:func:`biofoot.fit.sections.smoothed`) averages
 along a line; averaging over the surface averages many more samples. Every vertex is moved
 along its local normal onto the quadric ``h = q(u, v)`` fitted (weighted least squares) to its
-neighbours within :data:`MLS_CUTOFF` times :data:`MLS_SIGMA_MM` (Gaussian weights times vertex areas). A quadric
+neighbours within :data:`MLS_CUTOFF` times :data:`MLS_SIGMA_MM` (Gaussian weights times vertex
+areas). A quadric
 is exact for a sphere or cylinder to second order, so a smooth surface stays where it is
 (unlike Laplacian smoothing, which shrinks it) while 0.2 mm of vertex noise falls to about
 0.05 mm. The result depends on the surface, not on its meshing.
