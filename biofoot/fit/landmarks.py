@@ -50,7 +50,7 @@ log = logging.getLogger(__name__)
 #: medial window starts at 0.55 (the arch, narrower, does not draw the point): a last's length
 #: includes its toe allowance, and from 0.62 of a last 30 mm longer than its foot the window
 #: cut into the ball's stretch (the ball girth of a synthetic last was off by 0.42 mm).
-MT1_WINDOW = (0.55, 0.85)
+MT1_WINDOW = (0.58, 0.85)
 MT5_WINDOW = (0.55, 0.80)
 #: Ball points: the half-width profile is sampled every :data:`BALL_STEP_MM` (each sample the
 #: fitted extreme of the points within :data:`BALL_SLAB_MM` of the station), smoothed by a
@@ -65,7 +65,7 @@ BALL_SMOOTH_MM = 3.0
 BALL_SOFT_MM = 2.0
 #: ... tapered to 0 at this drop (mm), so the stretch of a last's toe box far in front of the
 #: ball (or a window edge) does not pull the point.
-BALL_SOFT_CUT_MM = 5.0
+BALL_SOFT_CUT_MM = 8.0
 HEEL_BREADTH_WINDOW = (0.0, 0.25)
 HEEL_BREADTH_MAX_Z = 40.0
 #: Spacing (mm) of the horizontal sections the heel points are found on.
