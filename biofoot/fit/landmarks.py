@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 
 #: Windows (shares of the length) of the medial and lateral ball points: ANSUR II ball-of-foot
 #: length is 0.74 +/- 0.02 of the foot length; the 5th metatarsal head lies farther back. The
-#: medial window starts at 0.55 (the arch, narrower, does not draw the point): a last's length
+#: medial window starts at 0.58 (the arch, narrower, weighs little): a last's length
 #: includes its toe allowance, and from 0.62 of a last 30 mm longer than its foot the window
 #: cut into the ball's stretch (the ball girth of a synthetic last was off by 0.42 mm).
 MT1_WINDOW = (0.58, 0.85)
