@@ -59,13 +59,14 @@ MT5_WINDOW = (0.55, 0.80)
 BALL_STEP_MM = 0.5
 BALL_SLAB_MM = 2.0
 BALL_SMOOTH_MM = 3.0
-#: Soft weight scale (mm of half-width below the profile's maximum): a station 2 mm narrower
+#: Soft weight scale (mm of half-width below the profile's maximum): a station 3 mm narrower
 #: than the widest weighs 1/e. (A hard band 2 mm under the maximum moved the point by up to
-#: 0.44 mm between poses on the phantom, 0.27 on VHF; these weights by 0.25 and 0.18.)
-BALL_SOFT_MM = 2.0
+#: 0.44 mm between poses on the phantom, 0.27 on VHF: its floor followed the maximum.)
+BALL_SOFT_MM = 3.0
 #: ... tapered to 0 at this drop (mm), so the stretch of a last's toe box far in front of the
-#: ball (or a window edge) does not pull the point.
-BALL_SOFT_CUT_MM = 8.0
+#: ball does not pull the point (untapered: the 30 mm longer synthetic last's ball girth was
+#: recovered 0.43 mm off; tapered at 12 mm, 0.14).
+BALL_SOFT_CUT_MM = 12.0
 HEEL_BREADTH_WINDOW = (0.0, 0.25)
 HEEL_BREADTH_MAX_Z = 40.0
 #: Spacing (mm) of the horizontal sections the heel points are found on.

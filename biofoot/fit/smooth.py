@@ -10,7 +10,7 @@ neighbours within :data:`MLS_CUTOFF` times :data:`MLS_SIGMA_MM` (Gaussian weight
 areas). A quadric
 is exact for a sphere or cylinder to second order, so a smooth surface stays where it is
 (unlike Laplacian smoothing, which shrinks it) while 0.2 mm of vertex noise falls to about
-0.05 mm. The result depends on the surface, not on its meshing.
+0.045 mm. The result depends on the surface, not on its meshing.
 """
 
 from __future__ import annotations
@@ -19,13 +19,15 @@ import numpy as np
 
 #: Gaussian weight scale (mm) of the MLS neighbourhood; weights beyond
 #: :data:`MLS_CUTOFF` sigma are zero.
-MLS_SIGMA_MM = 2.0
+MLS_SIGMA_MM = 3.0
 MLS_CUTOFF = 2.5
 #: Neighbours fitted per vertex: enough to cover the cut-off disc at the mesh's mean vertex
 #: area (so the neighbourhood is a geometric one, the same on a coarse and a fine mesh of one
 #: surface), within these bounds.
 MLS_MIN_NEIGHBOURS = 16
 MLS_MAX_NEIGHBOURS = 96
+#: Vertices projected per block (bounds the memory of the batched fits).
+MLS_CHUNK = 8192
 
 
 def mls_smooth(
@@ -61,9 +63,19 @@ def mls_smooth(
     disc = np.pi * (MLS_CUTOFF * sigma) ** 2 / max(float(area.mean()), 1e-12)
     k = int(np.clip(np.ceil(1.2 * disc), MLS_MIN_NEIGHBOURS, MLS_MAX_NEIGHBOURS))
     k = min(k, len(v))
-    d, idx = cKDTree(v).query(v, k)
+    tree = cKDTree(v)
+    out = v.copy()
+    for lo in range(0, len(v), MLS_CHUNK):  # bounded memory: (chunk, k, 6) arrays
+        sel = slice(lo, min(lo + MLS_CHUNK, len(v)))
+        out[sel] = _project(v, area, tree, sel, k, sigma)
+    return out
+
+
+def _project(v, area, tree, sel, k, sigma) -> np.ndarray:
+    """The MLS projection of the vertices ``v[sel]`` (see :func:`mls_smooth`)."""
+    d, idx = tree.query(v[sel], k)
     w = area[idx] * np.exp(-0.5 * (d / sigma) ** 2) * (d < MLS_CUTOFF * sigma)
-    q = v[idx] - v[:, None]
+    q = v[idx] - v[sel][:, None]
     ws = w.sum(1)
     ok = ws > 0
     ws[~ok] = 1.0
@@ -82,6 +94,6 @@ def mls_smooth(
     ok &= (np.count_nonzero(w, axis=1) >= 12) & (ev[:, 1] > 0.05 * ev[:, 2])
     scale = np.trace(m[:, 3:, 3:], axis1=1, axis2=2)
     m += (1e-9 * np.maximum(scale, 1e-12))[:, None, None] * np.eye(6)
-    coef = np.zeros((len(v), 6))
+    coef = np.zeros((len(q), 6))
     coef[ok] = np.linalg.solve(m[ok], b[ok][..., None])[..., 0]
-    return v + coef[:, :1] * frame[:, 0]
+    return v[sel] + coef[:, :1] * frame[:, 0]
