@@ -454,11 +454,11 @@ def test_cli_fit_ranking(foot, lasts, skin, tmp_path):
 def test_mls_smooth_keeps_surface_removes_noise():
     from biofoot.fit.smooth import mls_smooth
 
-    sphere = trimesh.creation.icosphere(5, radius=30.0)  # 10,242 vertices, 1.1 mm^2 each
+    sphere = trimesh.creation.icosphere(4, radius=15.0)  # 2,562 vertices, 1.1 mm^2 each
     clean = mls_smooth(sphere.vertices, sphere.faces)
-    assert np.abs(np.linalg.norm(clean, axis=1) - 30.0).max() < 0.01  # a quadric holds a sphere
+    assert np.abs(np.linalg.norm(clean, axis=1) - 15.0).max() < 0.01  # a quadric holds a sphere
     rng = np.random.default_rng(0)
-    r = 30.0 + rng.normal(0.0, 0.2, len(sphere.vertices))
-    noisy = sphere.vertices / 30.0 * r[:, None]
-    err = np.linalg.norm(mls_smooth(noisy, sphere.faces), axis=1) - 30.0
-    assert np.std(err) < 0.08 and abs(np.mean(err)) < 0.02  # 0.2 mm of noise: 0.056 left
+    r = 15.0 + rng.normal(0.0, 0.2, len(sphere.vertices))
+    noisy = sphere.vertices / 15.0 * r[:, None]
+    err = np.linalg.norm(mls_smooth(noisy, sphere.faces), axis=1) - 15.0
+    assert np.std(err) < 0.08 and abs(np.mean(err)) < 0.02  # 0.2 mm of noise: ~0.045 left
