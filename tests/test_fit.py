@@ -141,23 +141,42 @@ def _check_repose(mesh, side, seeds, subdivide=True):
         errs = {k: round(abs(other.dimensions[k] - ref.dimensions[k]), 3) for k in DIMS}
         print(f"seed {seed}: {ang:.3f} deg, origin {off:.3f} mm, dimension errors {errs}")
         assert ang < 0.5 and off < 0.5, (seed, ang, off)
-        bad.update({k: v for k, v in errs.items() if v > 0.5})
+        bad.update({f"{k} (seed {seed})": v for k, v in errs.items() if v > 0.5})
     return bad
 
 
+# poses 0, 1, 2 on the phantom and on FIND in the default suite; all three models over 5 poses
+# in the heavy test and in benchmarks/fit_repose.py (docs/fit.md)
+TEST_SEEDS = (0, 1, 2)
+
+
 def test_repose_phantom():
-    # 3 mm marching cubes: on the 4 mm mesh the pternion alone moves ~0.4 mm between poses
-    assert not _check_repose(phantom_skin(3.0), "right", (0, 2))
+    # 3 mm marching cubes, remeshed by midpoint subdivision + relaxation (4 times the faces);
+    # relaxation alone leaves the 0.2 mm noise on the coarse mesh, where it averages less
+    assert not _check_repose(phantom_skin(3.0), "right", TEST_SEEDS)
+
+
+def _find_mesh(shared_data):
+    m = trimesh.load(shared_data / "surfaces/find-template/template.obj", force="mesh")
+    # the 2,000-face template is a coarse polyhedron: remeshing it changes its shape by more
+    # than 0.5 mm, so it is made smooth first (two loop subdivisions, 32,000 faces)
+    v, f = trimesh.remesh.subdivide_loop(m.vertices * 1000.0, m.faces, iterations=2)
+    return trimesh.Trimesh(v, f)
 
 
 @pytest.mark.realdata
 def test_repose_find(shared_data):
-    m = trimesh.load(shared_data / "surfaces/find-template/template.obj", force="mesh")
-    m.apply_scale(1000.0)  # the template is in metres
-    # the 2,000-face template is a coarse polyhedron: remeshing it changes its shape by more
-    # than 0.5 mm, so it is made smooth first (two loop subdivisions, 32,000 faces)
-    v, f = trimesh.remesh.subdivide_loop(m.vertices, m.faces, iterations=2)
-    assert not _check_repose(trimesh.Trimesh(v, f), "right", (3,), subdivide=False)
+    assert not _check_repose(_find_mesh(shared_data), "right", TEST_SEEDS, subdivide=False)
+
+
+@pytest.mark.realdata
+@pytest.mark.heavy
+def test_repose_all_models_five_poses(shared_data, vhf_dir):
+    seeds = range(5)
+    bad = _check_repose(phantom_skin(3.0), "right", seeds)
+    bad |= _check_repose(_find_mesh(shared_data), "right", seeds, subdivide=False)
+    bad |= _check_repose(_vhf_skin(vhf_dir), None, seeds, subdivide=False)
+    assert not bad, bad
 
 
 LAST_CASES = {  # name: (toe allowance, ball girth change), mm
@@ -370,11 +389,11 @@ def _vhf_skin(vhf_dir):
 
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_vhf_skin_repose_and_ansur(vhf_dir, shared_data):
+def test_vhf_skin_side_and_ansur(vhf_dir, shared_data):
+    # its re-pose robustness: test_repose_all_models_five_poses (heavy) and the benchmark
     skin = _vhf_skin(vhf_dir)
     ref = measure(from_arrays(skin.vertices, skin.faces, name="vhf"))
     assert ref.frame.side == "right"  # detected
-    assert not _check_repose(skin, None, (5,), subdivide=False)
     ansur = _ansur(shared_data)
     for col, dim in ANSUR_MEASURES.items():
         mean, sd = float(ansur[col]["mean"]), float(ansur[col]["sd"])
@@ -430,3 +449,16 @@ def test_cli_fit_ranking(foot, lasts, skin, tmp_path):
     terms = data["lasts"][0]["terms"]
     assert {"length", "ball_girth", "zone_ball", "zone_toe_box"} <= set(terms)
     assert (out / "overlay_ideal.png").is_file() and (out / "profiles_long30.png").is_file()
+
+
+def test_mls_smooth_keeps_surface_removes_noise():
+    from biofoot.fit.smooth import mls_smooth
+
+    sphere = trimesh.creation.icosphere(4, radius=15.0)  # 2,562 vertices, 1.1 mm^2 each
+    clean = mls_smooth(sphere.vertices, sphere.faces)
+    assert np.abs(np.linalg.norm(clean, axis=1) - 15.0).max() < 0.01  # a quadric holds a sphere
+    rng = np.random.default_rng(0)
+    r = 15.0 + rng.normal(0.0, 0.2, len(sphere.vertices))
+    noisy = sphere.vertices / 15.0 * r[:, None]
+    err = np.linalg.norm(mls_smooth(noisy, sphere.faces), axis=1) - 15.0
+    assert np.std(err) < 0.08 and abs(np.mean(err)) < 0.02  # 0.2 mm of noise: ~0.045 left

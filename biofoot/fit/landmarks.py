@@ -10,14 +10,14 @@ from a JSON file ``{"mt1": [x, y, z], ...}``):
   The forefoot border is nearly straight along x, so the x of its single widest point is
   ill-conditioned (a 0.1 deg frame tilt or 0.2 mm of noise moves it by mm). The ball point is
   therefore taken on the smoothed half-width profile (:func:`ball_point`): its x is the centroid
-  of the band of the profile within :data:`BALL_BAND_MM` of its maximum, weighted by the height
-  above the band's floor; its y the profile there: the middle of the most prominent stretch of
-  the border, which is where the metatarsal head bulges it;
+  of the stations with soft weights ``exp(-d / BALL_SOFT_MM) (1 - d / BALL_SOFT_CUT_MM)+`` of
+  the drop ``d`` of the half-width below its maximum; its y the profile there: the middle of
+  the most prominent stretch of the border, which is where the metatarsal head bulges it;
 - ``heel_medial`` / ``heel_lateral``: widest heel points (first :data:`HEEL_BREADTH_WINDOW`
   of the length, below :data:`HEEL_BREADTH_MAX_Z`), the window's edges included: where the
   foot still widens there (FIND, VHF) the point is on an edge, found on exact sections
   (:func:`heel_point`), not on the last vertex inside;
-- ``instep``: highest point at :data:`INSTEP_AT` of the length;
+- ``instep``: top of the transverse section at :data:`INSTEP_AT` of the length;
 - ``toe1_top`` / ``toe5_top``: highest points of the hallux and the lateral toes.
 
 Dimensions: foot length (pternion → toe tip along x), ball-of-foot length (pternion → mt1
@@ -46,17 +46,27 @@ from biofoot.fit.sections import Section, border_edges, sections
 log = logging.getLogger(__name__)
 
 #: Windows (shares of the length) of the medial and lateral ball points: ANSUR II ball-of-foot
-#: length is 0.74 +/- 0.02 of the foot length; the 5th metatarsal head lies farther back.
-MT1_WINDOW = (0.62, 0.85)
+#: length is 0.74 +/- 0.02 of the foot length; the 5th metatarsal head lies farther back. The
+#: medial window starts at 0.58 (the arch, narrower, weighs little): a last's length
+#: includes its toe allowance, and from 0.62 of a last 30 mm longer than its foot the window
+#: cut into the ball's stretch (the ball girth of a synthetic last was off by 0.42 mm).
+MT1_WINDOW = (0.58, 0.85)
 MT5_WINDOW = (0.55, 0.80)
 #: Ball points: the half-width profile is sampled every :data:`BALL_STEP_MM` (each sample the
 #: fitted extreme of the points within :data:`BALL_SLAB_MM` of the station), smoothed by a
-#: Gaussian of :data:`BALL_SMOOTH_MM`, and the ball point's x is the weighted centroid of the
-#: profile within :data:`BALL_BAND_MM` of its maximum.
-BALL_STEP_MM = 1.0
+#: Gaussian of :data:`BALL_SMOOTH_MM`, and the ball point's x is the centroid of the stations
+#: weighted by :data:`BALL_SOFT_MM`.
+BALL_STEP_MM = 0.5
 BALL_SLAB_MM = 2.0
 BALL_SMOOTH_MM = 3.0
-BALL_BAND_MM = 2.0
+#: Soft weight scale (mm of half-width below the profile's maximum): a station 3 mm narrower
+#: than the widest weighs 1/e. (A hard band 2 mm under the maximum moved the point by up to
+#: 0.44 mm between poses on the phantom, 0.27 on VHF: its floor followed the maximum.)
+BALL_SOFT_MM = 3.0
+#: ... tapered to 0 at this drop (mm), so the stretch of a last's toe box far in front of the
+#: ball does not pull the point (untapered: the 30 mm longer synthetic last's ball girth was
+#: recovered 0.43 mm off; tapered at 12 mm, 0.14).
+BALL_SOFT_CUT_MM = 12.0
 HEEL_BREADTH_WINDOW = (0.0, 0.25)
 HEEL_BREADTH_MAX_Z = 40.0
 #: Spacing (mm) of the horizontal sections the heel points are found on.
@@ -76,6 +86,15 @@ ANKLE_MIN_Z = 0.3
 ANKLE_MAX_Z = 0.5
 ANKLE_TOP_MARGIN = 10.0
 ANKLE_MIN_SPAN = 15.0
+#: Instep point: the parabola fitted to the section outline within this depth of its top (mm).
+TOP_BAND_MM = 2.0
+#: Short heel girth: tilts scanned (degrees either side of the plane through (0, 0, 0)), the
+#: scan's step, the golden-section tolerance, and how far in front of the instep point the
+#: planes may cut the surface (mm).
+SHG_SCAN_DEG = 12.0
+SHG_SCAN_STEP_DEG = 3.0
+SHG_TOL_DEG = 0.2
+SHG_FRONT_MM = 60.0
 LANDMARK_NAMES = (
     "pternion",
     "toe_tip",
@@ -89,23 +108,41 @@ LANDMARK_NAMES = (
 )
 
 
-def find_landmarks(p: np.ndarray, w: np.ndarray, frame, faces=None) -> dict[str, np.ndarray]:
+def find_landmarks(
+    p: np.ndarray, w: np.ndarray, frame, faces=None, ball_points=None
+) -> dict[str, np.ndarray]:
     """Automatic landmarks (name → (3,) mm) of aligned points ``p`` (n, 3) with areas ``w``.
 
     ``faces`` (m, 3) int: the surface's triangles over ``p``; with them the heel points are
     found on exact horizontal sections (:func:`heel_point`), without them on the points.
+    ``ball_points``: (points (k, 3), areas (k,)) the ball points' x is found on instead of
+    ``p``, their y and z then on ``p`` at that x (:func:`biofoot.fit.measure.measure` passes
+    the aligned surface before its MLS smoothing: on the VHF skin the smoothed border's flat
+    maximum moved the ball point's x by up to 0.38 mm between poses, the unsmoothed one by
+    0.18 mm, while the breadth is steadier on the smoothed surface, 0.14 against 0.32 mm).
     """
     length = frame.length
-    x = p[:, 0] / length
     out = {
         "pternion": np.asarray(frame.fits["pternion"], float),
         "toe_tip": np.asarray(frame.fits["toe_tip"], float),
     }
+    x = p[:, 0] / length
     low = p[:, 2] < al.BALL_MAX_Z * length
     med = (x >= MT1_WINDOW[0]) & (x <= MT1_WINDOW[1]) & low
     lat = (x >= MT5_WINDOW[0]) & (x <= MT5_WINDOW[1]) & low
-    out["mt1"] = ball_point(p[med], w[med], 1.0)
-    out["mt5"] = ball_point(p[lat], w[lat], -1.0)
+    if ball_points is None:
+        out["mt1"] = ball_point(p[med], w[med], 1.0)
+        out["mt5"] = ball_point(p[lat], w[lat], -1.0)
+    else:  # x from the unsmoothed surface, y and z from this one there
+        bp, bw = ball_points
+        bx = bp[:, 0] / length
+        blow = bp[:, 2] < al.BALL_MAX_Z * length
+        bmed = (bx >= MT1_WINDOW[0]) & (bx <= MT1_WINDOW[1]) & blow
+        blat = (bx >= MT5_WINDOW[0]) & (bx <= MT5_WINDOW[1]) & blow
+        x1 = ball_point(bp[bmed], bw[bmed], 1.0)[0]
+        x5 = ball_point(bp[blat], bw[blat], -1.0)[0]
+        out["mt1"] = ball_point(p[med], w[med], 1.0, at_x=x1)
+        out["mt5"] = ball_point(p[lat], w[lat], -1.0, at_x=x5)
     heel = (
         (x >= HEEL_BREADTH_WINDOW[0])
         & (x <= HEEL_BREADTH_WINDOW[1])
@@ -115,11 +152,15 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame, faces=None) -> dict[str,
         out["heel_medial"] = al.robust_extreme(p[heel], w[heel], 1, 1.0)
         out["heel_lateral"] = al.robust_extreme(p[heel], w[heel], 1, -1.0)
     else:
-        out["heel_medial"] = heel_point(p, faces, length, 1.0)
-        out["heel_lateral"] = heel_point(p, faces, length, -1.0)
-    ins = np.abs(p[:, 0] - INSTEP_AT * length) < 3.0
-    out["instep"] = al.robust_extreme(p[ins], w[ins], 2, 1.0)
-    out["instep"][0] = INSTEP_AT * length  # on the station itself, not where the fit peaked
+        secs = heel_sections(p, faces)
+        out["heel_medial"] = heel_point(p, faces, length, 1.0, secs)
+        out["heel_lateral"] = heel_point(p, faces, length, -1.0, secs)
+    top = section_top(p, faces, INSTEP_AT * length) if faces is not None else None
+    if top is None:
+        ins = np.abs(p[:, 0] - INSTEP_AT * length) < 3.0
+        top = al.robust_extreme(p[ins], w[ins], 2, 1.0)
+        top[0] = INSTEP_AT * length
+    out["instep"] = top
     t1 = (x >= TOE1_WINDOW[0]) & (x <= TOE1_WINDOW[1]) & (p[:, 1] >= 0)
     out["toe1_top"] = al.robust_extreme(p[t1], w[t1], 2, 1.0)
     t5 = (x >= TOE5_WINDOW[0]) & (x <= TOE5_WINDOW[1]) & (p[:, 1] <= out["mt5"][1] + 20.0)
@@ -127,7 +168,7 @@ def find_landmarks(p: np.ndarray, w: np.ndarray, frame, faces=None) -> dict[str,
     return out
 
 
-def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
+def ball_point(p: np.ndarray, w: np.ndarray, sign: float, at_x: float | None = None) -> np.ndarray:
     """The ball point of a forefoot border patch: the centre of its most prominent stretch.
 
     Parameters
@@ -138,18 +179,25 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
         Their areas (mm^2).
     sign : {1, -1}
         +1: the medial border (largest y); -1: the lateral one.
+    at_x : float, optional
+        Take the point at this x instead of the centroid (mm).
 
     Returns
     -------
     (3,) float
-        x: centroid of the smoothed half-width profile ``sign * y(x)`` over the band within
-        :data:`BALL_BAND_MM` of its maximum, weighted by the height above the band floor
-        (continuous in the data, so the point does not jump); y: the profile there; z: that of
-        the fitted extreme at the nearest station (mm).
+        x: centroid of the stations weighted by ``exp(-d / BALL_SOFT_MM)`` tapered to 0 at
+        ``d = BALL_SOFT_CUT_MM``, where ``d`` is the drop of the smoothed half-width profile
+        ``sign * y(x)`` below its maximum (continuous in the data, so the point does not
+        jump); y: the profile there; z: that of the fitted extreme at the nearest station (mm).
     """
     if len(p) < 12:
         raise InputError("no surface points in a ball-point region (is the model a foot or last?)")
-    xs = np.arange(p[:, 0].min() + BALL_SLAB_MM, p[:, 0].max() - BALL_SLAB_MM, BALL_STEP_MM)
+    # stations on a grid anchored at x = 0 (the pternion), not at the window's first point,
+    # so the stations of two poses of one foot coincide
+    lo = np.ceil((p[:, 0].min() + BALL_SLAB_MM) / BALL_STEP_MM) * BALL_STEP_MM
+    xs = np.arange(lo, p[:, 0].max() - BALL_SLAB_MM, BALL_STEP_MM)
+    if at_x is not None:  # the profile near that x only (4 smoothing widths either side)
+        xs = xs[np.abs(xs - at_x) <= 4 * BALL_SMOOTH_MM]
     prof, zs, keep = [], [], []
     for x0 in xs:
         m = np.abs(p[:, 0] - x0) <= BALL_SLAB_MM
@@ -163,14 +211,26 @@ def ball_point(p: np.ndarray, w: np.ndarray, sign: float) -> np.ndarray:
         return al.robust_extreme(p, w, 1, sign)
     xs, prof, zs = np.asarray(keep), np.asarray(prof), np.asarray(zs)
     sm = gaussian_filter1d(prof, BALL_SMOOTH_MM / BALL_STEP_MM, mode="nearest")
-    wt = np.clip(sm - (sm.max() - BALL_BAND_MM), 0.0, None)
-    x = float(np.sum(wt * xs) / np.sum(wt))
+    if at_x is None:
+        # soft weights: the profile's maximum only normalises them, so it does not move the
+        # point (a band under the maximum did: its floor followed the maximum)
+        drop = sm.max() - sm
+        wt = np.exp(-drop / BALL_SOFT_MM) * np.clip(1.0 - drop / BALL_SOFT_CUT_MM, 0.0, None)
+        x = float(np.sum(wt * xs) / np.sum(wt))
+    else:
+        x = float(at_x)
     y = sign * float(np.interp(x, xs, sm))
     z = float(zs[int(np.argmin(np.abs(xs - x)))])
     return np.array([x, y, z])
 
 
-def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float) -> np.ndarray:
+def heel_sections(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, list]:
+    """Heights (mm) and horizontal sections of the heel-point search (:func:`heel_point`)."""
+    zs = np.arange(HEEL_BREADTH_MAX_Z, 0.0, -HEEL_SECTION_STEP_MM)[::-1]
+    return zs, sections(v, f, np.zeros(3), (0.0, 0.0, 1.0), zs, e1=(1.0, 0.0, 0.0))
+
+
+def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float, secs=None) -> np.ndarray:
     """The widest heel point (along ``sign * y``) in the heel window, its edges included.
 
     On many feet the width still grows forward and upward at the window's edges (x =
@@ -189,14 +249,15 @@ def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float) -> np.n
         Foot length (mm).
     sign : {1, -1}
         +1: medial (largest y); -1: lateral.
+    secs : tuple, optional
+        :func:`heel_sections` of ``v, f`` (computed when not given).
 
     Returns
     -------
     (3,) float
     """
     x0, x1 = HEEL_BREADTH_WINDOW[0] * length, HEEL_BREADTH_WINDOW[1] * length
-    zs = np.arange(HEEL_BREADTH_MAX_Z, 0.0, -HEEL_SECTION_STEP_MM)[::-1]
-    secs = sections(v, f, np.zeros(3), (0.0, 0.0, 1.0), zs, e1=(1.0, 0.0, 0.0))
+    zs, secs = heel_sections(v, f) if secs is None else secs
     best = None
     for z, sec in zip(zs, secs, strict=True):
         for loop in sec.loops:
@@ -215,6 +276,34 @@ def heel_point(v: np.ndarray, f: np.ndarray, length: float, sign: float) -> np.n
     if best is None:
         raise InputError("no closed section in the heel window (is the model a foot or last?)")
     return best
+
+
+def section_top(v: np.ndarray, f: np.ndarray, x: float) -> np.ndarray | None:
+    """The top of the transverse section at ``x`` (3,) mm, or None without a closed loop.
+
+    The section's outline (smoothed, :func:`biofoot.fit.sections.smoothed`) is fitted by a
+    parabola ``z = a + b y + c y^2`` over its points within :data:`TOP_BAND_MM` of its highest
+    one; the parabola's vertex is the top. The point lies on the section itself: a fit of the
+    surface points of a slab peaked at the slab's back edge (the dorsum rises backward), above
+    the station, and moved 0.2 mm with the meshing.
+    """
+    from biofoot.fit.sections import smoothed
+
+    sec = sections(v, f, np.zeros(3), (1.0, 0.0, 0.0), np.array([x]), e1=(0.0, 1.0, 0.0))[0]
+    if not sec.loops:
+        return None
+    pts = np.vstack([smoothed(lp) for lp in sec.loops])
+    i = int(np.argmax(pts[:, 1]))
+    near = pts[:, 1] > pts[i, 1] - TOP_BAND_MM
+    y, z = pts[near, 0], pts[near, 1]
+    out = np.array([x, pts[i, 0], pts[i, 1]])
+    if len(y) >= 5 and np.ptp(y) > 1.0:
+        c2, c1, c0 = np.polyfit(y - pts[i, 0], z, 2)
+        if c2 < 0:
+            y0 = -c1 / (2 * c2)
+            if abs(y0) <= 0.5 * np.ptp(y):
+                out = np.array([x, pts[i, 0] + y0, c0 - c1 * c1 / (4 * c2)])
+    return out
 
 
 def read_landmarks(path: str | Path) -> dict[str, np.ndarray]:
@@ -254,19 +343,65 @@ def oblique_girth(v, f, a, b, borders=None) -> Section:
     return sections(v, f, a, n, np.array([0.0]), e1=d, borders=borders)[0]
 
 
-def short_heel_girth(v, f, instep: np.ndarray, borders=None) -> tuple[float, float]:
-    """Tape girth around the back of the heel and over the instep point.
+def short_heel_girth(v, f, instep: np.ndarray, borders=None) -> tuple[float | None, float]:
+    """Tape girth over the instep point and round the back-bottom of the heel.
 
-    The plane contains the y axis, the instep point and the heel's back-bottom point
-    ``(0, 0, 0)`` (the pternion's foot on the sole). Returns (girth mm, tilt from vertical
-    degrees).
+    The planes contain the y direction and the instep point; tilted backward, their girth
+    grows while the plane's lower end slides back along the sole and shrinks again once it
+    climbs the back of the heel: the tape round the heel's back-bottom edge is the largest
+    of them. That maximum is taken (a scan of :data:`SHG_SCAN_DEG` about the plane through
+    the heel's back-bottom point (0, 0, 0), refined by golden section): being a maximum, it
+    does not change to first order with its tilt. The plane through the fixed point (0, 0, 0)
+    (the former definition) crossed the rounded heel at a grazing angle and moved 2.6 mm per
+    mm of instep height.
+
+    Parameters
+    ----------
+    v : (n, 3) float
+        Aligned vertices (mm).
+    f : (m, 3) int
+    instep : (3,) float
+        The instep point (mm).
+    borders : (b, 2) int, optional
+
+    Returns
+    -------
+    (girth mm or None, tilt of the plane from vertical in degrees)
     """
-    d = np.asarray(instep, float) * [1.0, 0.0, 1.0]
-    n = np.cross([0.0, 1.0, 0.0], d)
-    n /= np.linalg.norm(n)
-    s = sections(v, f, instep, n, np.array([0.0]), e1=(0.0, 1.0, 0.0), borders=borders)[0]
-    tilt = float(np.degrees(np.arctan2(d[0], d[2])))
-    return (s.hull_girth if s.loops else None), tilt
+    ins = np.asarray(instep, float)
+    fx = v[f, 0].min(1)
+    sub = f[fx < ins[0] + SHG_FRONT_MM]  # the planes cut nothing far in front of the instep
+
+    def girth(tilt: float) -> float:
+        t = np.radians(tilt)
+        n = np.array([np.cos(t), 0.0, -np.sin(t)])
+        s = sections(v, sub, ins, n, np.array([0.0]), e1=(0.0, 1.0, 0.0), borders=borders)[0]
+        return s.hull_girth if s.loops else -np.inf
+
+    t0 = float(np.degrees(np.arctan2(ins[0], ins[2])))
+    ts = t0 + np.arange(-SHG_SCAN_DEG, SHG_SCAN_DEG + 1e-9, SHG_SCAN_STEP_DEG)
+    gs = np.array([girth(t) for t in ts])
+    if not np.isfinite(gs).any():
+        return None, t0
+    i = int(np.argmax(gs))
+    if i in (0, len(ts) - 1):
+        log.info("short heel girth: largest at the edge of the tilt scan (%.1f deg)", ts[i])
+        return float(gs[i]), float(ts[i])
+    a, b = ts[i - 1], ts[i + 1]
+    r = (np.sqrt(5.0) - 1) / 2
+    c, d = b - r * (b - a), a + r * (b - a)
+    gc, gd = girth(c), girth(d)
+    while b - a > SHG_TOL_DEG:
+        if gc > gd:
+            b, d, gd = d, c, gc
+            c = b - r * (b - a)
+            gc = girth(c)
+        else:
+            a, c, gc = c, d, gd
+            d = a + r * (b - a)
+            gd = girth(d)
+    best = max((gs[i], ts[i]), (gc, c), (gd, d))
+    return float(best[0]), float(best[1])
 
 
 def ankle_girth(v, f, length: float, borders=None) -> float | None:
