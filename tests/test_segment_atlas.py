@@ -92,10 +92,6 @@ def test_unknown_atlas_name_is_an_input_error():
         segment_ct(vol, atlas="nope")
 
 
-@pytest.mark.xfail(
-    reason="issue 13 open: the cut-view fit of a 15-degree-rotated reference ends at a 2.4 mm "
-    "median (a local minimum); fails on the branch that added it too"
-)
 def test_fit_with_a_cut_field_of_view():
     # the target is the reference moved and cut like a cone-beam scan (toes and the tibia
     # shaft outside): with the view box, the points outside take no part and the fit holds

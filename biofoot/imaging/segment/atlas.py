@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import base64
 import json
-from dataclasses import dataclass
+import zlib
+from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib.resources import files
 
@@ -42,16 +43,25 @@ from biofoot.imaging.segment.seeds import Seed
 SCALE_RANGE = (0.8, 1.25)
 #: Fraction of closest point pairs used per ICP step.
 TRIM = 0.9
-#: ICP iterations per start.
-ITERATIONS = 40
+#: ICP iterations per start (at most): it stops when no point moves by
+#: :data:`CONVERGED_MM` any more. 40 fixed steps (before) left the VHF crop fits unconverged
+#: (2.34 mm median instead of 1.45 after 150, the transferred labels 2-5 mm off).
+ITERATIONS = 300
+CONVERGED_MM = 0.01
+#: ICP steps of each of the four starts before the best one runs on.
+SCREEN_STEPS = 40
 #: Largest accepted median surface distance (mm): the VHF feet fit each other within 2 mm,
 #: their 0.6 mm resampled copy 2.03 mm; the phantom (analytic bones, no toes) 2.7 mm, rejected.
 MAX_RESIDUAL_MM = 2.5
+#: A fit worse than this (median, mm) starts again from reference crops of the view's size
+#: (:func:`fit`): the converged fit of the VHF crop is 1.45 mm; the cone-beam-like corpus view
+#: ends at 2.33 mm from the whole reference's axes, at 1.16 mm from a crop's.
+RESTART_MM = 1.5
 #: A mapped seed moves to the deepest bone voxel within this distance (mm).
 SNAP_MM = 2.0
 #: A fit needs this share of the reference points inside the target's field of view.
 MIN_INSIDE = 0.3
-#: A fit to a cut view worse than MAX_RESIDUAL_MM starts again from reference crops of the
+#: A fit to a cut view worse than RESTART_MM starts again from reference crops of the
 #: view's size centred at these quantiles of the reference's long axis.
 CROP_QUANTILES = (0.2, 0.35, 0.5, 0.65, 0.8)
 #: A crop is centred on the median of the reference points this near (mm, along the axis).
@@ -89,6 +99,13 @@ class Atlas:
         bone name -> (k, 3) float seed points (mm) inside the bone, the deepest first.
     source : str
         Where it comes from (one line).
+    labels : (planes, rows, cols) uint8 or None
+        The reference's label map (cropped to its bones), for label transfer
+        (:func:`transfer_labels`); None for a reference without one.
+    label_affine : (4, 4) float or None
+        Voxel → patient LPS mm of ``labels``.
+    label_names : dict
+        label -> bone name of ``labels``.
     """
 
     name: str
@@ -96,6 +113,9 @@ class Atlas:
     points: np.ndarray
     seeds: dict
     source: str
+    labels: np.ndarray | None = None
+    label_affine: np.ndarray | None = None
+    label_names: dict = field(default_factory=dict)
 
 
 def encode_points(points: np.ndarray) -> str:
@@ -110,6 +130,18 @@ def decode_points(text: str) -> np.ndarray:
     """Inverse of :func:`encode_points`: (n, 3) float mm."""
     raw = base64.b64decode(text)
     return np.frombuffer(raw, "<i2").reshape(-1, 3).astype(float) / 10.0
+
+
+def encode_labels(labels: np.ndarray) -> str:
+    """A uint8 label volume → base64 of its zlib-compressed C-order bytes (deterministic)."""
+    raw = np.ascontiguousarray(labels, np.uint8).tobytes()
+    return base64.b64encode(zlib.compress(raw, 9)).decode("ascii")
+
+
+def decode_labels(text: str, shape) -> np.ndarray:
+    """Inverse of :func:`encode_labels`: (planes, rows, cols) uint8."""
+    raw = zlib.decompress(base64.b64decode(text))
+    return np.frombuffer(raw, np.uint8).reshape(tuple(int(n) for n in shape)).copy()
 
 
 def atlas_from_labels(
@@ -170,7 +202,28 @@ def atlas_from_labels(
             dist = np.minimum(dist, np.linalg.norm(xyz - xyz[chosen[-1]], axis=1))
         seeds[nm] = np.round(xyz[chosen], 1)
     pts = surf @ a[:3, :3].T + a[:3, 3]
-    return Atlas(name, side, np.round(pts, 1), seeds, source)
+    # the label map of the named bones, cropped to them (+ 1 voxel)
+    keep = np.zeros(int(lab.max()) + 1, np.uint8)
+    for k in names:
+        if 0 < int(k) < keep.size:
+            keep[int(k)] = int(k)
+    kept = keep[lab]
+    idx = np.argwhere(kept > 0)
+    lo = np.maximum(idx.min(axis=0) - 1, 0)
+    hi = np.minimum(idx.max(axis=0) + 2, lab.shape)
+    crop = kept[tuple(slice(int(i), int(j)) for i, j in zip(lo, hi, strict=True))]
+    crop_aff = a.copy()
+    crop_aff[:3, 3] = a[:3, :3] @ lo + a[:3, 3]
+    return Atlas(
+        name,
+        side,
+        np.round(pts, 1),
+        seeds,
+        source,
+        labels=crop.astype(np.uint8),
+        label_affine=crop_aff,
+        label_names={int(k): n for k, n in names.items() if (crop == int(k)).any()},
+    )
 
 
 #: The package data file of the stored references (written by :mod:`.atlas_build`).
@@ -197,7 +250,19 @@ def get_atlas(name: str) -> Atlas:
     d = data[name]
     pts = decode_points(d["points"])
     seeds = {k: np.asarray(v, float).reshape(-1, 3) for k, v in d["seeds"].items()}
-    return Atlas(name, d["side"], pts, seeds, d["source"])
+    lab = d.get("labels")
+    if lab is None:
+        return Atlas(name, d["side"], pts, seeds, d["source"])
+    return Atlas(
+        name,
+        d["side"],
+        pts,
+        seeds,
+        d["source"],
+        labels=decode_labels(lab["data"], lab["shape"]),
+        label_affine=np.asarray(lab["affine"], float).reshape(4, 4),
+        label_names={int(k): v for k, v in lab["names"].items()},
+    )
 
 
 #: Stored references (see the module docstring).
@@ -242,35 +307,53 @@ def _inside(x: np.ndarray, box) -> np.ndarray:
     return np.all((x >= box[0]) & (x <= box[1]), axis=1)
 
 
+def _icp_run(ref, target, tree, box, rot, s, t, steps):
+    """Similarity ICP from (rot, s, t), at most ``steps`` iterations (stops when converged);
+    returns (median distance, rot, s, t)."""
+    prev = None
+    for _ in range(steps):
+        x = s * ref @ rot.T + t
+        if prev is not None and np.abs(x - prev).max() < CONVERGED_MM:
+            break
+        prev = x
+        keep = _inside(x, box)
+        if keep.sum() < MIN_INSIDE * len(ref):
+            keep[:] = True
+        dist, j = tree.query(x[keep])
+        ok = dist <= np.quantile(dist, TRIM)
+        a, b = ref[keep][ok], target[j[ok]]
+        ca, cb = a.mean(axis=0), b.mean(axis=0)
+        u, sg, wt = np.linalg.svd((a - ca).T @ (b - cb))
+        d = np.diag([1.0, 1.0, np.sign(np.linalg.det(wt.T @ u.T))])
+        rot = wt.T @ d @ u.T
+        s = float(np.clip((sg * np.diag(d)).sum() / ((a - ca) ** 2).sum(), *SCALE_RANGE))
+        t = cb - s * rot @ ca
+    x = s * ref @ rot.T + t
+    keep = _inside(x, box)
+    if keep.sum() < MIN_INSIDE * len(ref):
+        med = np.inf
+    else:
+        med = float(np.median(tree.query(x[keep])[0]))
+    return med, rot, s, t
+
+
 def _icp(ref, target, tree, box, cr, vr, ct, vt):
+    """The four proper sign choices of the principal axes, :data:`SCREEN_STEPS` ICP steps
+    each; the best one then runs on to convergence (at most :data:`ITERATIONS`)."""
     best = None
     for sx in (1, -1):
         for sy in (1, -1):
             rot = vt.T @ np.diag([sx, sy, sx * sy]) @ vr
-            s, t = 1.0, ct - rot @ cr
-            for _ in range(ITERATIONS):
-                x = s * ref @ rot.T + t
-                keep = _inside(x, box)
-                if keep.sum() < MIN_INSIDE * len(ref):
-                    keep[:] = True
-                dist, j = tree.query(x[keep])
-                ok = dist <= np.quantile(dist, TRIM)
-                a, b = ref[keep][ok], target[j[ok]]
-                ca, cb = a.mean(axis=0), b.mean(axis=0)
-                u, sg, wt = np.linalg.svd((a - ca).T @ (b - cb))
-                d = np.diag([1.0, 1.0, np.sign(np.linalg.det(wt.T @ u.T))])
-                rot = wt.T @ d @ u.T
-                s = float(np.clip((sg * np.diag(d)).sum() / ((a - ca) ** 2).sum(), *SCALE_RANGE))
-                t = cb - s * rot @ ca
-            x = s * ref @ rot.T + t
-            keep = _inside(x, box)
-            if keep.sum() < MIN_INSIDE * len(ref):
-                med = np.inf
-            else:
-                med = float(np.median(tree.query(x[keep])[0]))
-            if best is None or med < best[0]:
-                best = (med, rot, s, t)
-    return best
+            got = _icp_run(ref, target, tree, box, rot, 1.0, ct - rot @ cr, SCREEN_STEPS)
+            if best is None or got[0] < best[0]:
+                best = got
+    if not np.isfinite(best[0]):
+        return best
+    _, rot, s, t = best
+    done = _icp_run(ref, target, tree, box, rot, s, t, ITERATIONS)
+    # in a cut view the points mapped outside the box drop out of the fit, and a long run can
+    # slide the reference out of the view (fewer, better-fitting points): keep the better one
+    return done if done[0] <= best[0] else best
 
 
 def fit(
@@ -289,7 +372,7 @@ def fit(
     cr, vr = _pca(ref)
     ct, vt = _pca(target)
     best = _icp(ref, target, tree, box, cr, vr, ct, vt)
-    if restart and box is not None and best[0] > MAX_RESIDUAL_MM:
+    if restart and box is not None and best[0] > RESTART_MM:
         # a cut view: start again from the axes of the reference parts of the view's size,
         # centred along the reference's long axis
         half = 0.5 * (np.asarray(box[1]) - np.asarray(box[0]))
@@ -316,7 +399,8 @@ def atlas_seeds(
     atlas: str | Atlas = DEFAULT_ATLAS,
     radius_mm: float = 2.0,
     deform: bool = False,
-) -> tuple[list[Seed], float, str]:
+    labels: bool = False,
+) -> tuple:
     """Seeds for a foot block from a registered reference.
 
     Parameters
@@ -335,6 +419,9 @@ def atlas_seeds(
     deform : bool
         After the similarity fit, carry the seeds by a smooth deformation of the reference
         surface onto the target (:mod:`.deform`).
+    labels : bool
+        Also return the reference's label map carried onto the block by the similarity fit
+        (:func:`transfer_labels`).
 
     Returns
     -------
@@ -343,6 +430,8 @@ def atlas_seeds(
     residual : float
         Median surface distance of the fit (mm).
     side : str
+    prior : (labels (planes, rows, cols) uint8, names dict)
+        Only with ``labels=True``.
     """
     tries = [side] if side else ["right", "left"]
     target = _surface_points(filled, affine)
@@ -357,10 +446,12 @@ def atlas_seeds(
         res = fit(ref.points * m, target, box=box, restart=False)
         if best is None or res[0] < best[0][0]:
             best = (res, sd, m, ref)
-    if best[0][0] > MAX_RESIDUAL_MM:  # a cut view: the restarts, for the better side only
+    if best[0][0] > RESTART_MM:  # a cut view: the restarts, for the better side only
         _, sd, m, ref = best
         best = (fit(ref.points * m, target, box=box), sd, m, ref)
     (med, rot, s, t), sd, m, ref = best
+    if labels:
+        prior = transfer_labels(ref, filled, a, rot, s, t, m)
     inv = np.linalg.inv(a)
     depth = ndimage.distance_transform_edt(filled, sampling=spacing)
     r = np.ceil(SNAP_MM / np.asarray(spacing, float)).astype(int)
@@ -386,4 +477,34 @@ def atlas_seeds(
             b = np.array(np.unravel_index(int(sub.argmax()), sub.shape)) + lo
             x = b @ a[:3, :3].T + a[:3, 3]
             out.append(Seed(name, tuple(float(v) for v in x), radius_mm))
+    if labels:
+        return out, med, sd, prior
     return out, med, sd
+
+
+def transfer_labels(ref: Atlas, filled, affine, rot, scale, t, mirror) -> tuple[np.ndarray, dict]:
+    """The reference's label map carried onto a foot block by the fit ``x = s R (m p) + t``.
+
+    Each voxel of the target's filled bone mask takes the label of the reference voxel its
+    position maps back to (nearest voxel; 0 outside the reference's bones).
+
+    Returns
+    -------
+    labels : (planes, rows, cols) uint8
+        Reference label ids on the block (0 = none or outside the filled mask).
+    names : dict
+        label -> bone name.
+    """
+    out = np.zeros(filled.shape, np.uint8)
+    if ref.labels is None:
+        return out, {}
+    a = np.asarray(affine, float)
+    idx = np.argwhere(filled)
+    x = idx @ a[:3, :3].T + a[:3, 3]
+    p = ((x - t) @ np.asarray(rot)) / scale * mirror  # rows: R^T (x - t) / s, then m
+    inv = np.linalg.inv(np.asarray(ref.label_affine, float))
+    q = np.rint(p @ inv[:3, :3].T + inv[:3, 3]).astype(np.int64)
+    shape = np.asarray(ref.labels.shape)
+    ok = np.all((q >= 0) & (q < shape), axis=1)
+    out[tuple(idx[ok].T)] = ref.labels[tuple(q[ok].T)]
+    return out, dict(ref.label_names)

@@ -3,8 +3,8 @@
 ``python -m biofoot.imaging.segment.atlas_build CT_DIR [OUT.json]`` segments both VHF feet with
 their seed files (``cases/vhf_right_seeds.toml``, ``cases/vhf_left_seeds.toml``, the seeded
 route: no atlas involved), takes the truth of the default phantom, and writes each as an
-:class:`.atlas.Atlas` (surface points + seeds per bone) into the JSON data file
-read at run time.
+:class:`.atlas.Atlas` (surface points, seeds per bone and the label map, zlib + base64) into
+the JSON data file read at run time.
 """
 
 from __future__ import annotations
@@ -17,7 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from biofoot.anatomy import BONE_NAMES
-from biofoot.imaging.segment.atlas import ATLAS_FILE, Atlas, atlas_from_labels, encode_points
+from biofoot.imaging.segment.atlas import (
+    ATLAS_FILE,
+    Atlas,
+    atlas_from_labels,
+    encode_labels,
+    encode_points,
+)
 from biofoot.io.atomic import atomic_path
 
 log = logging.getLogger(__name__)
@@ -83,6 +89,14 @@ def data_text(atlases: list[Atlas]) -> str:
         }
         for a in atlases
     }
+    for a in atlases:
+        if a.labels is not None:
+            d[a.name]["labels"] = {
+                "shape": [int(n) for n in a.labels.shape],
+                "affine": [round(float(x), 6) for x in np.ravel(a.label_affine)],
+                "names": {str(k): n for k, n in sorted(a.label_names.items())},
+                "data": encode_labels(a.labels),
+            }
     return json.dumps(d, indent=1, sort_keys=True) + "\n"
 
 

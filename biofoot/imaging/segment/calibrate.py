@@ -14,8 +14,8 @@ tendon 40–60, Hounsfield's scale is linear in the attenuation):
    (narrow and common, where a cushion is broad and bone spread wide); its width
    (sd) from the half maximum of the peak's upper flank; fat = the mode between air and
    soft tissue below ``soft - 2 sd``, if there is one;
-3. bone: the class above ``max(upper Otsu threshold, soft + 4 sd)``; its median is the
-   cancellous/cortical mixture and its 90th percentile the cortical level.
+3. bone: the values above ``soft + 4 sd``; their median is the cancellous/cortical mixture
+   and their 90th percentile the cortical level.
 
 A CT whose levels already sit at the HU values (air within :data:`HU_AIR_TOL` of -1000 and
 soft tissue within :data:`HU_SOFT_TOL` of +40) is taken as calibrated and left as it is, so a
@@ -195,7 +195,10 @@ def calibrate(grey: np.ndarray, *, source: str = "the CT") -> Levels:
         if cand.size > 0.02 * tissue.size:
             m = _mode(cand, lo_fat, fat_hi)
             fat = m if lo_fat < m < fat_hi - (fat_hi - lo_fat) * 0.02 else None
-    bone_lo = max(t2, soft + BONE_SD * sd)
+    # not max(t2, ...): where bone is a small share of the volume (the phantom) the upper
+    # Otsu limit falls inside the cortex (~600 HU) and the class held the cortex alone
+    # (median ~1000 HU instead of the cancellous/cortical mix)
+    bone_lo = soft + BONE_SD * sd
     bone = v[v > bone_lo]
     body = v[v >= t1].size
     canc = cort = None
@@ -222,3 +225,35 @@ def calibrate(grey: np.ndarray, *, source: str = "the CT") -> Levels:
         "HU" if calibrated else f"hu = (g - {offset:.1f}) / {scale:.3f}",
     )
     return lv
+
+
+#: A working volume whose soft-tissue noise (sd, calibrated HU) exceeds this is smoothed down
+#: to it: the VHF (a clinical CT) reads 21 HU; the thresholds and the sheetness were tuned there.
+NOISE_TARGET_HU = 25.0
+
+
+def soft_noise(hu: np.ndarray, soft: float) -> float:
+    """Soft-tissue sd (HU) of a calibrated volume, from the upper flank of its peak."""
+    v = samples(hu)
+    return _upper_sd(v, float(soft), 150.0)
+
+
+def denoise(hu: np.ndarray, spacing, soft: float = SOFT_HU) -> tuple[np.ndarray, float]:
+    """Smooth a noisy calibrated volume so its soft-tissue sd is :data:`NOISE_TARGET_HU`.
+
+    A Gaussian of ``sigma`` voxels cuts white noise by ``(2 sqrt(pi) sigma)^(3/2)``, so
+    ``sigma = (sd / target)^(2/3) / (2 sqrt(pi))`` (0.5 voxel for a threefold noise). A volume
+    at or below the target is returned as it is.
+
+    Returns
+    -------
+    hu : (planes, rows, cols) float32
+    sd : float
+        The soft-tissue sd measured before (HU).
+    """
+    sd = soft_noise(hu, soft)
+    if sd <= NOISE_TARGET_HU * 1.2:
+        return hu, sd
+    sigma = (sd / NOISE_TARGET_HU) ** (2.0 / 3.0) / (2.0 * np.sqrt(np.pi))
+    log.info("calibration: soft-tissue noise %.0f HU: smoothed (sigma %.2f voxel)", sd, sigma)
+    return ndimage.gaussian_filter(np.asarray(hu, np.float32), sigma), sd

@@ -15,6 +15,8 @@ by the same transform (nothing is committed; everything is generated):
 - ``rot20``: the foot dorsiflexed by 20 degrees about the medio-lateral axis through the ankle;
 - ``mirror``: the left/right mirror (a left foot from a right one).
 
+``original`` (the source unchanged) is the baseline each variant is compared with.
+
 :func:`other_anatomy` makes the synthetic CTs that are *not* feet (a hand, a knee) for the
 "no foot found" refusal.
 """
@@ -151,7 +153,7 @@ def make_variant(name: str, vol: Volume, labels: np.ndarray, names: dict, *, see
     Parameters
     ----------
     name : str
-        One of :data:`VARIANTS`.
+        One of :data:`VARIANTS`, or ``"original"`` (the source unchanged: the baseline).
     vol : Volume
         The source CT in HU (one foot).
     labels : (planes, rows, cols) int
@@ -169,7 +171,9 @@ def make_variant(name: str, vol: Volume, labels: np.ndarray, names: dict, *, see
     lab = np.asarray(labels, np.uint8)
     rng = np.random.default_rng(seed)
     cut: tuple = ()
-    if name == "res0.6":
+    if name == "original":  # the source itself: the baseline the variants are compared to
+        v = Volume(hu, vol.spacing, vol.affine)
+    elif name == "res0.6":
         v, lab = _resampled(vol, lab, 0.6)
     elif name == "grey":
         v = Volume(GREY_A * hu + GREY_B, vol.spacing, vol.affine)

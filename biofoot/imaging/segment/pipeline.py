@@ -7,11 +7,12 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from biofoot.errors import InputError
 from biofoot.imaging.segment.atlas import ATLASES, DEFAULT_ATLAS, atlas_seeds, resolve_atlas
 from biofoot.imaging.segment.atlas import MAX_RESIDUAL_MM as ATLAS_MAX_RESIDUAL_MM
-from biofoot.imaging.segment.calibrate import Levels, calibrate
+from biofoot.imaging.segment.calibrate import Levels, calibrate, denoise
 from biofoot.imaging.segment.feet import Foot, split_feet
 from biofoot.imaging.segment.joints import sheetness
 from biofoot.imaging.segment.masks import BONE_HU, bone_mask, fill_cavities, skin_mask
@@ -102,6 +103,28 @@ def _check_foot(filled, affine, spacing, side, resid):
     )
 
 
+#: Bones every foot CT holds, whatever its field of view (a cone-beam view centred on the
+#: ankle, a clinical CT of the foot).
+HINDFOOT = ("talus", "calcaneus")
+
+
+def _check_hindfoot(filled, spacing, names, resid):
+    """Refuse bone that no reference foot fits and in which no hindfoot bone is found (a knee:
+    its halves fit a foot at 3.8-4.0 mm median, no better than the atlas rejection)."""
+    found = sorted(set(names.values()))
+    if set(HINDFOOT) & set(found):
+        return
+    idx = np.argwhere(filled)
+    ext = (idx.max(axis=0) - idx.min(axis=0) + 1) * np.asarray(spacing)
+    vol = filled.sum() * float(np.prod(spacing)) / 1000.0
+    raise InputError(
+        f"no foot found: the bone ({vol:.0f} cm^3, extent {ext[0]:.0f} x {ext[1]:.0f} x "
+        f"{ext[2]:.0f} mm) fits no reference foot (median surface distance {resid:.1f} mm > "
+        f"{ATLAS_MAX_RESIDUAL_MM:g} mm) and holds no {' or '.join(HINDFOOT)} (found: "
+        f"{', '.join(found) or 'no named bone'})"
+    )
+
+
 def _one_foot(
     volume: Volume,
     foot: Foot,
@@ -116,6 +139,8 @@ def _one_foot(
     deform=False,
 ):
     t = time.perf_counter()
+    prior = None
+    resid = None
 
     def lap(name):
         nonlocal t
@@ -140,8 +165,8 @@ def _one_foot(
     lap("joint sheetness")
     if atlas and not seeds and label_map is None:
         name = DEFAULT_ATLAS if atlas is True else atlas
-        got, resid, fit_side = atlas_seeds(
-            filled, sub_affine, volume.spacing, foot.side, atlas=name, deform=deform
+        got, resid, fit_side, prior = atlas_seeds(
+            filled, sub_affine, volume.spacing, foot.side, atlas=name, deform=deform, labels=True
         )
         if resid > NO_FOOT_MM:
             _check_foot(filled, sub_affine, volume.spacing, foot.side, resid)
@@ -156,8 +181,12 @@ def _one_foot(
             side = fit_side
         if ok:
             seeds = got
+        else:
+            prior = None
         lap("atlas")
     hints, forced_at = seed_markers(filled.shape, sub_affine, volume.spacing, seeds, label_map, box)
+    if prior is not None and hints is not None:
+        hints = prior_markers(hints, seeds, forced_at, prior, filled, sheet, volume.spacing)
     if seeds and label_map is None and len({n for _, n in forced_at}) >= SEED_FLOOD_MIN:
         # one seed per bone: the seeds are the markers (see regions.seeded_flood)
         got = {name for _, name in forced_at}
@@ -191,7 +220,59 @@ def _one_foot(
         regions, sub_affine, volume.spacing, side=side, forced=forced
     )
     lap("naming")
+    if resid is not None and resid > ATLAS_MAX_RESIDUAL_MM:
+        _check_hindfoot(filled, volume.spacing, names, resid)
     return labels, names, skin, side
+
+
+#: A transferred atlas label becomes its bone's marker where it lies this deep inside the
+#: label (mm): deeper than the registration error, so a marker stays in its own bone.
+PRIOR_DEPTH_MM = 2.0
+
+
+def prior_markers(hints, seeds, forced_at, prior, filled, sheet, spacing):
+    """Seed markers grown to the atlas labels carried onto the foot (label transfer).
+
+    A seeded flood's borders fall where two floods meet wherever the joint does not show, so
+    they move with the seeds. Each bone's marker is instead the transferred atlas label of
+    that bone (:func:`.atlas.transfer_labels`) eroded by :data:`PRIOR_DEPTH_MM` and cut by
+    the joint sheets; the flood then only decides a band around each border, where the
+    sheetness shows a joint or, where it shows none, about where the atlas puts the border.
+
+    Parameters
+    ----------
+    hints : (planes, rows, cols) int32
+        Seed markers (:func:`.seeds.seed_markers`), kept where set.
+    seeds : list of Seed
+    forced_at : list of ((3,) int, str)
+        The seeds inside the block (only their bones get a prior marker).
+    prior : (labels (planes, rows, cols) uint8, names dict)
+    filled : (planes, rows, cols) bool
+    sheet : (planes, rows, cols) float
+        Gated sheetness.
+    spacing : (3,) float
+
+    Returns
+    -------
+    (planes, rows, cols) int32
+    """
+    lab, names = prior
+    ids: dict[str, int] = {}
+    for j, s in enumerate(seeds, start=1):
+        ids.setdefault(s.name, j)
+    inside = {n for _, n in forced_at}
+    free = (hints == 0) & filled & (sheet < JOINT_SHEET)
+    out = hints.copy()
+    boxes = ndimage.find_objects(lab)
+    for k, name in names.items():
+        if name not in inside or k > len(boxes) or boxes[k - 1] is None:
+            continue
+        box = tuple(slice(max(b.start - 1, 0), b.stop + 1) for b in boxes[k - 1])
+        depth = ndimage.distance_transform_edt(lab[box] == k, sampling=spacing)
+        mk = (depth >= PRIOR_DEPTH_MM) & free[box]
+        sub = out[box]
+        sub[mk] = ids[name]
+    return out
 
 
 def check_seeds_inside(volume: Volume, seeds: list[Seed] | None) -> None:
@@ -241,6 +322,8 @@ def working_volume(volume: Volume, levels: Levels) -> tuple[Volume, bool]:
     else:
         grey, affine = volume.hu, volume.affine
     hu = grey if levels.calibrated else levels.to_hu(grey)
+    # heavy noise smoothed down to a clinical CT's
+    hu, _ = denoise(hu, work, float(levels.to_hu(levels.soft)))
     return Volume(hu, work, affine, volume.meta), resampled
 
 

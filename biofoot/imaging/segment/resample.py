@@ -97,6 +97,10 @@ def labels_to_grid(labels: np.ndarray, shape, spacing, work, *, dtype=np.uint8) 
         )
         lo = np.maximum(np.ceil(wlo * step).astype(int), 0)
         hi = np.minimum(np.floor((whi - 1) * step).astype(int) + 1, shape)
+        # a label on the working grid's last plane reaches the input grid's last plane too
+        # (the input voxels beyond the last working voxel take its value): a bone the view
+        # cuts stays cut on the input grid
+        hi = np.where(whi >= np.asarray(lab.shape), np.asarray(shape), hi)
         if np.any(hi <= lo):
             continue
         # input index x -> work index x / step, relative to the box start wlo
