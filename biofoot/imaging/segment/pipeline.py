@@ -227,7 +227,7 @@ def _one_foot(
 
 #: A transferred atlas label becomes its bone's marker where it lies this deep inside the
 #: label (mm): deeper than the registration error, so a marker stays in its own bone.
-PRIOR_DEPTH_MM = 2.0
+PRIOR_DEPTH_MM = 2.5
 
 
 def prior_markers(hints, seeds, forced_at, prior, filled, sheet, spacing):
@@ -270,6 +270,11 @@ def prior_markers(hints, seeds, forced_at, prior, filled, sheet, spacing):
         box = tuple(slice(max(b.start - 1, 0), b.stop + 1) for b in boxes[k - 1])
         depth = ndimage.distance_transform_edt(lab[box] == k, sampling=spacing)
         mk = (depth >= PRIOR_DEPTH_MM) & free[box]
+        # cut by the joint sheets, the marker keeps its largest piece: a part across a joint
+        # (the registration a few mm off) lies in the neighbour
+        pieces, n = ndimage.label(mk)
+        if n > 1:
+            mk = pieces == (np.argmax(np.bincount(pieces.ravel())[1:]) + 1)
         sub = out[box]
         sub[mk] = ids[name]
     return out
