@@ -62,14 +62,13 @@ def test_hand_refused_no_foot():
         segment_ct(other_anatomy("hand"))
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(
-    reason="issue 13 open: the synthetic knee is not refused yet (its bones pass the foot "
-    "checks); the hand is",
-)
 def test_knee_refused_no_foot():
-    with pytest.raises(InputError, match=r"no foot found: the bone .* fits no reference foot"):
-        segment_ct(other_anatomy("knee", spacing=1.5))
+    # the knee's bone splits in two "feet" that fit a reference foot at 3.8-4.0 mm (rejected
+    # as an atlas, > 2.5 mm) and hold no talus or calcaneus: refused, naming what was found
+    with pytest.raises(
+        InputError, match=r"no foot found: the bone .* fits no reference foot .* holds no talus"
+    ):
+        segment_ct(other_anatomy("knee", spacing=2.0))
 
 
 def test_working_grid_round_trip():

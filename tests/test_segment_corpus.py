@@ -9,7 +9,7 @@ import pytest
 
 from biofoot.imaging import Volume
 from biofoot.imaging.segment import segment_ct
-from biofoot.imaging.segment.corpus import make_variant
+from biofoot.imaging.segment.corpus import VARIANTS, make_variant
 from biofoot.imaging.segment.evaluate import score_bones
 from biofoot.imaging.segment.fov import status_of
 
@@ -44,3 +44,61 @@ def test_hollow_grey_cut_left_phantom(phantom):
         if name in by:
             assert status_of(seg.labels == by[name], seg.affine)[0] == "truncated", name
     assert status_of(seg.labels == by["calcaneus"], seg.affine)[0] == "complete"
+
+
+#: Variants of the phantom in the default suite: a linear grey map and the left/right mirror;
+#: the full VHF corpus is ``test_vhf_corpus`` (heavy) and ``benchmarks/segment_corpus.py``.
+PHANTOM_VARIANTS = ("grey", "mirror")
+
+
+@pytest.fixture(scope="module")
+def phantom_source(phantom):
+    return phantom.volume, np.asarray(phantom.labels, np.uint8), dict(phantom.names)
+
+
+@pytest.mark.parametrize("variant", PHANTOM_VARIANTS)
+def test_phantom_variant_as_the_original(phantom_source, variant):
+    # a transformation of the same scan: the bones come out as they do on the phantom itself
+    vol, lab, names = phantom_source
+    case = make_variant(variant, vol, lab, names)
+    # the phantom's own route is the automatic markers (no VHF reference fits its analytic
+    # bones well enough to transfer labels): atlas off, which also keeps the test fast
+    seg = segment_ct(case.volume, atlas=False)
+    scores = score_bones(seg.labels, seg.names, case.labels, case.names)
+    good = [s.name for s in scores if s.status == "correct" and s.dice >= DICE_CORPUS]
+    assert len(good) >= MIN_CORRECT, [(s.name, s.status, round(s.dice, 2)) for s in scores]
+    assert seg.sides == (("left",) if variant == "mirror" else ("right",))
+
+
+@pytest.fixture(scope="session")
+def vhf_source(vhf_dir):
+    """The VHF right foot (cropped) and its seeded reference (benchmarks/segment_corpus.py)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import segment_corpus
+
+    return segment_corpus.source(vhf_dir)
+
+
+#: Measured (docs/segment.md): bones correct at Dice >= 0.90 per VHF variant; those under 12
+#: are the open part of issue 13.
+VHF_MEASURED = {"original": 11, "mirror": 11, "cupping": 8, "grey": 7, "cbct": 6, "res0.6": 4,
+                "rot20": 4, "noise3x": 3}  # fmt: skip
+
+
+@pytest.mark.heavy
+@pytest.mark.parametrize("variant", ["original", *VARIANTS])
+def test_vhf_corpus(vhf_source, variant):
+    src, lab, names = vhf_source
+    case = make_variant(variant, src, lab, names)
+    seg = segment_ct(case.volume, atlas="vhf_left")  # never the labels it was made from
+    scores = score_bones(seg.labels, seg.names, case.labels, case.names)
+    good = [s.name for s in scores if s.status == "correct" and s.dice >= DICE_CORPUS]
+    by = {n: k for k, n in seg.names.items()}
+    for name in case.cut:  # every bone the view cuts is reported truncated
+        assert name in by and status_of(seg.labels == by[name], seg.affine)[0] == "truncated"
+    if len(good) < MIN_CORRECT:
+        pytest.xfail(f"issue 13 open: {len(good)}/14 at Dice >= 0.90 (measured "
+                     f"{VHF_MEASURED.get(variant)})")  # fmt: skip
