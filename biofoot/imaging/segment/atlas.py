@@ -50,9 +50,10 @@ ITERATIONS = 300
 CONVERGED_MM = 0.01
 #: ICP steps of each of the four starts before the best one runs on.
 SCREEN_STEPS = 40
-#: Largest accepted median surface distance (mm): the VHF feet fit each other within 2 mm,
-#: their 0.6 mm resampled copy 2.03 mm; the phantom (analytic bones, no toes) 2.7 mm, rejected.
-MAX_RESIDUAL_MM = 2.5
+#: Largest accepted median surface distance (mm): with the ICP converged the VHF feet and every
+#: corpus variant fit each other at 1.16-1.46 mm; the phantom (analytic bones, no toes) at
+#: 2.42 mm, rejected (2.5 mm, chosen for the unconverged fits of 2.0-2.4 mm, took it).
+MAX_RESIDUAL_MM = 2.0
 #: A fit worse than this (median, mm) starts again from reference crops of the view's size
 #: (:func:`fit`): the converged fit of the VHF crop is 1.45 mm; the cone-beam-like corpus view
 #: ends at 2.33 mm from the whole reference's axes, at 1.16 mm from a crop's.
@@ -337,7 +338,7 @@ def _icp_run(ref, target, tree, box, rot, s, t, steps):
     return med, rot, s, t
 
 
-def _icp(ref, target, tree, box, cr, vr, ct, vt):
+def _icp(ref, target, tree, box, cr, vr, ct, vt, converge=True):
     """The four proper sign choices of the principal axes, :data:`SCREEN_STEPS` ICP steps
     each; the best one then runs on to convergence (at most :data:`ITERATIONS`)."""
     best = None
@@ -347,8 +348,13 @@ def _icp(ref, target, tree, box, cr, vr, ct, vt):
             got = _icp_run(ref, target, tree, box, rot, 1.0, ct - rot @ cr, SCREEN_STEPS)
             if best is None or got[0] < best[0]:
                 best = got
-    if not np.isfinite(best[0]):
+    if not converge or not np.isfinite(best[0]):
         return best
+    return _converge(ref, target, tree, box, best)
+
+
+def _converge(ref, target, tree, box, best):
+    """Run a screened fit on to convergence; the better of the two."""
     _, rot, s, t = best
     done = _icp_run(ref, target, tree, box, rot, s, t, ITERATIONS)
     # in a cut view the points mapped outside the box drop out of the fit, and a long run can
@@ -384,9 +390,11 @@ def fit(
             if len(crop) < MIN_INSIDE * len(ref) * 0.5:
                 continue
             cr2, vr2 = _pca(crop)
-            again = _icp(ref, target, tree, box, cr2, vr2, ct, vt)
+            again = _icp(ref, target, tree, box, cr2, vr2, ct, vt, converge=False)
             if again[0] < best[0]:
-                best = again
+                again = _converge(ref, target, tree, box, again)  # only a better start runs on
+                if again[0] < best[0]:
+                    best = again
     return best
 
 
