@@ -87,13 +87,18 @@ def size400(ct_dir) -> None:
     vol = Volume(out, case.volume.spacing, case.volume.affine)
     del g, case, src, lab
     print(f"volume {vol.shape} at {vol.spacing} mm")
+    c0 = time.process_time()
     t = time.perf_counter()
     seg = segment_ct(vol, atlas="vhf_left")
     t_seg = time.perf_counter() - t
+    c1 = time.process_time()
     t = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
         bones = write_segmentation(seg, vol, d, figures=False)
     t_out = time.perf_counter() - t
+    c2 = time.process_time()
+    print(f"CPU time of this volume: segment {c1 - c0:.1f} s + outputs {c2 - c1:.1f} s = "
+          f"{c2 - c0:.1f} s (all threads; a loaded machine inflates the wall time)")  # fmt: skip
     for k, v in seg.timings.items():
         print(f"  {k:16s} {v:6.1f} s")
     print(f"segment {t_seg:.1f} s + outputs {t_out:.1f} s = {t_seg + t_out:.1f} s")
