@@ -128,3 +128,40 @@ def test_smooth_warp_follows_a_bend():
     assert before > 3.0 and after < 0.3 * before
     inner = np.array([[0.0, 0.0, 0.0]])
     assert abs(apply_warp(inner, ref, u)[0, 2] - 6.0) < 1.5
+
+
+def test_label_transfer_by_a_known_similarity():
+    # a reference label map, stored and read back (zlib + base64), carried onto a target moved
+    # by a known rotation (90 degrees about z), translation and mirroring: the transfer puts
+    # every label where the transform puts it
+    from scipy import ndimage
+
+    from biofoot.imaging.segment.atlas import (
+        atlas_from_labels,
+        decode_labels,
+        encode_labels,
+        transfer_labels,
+    )
+
+    lab = np.zeros((30, 40, 50), np.uint8)
+    lab[5:20, 5:15, 5:30] = 1
+    lab[5:20, 16:35, 10:40] = 2
+    ref = atlas_from_labels(
+        lab, {1: "talus", 2: "calcaneus"}, np.eye(4), (1, 1, 1), side="right", name="t", source="t"
+    )
+    assert np.array_equal(decode_labels(encode_labels(ref.labels), ref.labels.shape), ref.labels)
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    m = np.array([-1.0, 1.0, 1.0])
+    t = np.array([60.0, 10.0, 3.0])
+    # the target grid: voxel index = patient mm; target labels = the reference's moved there
+    idx = np.argwhere(np.ones((80, 80, 60), bool))
+    p = ((idx - t) @ rot) * m  # the reference position of each target voxel
+    q = np.rint(p).astype(int)
+    ok = np.all((q >= 0) & (q < lab.shape), axis=1)
+    want = np.zeros((80, 80, 60), np.uint8)
+    want[tuple(idx[ok].T)] = lab[tuple(q[ok].T)]
+    assert (want == 1).sum() == (lab == 1).sum() and (want == 2).sum() == (lab == 2).sum()
+    filled = ndimage.binary_dilation(want > 0)
+    got, names = transfer_labels(ref, filled, np.eye(4), rot, 1.0, t, m)
+    assert names == {1: "talus", 2: "calcaneus"}
+    assert np.array_equal(got, want)
