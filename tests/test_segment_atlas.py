@@ -152,7 +152,7 @@ def test_label_transfer_by_a_known_similarity():
     assert np.array_equal(decode_labels(encode_labels(ref.labels), ref.labels.shape), ref.labels)
     rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     m = np.array([-1.0, 1.0, 1.0])
-    t = np.array([60.0, 10.0, 3.0])
+    t = np.array([60.0, 30.0, 3.0])
     # the target grid: voxel index = patient mm; target labels = the reference's moved there
     idx = np.argwhere(np.ones((80, 80, 60), bool))
     p = ((idx - t) @ rot) * m  # the reference position of each target voxel
