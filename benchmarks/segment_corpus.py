@@ -1,6 +1,8 @@
 """Benchmark: the generated corpus of CTs we did not scan (docs/segment.md, issue 13).
 
-Run: ``.venv/bin/python benchmarks/segment_corpus.py [CT_DIR] [--variants a,b] [--size400]``.
+Run: ``.venv/bin/python benchmarks/segment_corpus.py [CT_DIR] [--variants a,b] [--size400]``
+(``--variants original,res0.6,grey,cupping,noise3x,cbct,rot20,mirror``: ``original`` is the
+source crop unchanged, the baseline; default: the seven variants).
 
 The source is the VHF right foot (HU, 1 mm) and its reference, the seeded segmentation
 (``cases/vhf_right_seeds.toml``); each variant of :mod:`biofoot.imaging.segment.corpus` is
