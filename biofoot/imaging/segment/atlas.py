@@ -363,7 +363,7 @@ def _converge(ref, target, tree, box, best):
 
 
 def fit(
-    ref: np.ndarray, target: np.ndarray, box=None, *, restart: bool = True
+    ref: np.ndarray, target: np.ndarray, box=None, *, restart: bool = True, start=None
 ) -> tuple[float, np.ndarray, float, np.ndarray]:
     """Similarity ICP of ``ref`` (n, 3) onto ``target`` (m, 3), from the principal axes.
 
@@ -372,12 +372,15 @@ def fit(
     residual; when the fit is poor (a view that cuts much of the foot), it starts again from
     the principal axes of reference crops of the view's size (:data:`CROP_QUANTILES`).
 
+    ``start``: the result of an earlier ``fit(ref, target, box, restart=False)`` (the same
+    inputs), so that only the restarts run.
+
     Returns (median distance mm, R (3, 3), scale, t (3,)): ``x -> scale * R @ x + t``.
     """
     tree = cKDTree(target)
     cr, vr = _pca(ref)
     ct, vt = _pca(target)
-    best = _icp(ref, target, tree, box, cr, vr, ct, vt)
+    best = _icp(ref, target, tree, box, cr, vr, ct, vt) if start is None else start
     if restart and box is not None and best[0] > RESTART_MM:
         # a cut view: start again from the axes of the reference parts of the view's size,
         # centred along the reference's long axis
@@ -455,8 +458,8 @@ def atlas_seeds(
         if best is None or res[0] < best[0][0]:
             best = (res, sd, m, ref)
     if best[0][0] > RESTART_MM:  # a cut view: the restarts, for the better side only
-        _, sd, m, ref = best
-        best = (fit(ref.points * m, target, box=box), sd, m, ref)
+        res, sd, m, ref = best
+        best = (fit(ref.points * m, target, box=box, start=res), sd, m, ref)
     (med, rot, s, t), sd, m, ref = best
     if labels:
         prior = transfer_labels(ref, filled, a, rot, s, t, m)
