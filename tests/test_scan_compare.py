@@ -90,3 +90,24 @@ def test_reference_without_faces_is_refused(tmp_path):
     write_ply(tmp_path / "pts.ply", PointCloud(np.random.default_rng(0).normal(size=(50, 3))))
     with pytest.raises(InputError, match=r"pts\.ply: the reference must be a mesh"):
         compare.run(tmp_path / "pts.ply", [tmp_path / "pts.ply"], tmp_path / "o")
+
+
+def test_partial_cloud_girth_is_of_the_reference_section_or_none(solid):
+    """A partial scan is cut at the reference's ball section, and a section that does not
+    close around the foot (one side, the upper half) gives no girth, not a chord-closed arc."""
+    import trimesh
+
+    p, _ = trimesh.sample.sample_surface(solid, 20000, seed=3)
+    frame = compare.foot_frame(np.asarray(solid.vertices))
+    ref = compare.dimensions(np.asarray(solid.vertices), frame)
+    q = (p - frame[0]) @ frame[1].T
+    # the heel's 40 mm missing: the section at 0.7 of its own length would sit 12 mm forward
+    toes = p[q[:, 0] > q[:, 0].min() + 40]
+    own = compare.dimensions(toes, frame)
+    at_ref = compare.dimensions(toes, frame, ball_at=ref["ball_at_mm"])
+    assert abs(at_ref["ball_girth_mm"] - ref["ball_girth_mm"]) < 2.0, at_ref
+    assert abs(own["ball_girth_mm"] - ref["ball_girth_mm"]) > 5.0, own
+    for part in (p[q[:, 2] > 0], p[q[:, 1] > 0]):  # upper half, one side
+        d = compare.dimensions(part, frame, ball_at=ref["ball_at_mm"])
+        assert np.isnan(d["ball_girth_mm"]), d
+    assert compare.section_gap_deg(q[np.abs(q[:, 0] - ref["ball_at_mm"]) < 1.5][:, 1:]) < 20

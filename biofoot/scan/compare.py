@@ -8,7 +8,11 @@ one signed-distance map per scan (``<scan>_distance.png``, plantar and medial vi
 Dimensions are measured in the reference's principal frame (length along the first
 principal axis, width along the second, height along the third; the forefoot is the wider
 half): foot length and width are the extents, ball girth is the perimeter of the convex
-hull of the section 0.7 L from the heel (a tape measure spans the concavities).
+hull of the section 0.7 L from the heel (a tape measure spans the concavities). A scan is
+cut at the reference's ball section (not at 0.7 of its own, possibly partial, length), and
+its girth is reported only where the section closes around the foot (no angular gap wider
+than :data:`MAX_GAP_DEG` about the section's centre): the hull of a partial section (one
+side, the upper half) is a chord-closed arc, not a girth.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ log = logging.getLogger(__name__)
 MAX_POINTS = 20000  # scan points compared (evenly strided) - distances are O(n) closest points
 BALL_FRACTION = 0.7  # ball section, fraction of foot length from the heel
 SLAB_MM = 1.5  # half-thickness of the section slab, mm
+MAX_GAP_DEG = 60.0  # widest angular gap (about the section's centre) of a closed section
 WITHIN_MM = (0.5, 1.0, 2.0)
 
 
@@ -64,24 +69,39 @@ def foot_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, ax
 
 
-def dimensions(points: np.ndarray, frame) -> dict:
-    """Foot length, width, height and ball girth (mm) of ``points`` in ``frame``."""
+def dimensions(points: np.ndarray, frame, *, ball_at: float | None = None) -> dict:
+    """Foot length, width, height and ball girth (mm) of ``points`` in ``frame``.
+
+    ``ball_at``: position (mm along the frame's length axis) of the ball section; default
+    :data:`BALL_FRACTION` of the points' own length from the heel. The girth is NaN where
+    the section has fewer than three points or does not close around the foot.
+    """
     from scipy.spatial import ConvexHull
 
     c, ax = frame
     q = (points - c) @ ax.T
     lo, hi = q.min(axis=0), q.max(axis=0)
-    s_ball = lo[0] + BALL_FRACTION * (hi[0] - lo[0])
+    s_ball = lo[0] + BALL_FRACTION * (hi[0] - lo[0]) if ball_at is None else float(ball_at)
     sec = q[np.abs(q[:, 0] - s_ball) <= SLAB_MM][:, 1:]
     girth = float("nan")
-    if len(sec) >= 3:
+    if len(sec) >= 3 and section_gap_deg(sec) <= MAX_GAP_DEG:
         girth = float(ConvexHull(sec).area)  # 2-D hull "area" is its perimeter
     return {
         "length_mm": float(hi[0] - lo[0]),
         "width_mm": float(hi[1] - lo[1]),
         "height_mm": float(hi[2] - lo[2]),
         "ball_girth_mm": girth,
+        "ball_at_mm": float(s_ball),
     }
+
+
+def section_gap_deg(sec: np.ndarray) -> float:
+    """Widest angular gap (degrees) between the points ``(n, 2)`` mm of a section, seen from
+    the centre of their bounding box (a closed outline: small; an arc: > 90)."""
+    d = sec - (sec.min(axis=0) + sec.max(axis=0)) / 2
+    a = np.sort(np.arctan2(d[:, 1], d[:, 0]))
+    gaps = np.diff(np.concatenate([a, a[:1] + 2 * np.pi]))
+    return float(np.degrees(gaps.max()))
 
 
 ICP_POINTS = 2000  # scan points driving the registration
@@ -156,14 +176,16 @@ def compare_one(
     reg = pts @ T[:3, :3].T + T[:3, 3]
     d = signed_distances(reg, samples)
     ad = np.abs(d)
-    frame = foot_frame(np.asarray(reference.vertices))
+    ref_pts = np.asarray(reference.vertices)
+    frame = foot_frame(ref_pts)
+    ball_at = dimensions(ref_pts, frame)["ball_at_mm"]  # the reference's ball section
     row = {
         "points": len(pts),
         "mean_mm": float(d.mean()),
         "std_mm": float(d.std()),
         "p95_abs_mm": float(np.percentile(ad, 95)),
         **{f"within_{w:g}_mm_pct": float(100 * (ad <= w).mean()) for w in WITHIN_MM},
-        **dimensions(reg, frame),
+        **dimensions(reg, frame, ball_at=ball_at),
     }
     return row, np.column_stack([reg, d])
 
