@@ -7,9 +7,10 @@ This script measures how far each way of extracting the surface gets, at 2 mm vo
 - ``mc``: marching cubes of the carved field (the shipped route);
 - ``mt``: marching tetrahedra (Kuhn split) of the same field, whose surface is exactly the
   zero set of the piecewise-linear interpolant (no marching-cubes corner cutting);
-- ``mt+sag(s, eps)``: before ``mt``, the field is evaluated at ``s`` sub-samples per voxel
-  edge in every cell near the surface, and each cell's corners are raised by the most the
-  interpolant falls short of ``min(field, 0)`` at sub-samples with field >= -eps voxels.
+- ``mt+sag(s, eps)``: before ``mt``, the field is evaluated on ``s`` steps per voxel edge in
+  every cell near the surface, and wherever the interpolant falls short of ``min(field, 0)``
+  at a sub-sample with field >= -eps voxels, the four corners of its tet are raised by the
+  shortfall (so the interpolant is >= min(field, 0) at every such sub-sample).
 
 It prints, per variant, the sampled inside points outside the mesh (200k uniform points in
 the published box, parity of +z ray crossings), the box minus the published box (mm), the
@@ -26,12 +27,12 @@ from itertools import permutations
 import numpy as np
 
 BOX = np.array([[-0.061897, -0.018874, -0.057845], [0.010897, 0.068227, 0.015495]]) * 1000
-KUHN = np.array(
+KUHN = np.array(  # (6, 4, 3): the tets of a unit cube along its main diagonal
     [
-        [np.sum([np.eye(3, dtype=int)[a] for a in p[:k]], axis=0, dtype=int) for k in range(4)]
+        np.cumsum([np.zeros(3, int), *np.eye(3, dtype=int)[list(p)]], axis=0)
         for p in permutations(range(3))
     ]
-)  # (6, 4, 3): the tets of a unit cube along its main diagonal
+)
 
 
 def pl_interp(F, q):
@@ -255,23 +256,33 @@ def main():
         off = np.stack(np.meshgrid(ts, ts, ts, indexing="ij"), -1).reshape(-1, 3)
         off = off[~np.isin(off, [0, 1]).all(1)]
         q = (ci[:, None, :] + off[None]).reshape(-1, 3)
-        fq = np.clip(H.field_at(sds, hull.origin + q * h, 2), -2 * h, 2 * h).reshape(len(ci), -1)
-        interp = pl_interp(F, q).reshape(len(ci), -1)
+        fq = np.clip(H.field_at(sds, hull.origin + q * h, 2), -2 * h, 2 * h)
+        interp = pl_interp(F, q)
         te = time.perf_counter() - t
-        for eps in (0.0, 0.1, 0.2):
+        corners = tet_corners(F, q)
+        for eps in (0.0, 0.1, 0.2, 0.3):
             need = np.where(fq >= -eps * h, np.minimum(fq, 0) - interp, 0)
-            delta = np.maximum(0, need.max(1))
+            k = need > 0
             D = np.zeros_like(F)
-            for a in (0, 1):
-                for b in (0, 1):
-                    for d in (0, 1):
-                        sub = D[a : n[0] - 1 + a, b : n[1] - 1 + b, d : n[2] - 1 + d]
-                        sub[tuple(ci.T)] = np.maximum(sub[tuple(ci.T)], delta)
+            for cv in corners:  # raise the 4 corners of each short sub-sample's tet
+                np.maximum.at(D, tuple(cv[k].T), need[k])
             report(
                 f"mt+sag(s={s}, eps={eps})",
                 marching_tets(F + D, hull.origin, h),
                 f"({len(q)} sub-samples, {te:.1f} s)",
             )
+
+
+def tet_corners(F, q):
+    """The four grid corners ``4 x (n, 3)`` of the Kuhn tet holding each ``q (n, 3)``."""
+    base = np.minimum(np.floor(q).astype(int), np.array(F.shape) - 2)
+    order = np.argsort(-(q - base), axis=1, kind="stable")
+    out = [base.copy()]
+    v = base.copy()
+    for k in range(3):
+        v[np.arange(len(v)), order[:, k]] += 1
+        out.append(v.copy())
+    return out
 
 
 if __name__ == "__main__":
