@@ -46,9 +46,11 @@ def scan_stereo(solid, folder):
     from biofoot.scan.stereo import pipeline
     from biofoot.scan.virtual import markers, views
 
-    cams = views.ring(
-        12, size=QUICK.get("stereo_size", (400, 300)), fov_deg=34.0, radius=500, height=350
-    )
+    size = QUICK.get("stereo_size", (400, 300))
+    cams = views.ring(12, size=size, fov_deg=34.0, radius=500, height=350)
+    # a second, low ring sees the toe, the heel and the sides (the upper ring alone sees the
+    # top only: length 182 mm of 250)
+    cams += views.ring(12, size=size, fov_deg=34.0, radius=500, height=60, start_deg=15.0)
     mk = markers.marker_points(solid, 300, min_z=solid.bounds[0][2] + 10)
     man = markers.write_marker_dataset(folder, solid, cams, mk)
     pipeline.run(man, folder / "out")
@@ -74,19 +76,32 @@ def scan_mirrors(solid, folder):
 
 
 def scan_laser(solid, folder):
+    """Two cameras, one on each side of the light sheet (toe and heel ends: one camera
+    alone sees the slopes facing it only), each calibrated and swept on its own; one cloud."""
+    import dataclasses
+
     import trimesh
 
+    from biofoot.scan.camera import Camera, look_at
     from biofoot.scan.laser import pipeline
     from biofoot.scan.virtual import laser
 
     scene = trimesh.util.concatenate([solid, laser.stage()])
     rig = laser.standard_rig(size=QUICK.get("laser_size", (320, 240)))
+    R, t = look_at((-260.0, 0.0, 480.0), (0.0, 0.0, 30.0), up=(0.0, 0.0, 1.0))
+    other = dataclasses.replace(rig, cam=Camera(rig.cam.K, rig.cam.size, R, t))
     step = 1.37 * QUICK.get("laser_coarser", 4)  # thesis: 1.37 mm slice spacing; coarser here
     frames = int(np.ceil(270.0 / step))
-    man = laser.write_laser_dataset(folder, scene, rig, frames=frames, step=step, start=-135.0)
-    pipeline.run(man, folder / "out")
-    pts = _above_stage(folder / "out" / "points.ply", folder / "foot_points.ply")
-    return pts
+    from biofoot.scan.cloud import PointCloud, read_ply, write_ply
+
+    clouds = []
+    for j, r in enumerate((rig, other)):
+        sub = folder / f"camera_{j}"
+        man = laser.write_laser_dataset(sub, scene, r, frames=frames, step=step, start=-135.0)
+        pipeline.run(man, sub / "out")
+        clouds.append(read_ply(sub / "out" / "points.ply").points)
+    write_ply(folder / "points.ply", PointCloud(np.vstack(clouds)))
+    return _above_stage(folder / "points.ply", folder / "foot_points.ply")
 
 
 def scan_fpp(solid, folder):
