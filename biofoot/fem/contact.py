@@ -8,8 +8,10 @@ point onto the master facets, interpolated with their quadratic basis). A point 
 closes (``g_q < 0``) carries the pressure ``p_q = -k g_q`` (``k`` MPa/mm), i.e. the energy
 ``k a_q g_q^2 / 2`` with ``a_q`` its area weight. ``tangential = "stick"`` also penalises the
 tangential relative displacement at contact points (no slip), ``"frictionless"`` does not.
-Which points are in contact is found by an active-set loop of linear solves
-(:func:`update_active`): the contact pressure then comes from the contact forces themselves,
+Which points are in contact is found by a semi-smooth Newton loop of linear solves: the
+active set of the next step is the set of points whose gap is closed (:func:`update_active`),
+and each step is damped by an exact line search on the (convex, piecewise quadratic) penalty
+energy (:func:`line_search`). The contact pressure comes from the contact forces themselves,
 and their sum balances the load.
 """
 
@@ -32,12 +34,13 @@ MAX_GAP_MM = 2.0
 INITIAL_CONTACT_MM = 2.0
 #: default limit of active-set iterations
 MAX_ITER = 40
-#: an inactive point becomes active when it penetrates deeper than this (mm; a fifth of the
-#: 0.05 mm acceptance of docs/fe_case.md)
-ACTIVATE_MM = 0.01
-#: an active point is released when its pressure would be tensile beyond this (MPa: 0.5 kPa,
-#: half the -1 kPa acceptance); the band between the two stops points switching back and forth
-RELEASE_MPA = 5e-4
+#: a point whose gap is within this of zero (mm) keeps its contact state (ties on round-off)
+TIE_MM = 1e-9
+#: bisection steps of the line search (step resolution 2^-40)
+LINE_SEARCH_STEPS = 40
+#: the full step is taken when the energy's slope there is below this fraction of its slope
+#: at the start (a curvature condition: 0 would reject an exact step on round-off)
+WOLFE_C2 = 1e-3
 TANGENTIAL = ("frictionless", "stick")
 
 
@@ -127,26 +130,84 @@ class Contact:
 
 
 def update_active(contact: Contact, u: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """The next active set, facet by facet (all quadrature points of a slave facet switch
-    together): an active facet stays unless its mean pressure (area-weighted over its
-    points, ``-k g``) is tensile beyond :data:`RELEASE_MPA`; an inactive facet joins when one
-    of its points penetrates deeper than :data:`ACTIVATE_MM`. Deciding per facet averages out
-    the sign changes of the quadratic facets' point pressures at the contact rim, which made a
-    point-wise rule peel the footprint ring by ring (one ring per iteration on the phantom
-    foot); the pressure checks are therefore on facet means (the pressure map's values)."""
+    """The next active set (q,) bool of a semi-smooth Newton step: the points whose gap is
+    closed at ``u`` (``g < 0``), point by point.
+
+    This is the generalised Newton step of the penalty energy ``k a g_-^2 / 2`` (see
+    :func:`line_search`): at convergence every active point is in compression and no
+    inactive point penetrates. A point within :data:`TIE_MM` of zero keeps its state (exact
+    ties would otherwise switch back and forth on round-off).
+    """
     g = contact.gaps(u)
-    if contact.facet_of is None:
-        release = active & (-contact.stiffness * g < -RELEASE_MPA)
-        return (active & ~release) | (~active & (g < -ACTIVATE_MM))
-    nf = int(contact.facet_of.max()) + 1
-    fa = np.bincount(contact.facet_of, active.astype(float), nf) > 0
-    a = contact.area
-    p_mean = np.bincount(contact.facet_of, -contact.stiffness * g * a, nf) / np.maximum(
-        np.bincount(contact.facet_of, a, nf), 1e-300
-    )
-    deep = np.bincount(contact.facet_of, (g < -ACTIVATE_MM).astype(float), nf) > 0
-    new_f = (fa & ~(p_mean < -RELEASE_MPA)) | (~fa & deep)
-    return new_f[contact.facet_of]
+    return (g < -TIE_MM) | (active & (g < TIE_MM))
+
+
+def line_search(
+    x: np.ndarray,
+    d: np.ndarray,
+    matvec,
+    f: np.ndarray,
+    contacts: tuple,
+    springs: tuple = (),
+) -> float:
+    """Step length ``t`` in (0, 1] minimising the energy along ``x + t d``.
+
+        The energy of the penalty contact problem is convex and piecewise quadratic:
+        ``J(x) = x.A x / 2 - f.x + sum_q k a_q min(g_q, 0)^2 / 2 + sum_s k_s max(e_s, 0)^2 / 2``
+        (``A`` the stiffness without contact and without the tension-only springs ``springs``,
+        which enter through their elongation ``e_s``). Its derivative along ``d`` is piecewise
+        linear and increasing: the full Newton step is taken when ``J'(1) <= c |J'(0)|``
+    (:data:`WOLFE_C2`: the full step is within round-off or the inexact solve of the minimum, or
+    before it), else the root
+        of ``J'`` in (0, 1) is found by bisection. Damping the steps this way makes the active
+        set loop a globally convergent (semi-smooth) Newton method: the full undamped loop
+        oscillated on the phantom foot (hundreds of points in and out per iteration).
+
+        Parameters
+        ----------
+        x, d : (N,) float
+            Current DOF vector and Newton direction, mm (``d`` zero at prescribed DOFs).
+        matvec : callable
+            ``matvec(v)`` = ``A v`` (N), N.
+        f : (N,) float
+            Applied loads, N.
+        contacts : tuple of Contact
+        springs : tuple of Spring
+            Tension-only springs.
+    """
+    from biofoot.fem.springs import spring_elongations
+
+    Ad = matvec(d)
+    r0 = float(d @ matvec(x) - d @ f)
+    dad = float(d @ Ad)
+    parts = []
+    for c in contacts:
+        g0 = c.gaps(x)
+        parts.append((c.stiffness * c.area, g0, c.gaps(d) - c.gap0))
+    if springs:
+        e0 = spring_elongations(springs, x)
+        de = spring_elongations(springs, d)
+        ks = np.array([s.stiffness for s in springs])
+
+    def slope(t: float) -> float:
+        v = r0 + t * dad
+        for ka, g0, dg in parts:
+            v += float((ka * np.minimum(g0 + t * dg, 0.0) * dg).sum())
+        if springs:
+            v += float((ks * np.maximum(e0 + t * de, 0.0) * de).sum())
+        return v
+
+    s0 = slope(0.0)
+    if s0 >= 0.0 or slope(1.0) <= -WOLFE_C2 * s0:
+        return 1.0  # no descent left (converged) or the full step is (near) the minimum
+    lo, hi = 0.0, 1.0
+    for _ in range(LINE_SEARCH_STEPS):
+        mid = 0.5 * (lo + hi)
+        if slope(mid) > 0.0:
+            hi = mid
+        else:
+            lo = mid
+    return max(0.5 * (lo + hi), 1e-6)
 
 
 def p2_triangle_basis(lam: np.ndarray) -> np.ndarray:
@@ -311,7 +372,8 @@ def contact_summary(contact: Contact, u: np.ndarray, active: np.ndarray, iterati
         "normal_force_N": force_n,
         "area_mm2": float(a[active].sum()),
         "peak_pressure_kPa": float(p.max() * 1e3) if len(p) else 0.0,
-        "min_pressure_kPa": _min_facet_pressure(contact, p, active) * 1e3,
+        "min_pressure_kPa": float(p[active].min() * 1e3) if active.any() else 0.0,
+        "min_facet_pressure_kPa": _min_facet_pressure(contact, p, active) * 1e3,
         "max_penetration_active_mm": float(max(-g[active].min(), 0.0)) if active.any() else 0.0,
         "max_penetration_inactive_mm": float(max(-g[inactive].min(), 0.0))
         if inactive.any()

@@ -5,14 +5,14 @@ from __future__ import annotations
 import logging
 import resource
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
 
 from biofoot.fem.assembly import assemble_stiffness
 from biofoot.fem.constraints import bsr_rows, check_constrained, eliminate, set_zero_diagonal
-from biofoot.fem.contact import ContactError, contact_summary, update_active
+from biofoot.fem.contact import ContactError, contact_summary, line_search, update_active
 from biofoot.fem.model import Model
 from biofoot.fem.post import principal, recover, von_mises
 from biofoot.fem.rigid import reduced_modes, reduction
@@ -26,6 +26,9 @@ MAX_ACTIVE_SET_ITER = 20
 #: the preconditioner of the previous active-set iteration is reused when fewer contact points
 #: than this fraction of the active ones changed state (else it is rebuilt)
 REUSE_MAX_CHANGE = 0.05
+#: relative residual of the inexact Newton steps of the contact loop (iterative solvers): the
+#: active set is found with this tolerance, then confirmed by a solve at the case's tolerance
+NEWTON_TOL = 1e-4
 #: penalty (relative to the mean stiffness diagonal) holding prescribed DOFs on rigid nodes
 RIGID_PENALTY = 1e8
 
@@ -103,6 +106,79 @@ def stiff_region_modes(model: Model, points: np.ndarray) -> np.ndarray:
     return np.hstack(cols) if cols else np.zeros((3 * len(points), 0))
 
 
+def coarse_contact_start(model, K, S_fixed, fixed, transfer, c_active, active, max_iter):
+    """The contact loop on the linear (P1) field of a TET10 model: a start for the fine loop.
+
+    The same damped semi-smooth Newton loop as :func:`solve`, on the Galerkin operator
+    ``P^T A P`` of the corner-node field (``P`` the P1 -> P2 interpolation without the
+    prescribed DOFs, which must be zero), solved directly (about a tenth of the DOFs; MKL
+    PARDISO when installed). The linear field is stiffer than the quadratic one (its
+    footprint is smaller), so its active set is a start, not the answer: measured on the
+    phantom demo it spares the fine loop its first iterations of tiny steps.
+
+    Returns
+    -------
+    x : (N,) float
+        ``P u_coarse``, mm.
+    c_active : list of (q,) bool
+        The contact active sets of the coarse solution.
+    active : (s,) bool
+        Tension-only spring states.
+    info : dict
+        ``iterations``, ``dofs``, ``seconds``.
+    """
+    from biofoot.fem.solvers import factorize
+
+    t0 = time.perf_counter()
+    n = model.n_dofs
+    Pn = transfer.P.tocoo()
+    rows = (3 * Pn.row[:, None] + np.arange(3)).ravel()
+    cols = (3 * Pn.col[:, None] + np.arange(3)).ravel()
+    vals = np.repeat(Pn.data, 3)
+    is_fixed = np.zeros(n, bool)
+    is_fixed[fixed] = True
+    c_fixed = is_fixed[(3 * transfer.coarse[:, None] + np.arange(3)).ravel()]
+    keep = ~is_fixed[rows] & ~c_fixed[cols]
+    P = sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, 3 * len(transfer.coarse)))
+    P = P[:, np.flatnonzero(~c_fixed)].tocsr()
+    Kb = (P.T @ (sp.csr_matrix(K) + S_fixed) @ P).tocsr()
+    f0 = model.f
+    to_springs = tuple(s for s in model.springs if s.tension_only)
+    x = np.zeros(n)
+    for it in range(1, max_iter + 1):
+        S = spring_matrix(
+            [s for s, a in zip(model.springs, active, strict=True) if a and s.tension_only], n
+        )
+        f = f0
+        for c, a in zip(model.contacts, c_active, strict=True):
+            Kc, fc = c.system(a, n)
+            S, f = S + Kc, f + fc
+        x_lin = P @ factorize(Kb + (P.T @ S @ P).tocsr()).solve(P.T @ f)
+        d = x_lin - x
+        step = line_search(x, d, lambda v: K @ v + S_fixed @ v, f0, model.contacts, to_springs)
+        x = x + step * d
+        elong = spring_elongations(model.springs, x)
+        new = np.array(
+            [elong[i] > 0 if s.tension_only else True for i, s in enumerate(model.springs)], bool
+        )
+        c_new = [update_active(c, x, a) for c, a in zip(model.contacts, c_active, strict=True)]
+        same = np.array_equal(new, active) and all(
+            np.array_equal(a, b) for a, b in zip(c_new, c_active, strict=True)
+        )
+        log.info(
+            "contact start (P1, %d DOFs) %d: step %.3f, %s contact points active",
+            P.shape[1],
+            it,
+            step,
+            "/".join(str(int(a.sum())) for a in c_new),
+        )
+        active, c_active = new, c_new
+        if same and step == 1.0:
+            break
+    info = {"iterations": it, "dofs": int(P.shape[1]), "seconds": time.perf_counter() - t0}
+    return x, c_active, active, info
+
+
 def stiffness(model: Model) -> sp.bsr_matrix:
     """Solid stiffness over all DOFs (anchors included as empty block rows), BSR 3x3.
 
@@ -150,9 +226,12 @@ def set_reactions(
 
 
 def _constrain_and_solve(
-    A, f, fixed, uc, B, name, model, scale, transfer=None, cache=None, x0=None
+    A, f, fixed, uc, B, name, model, scale, transfer=None, cache=None, x0=None, opts=None
 ):
-    """Solve ``A x = f`` with ``x[fixed] = uc``; returns x, info and the reactions (fixed,)."""
+    """Solve ``A x = f`` with ``x[fixed] = uc``; returns x, info and the reactions (fixed,).
+
+    ``opts`` (default ``model.solver``) sets the iterative tolerance."""
+    opts = model.solver if opts is None else opts
     rows = np.unique(fixed // 3)
     Arows = bsr_rows(A, rows)
     ufull = np.zeros(A.shape[0])
@@ -162,9 +241,9 @@ def _constrain_and_solve(
     A = set_zero_diagonal(A, fixed, scale)
     b[fixed] = A.diagonal()[fixed] * uc
     if name in ("amg", "pmg") and transfer is not None:
-        x, info = SOLVERS[name](A, b, B, model.solver, transfer, fixed, cache, x0)
+        x, info = SOLVERS[name](A, b, B, opts, transfer, fixed, cache, x0)
     else:
-        x, info = SOLVERS[name](A, b, B, model.solver, transfer, fixed)
+        x, info = SOLVERS[name](A, b, B, opts, transfer, fixed)
     x[fixed] = uc
     rf = (Arows @ x).reshape(-1, 3) - f.reshape(-1, 3)[rows]
     return x, info, rf[np.searchsorted(rows, fixed // 3), fixed % 3]
@@ -227,7 +306,26 @@ def solve(model: Model, solver: str | None = None) -> Result:
     max_iter = max(c.max_iter for c in model.contacts) if model.contacts else MAX_ACTIVE_SET_ITER
     seen: dict[bytes, int] = {}
     cache: dict = {}  # preconditioner kept across the active-set iterations
-    x_prev = None
+    newton = bool(model.contacts)
+    iterative = name not in ("direct",)
+    # the contact loop: damped (line-searched) semi-smooth Newton steps from the unloaded
+    # state; inexact steps (NEWTON_TOL) while the active set changes, then the case's tolerance
+    tight = not (newton and iterative and model.solver.tol < NEWTON_TOL)
+    loose = replace(model.solver, tol=NEWTON_TOL)
+    to_springs = tuple(s for s in model.springs if s.tension_only)
+    S_fixed = spring_matrix([s for s in model.springs if not s.tension_only], n_dofs)
+    if S_supports is not None:
+        S_fixed = S_fixed + S_supports
+    x_prev = np.zeros(n_dofs)
+    x_prev[fixed] = uc
+    history: list[dict] = []
+    coarse_info: dict = {}
+    if newton and transfer is not None and iterative and not np.any(uc):
+        t = time.perf_counter()
+        x_prev, c_active, active, coarse_info = coarse_contact_start(
+            model, K, S_fixed, fixed, transfer, c_active, active, max_iter
+        )
+        times["contact_start"] = time.perf_counter() - t
     for n_iter in range(1, max_iter + 1):
         S = spring_matrix([s for s, a in zip(model.springs, active, strict=True) if a], n_dofs)
         if S_supports is not None:
@@ -239,11 +337,11 @@ def solve(model: Model, solver: str | None = None) -> Result:
         # without springs K itself is constrained in place (no copy of the largest array)
         extra = model.springs or model.supports or model.contacts
         A = sp.bsr_matrix(K + S.tobsr(blocksize=(3, 3)), blocksize=(3, 3)) if extra else K
+        opts = model.solver if tight else loose
         if red is None:
             x, info, r_fixed = _constrain_and_solve(
-                A, f, fixed, uc, B, name, model, scale, transfer, cache, x_prev
+                A, f, fixed, uc, B, name, model, scale, transfer, cache, x_prev, opts
             )
-            x_prev = x
         else:
             # reduced system; prescribed DOFs on rigid nodes by a penalty on their body
             Ar = (red.T.T @ (A @ red.T) + penalty * (C.T @ C)).tocsr()
@@ -251,7 +349,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
             Ar = sp.bsr_matrix(Ar, blocksize=(3, 3))
             Ar.sort_indices()
             q, info, r_keep = _constrain_and_solve(
-                Ar, fr, col[fixed[~on_slave]], uc[~on_slave], B, name, model, scale
+                Ar, fr, col[fixed[~on_slave]], uc[~on_slave], B, name, model, scale, opts=opts
             )
             x = red.T @ q
             r_fixed = np.zeros(len(fixed))
@@ -259,35 +357,70 @@ def solve(model: Model, solver: str | None = None) -> Result:
             r_fixed[on_slave] = penalty * (uc[on_slave] - C @ q)
         times["setup"] += info.setup_s
         times["solve"] += info.solve_s
+        step = 1.0
+        if newton:
+            d = x - x_prev
+            d[fixed] = 0.0
+            step = line_search(
+                x_prev,
+                d,
+                lambda v: K @ v + S_fixed @ v,
+                f0,
+                model.contacts,
+                to_springs,
+            )
+            if step < 1.0:
+                x = x_prev + step * d
+        x_prev = x
         elong = spring_elongations(model.springs, x)
         new = active.copy()
         for i, s in enumerate(model.springs):
             if s.tension_only:
                 new[i] = elong[i] > 0
         c_new = [update_active(c, x, a) for c, a in zip(model.contacts, c_active, strict=True)]
-        same = np.array_equal(new, active) and all(
-            np.array_equal(a, b) for a, b in zip(c_new, c_active, strict=True)
-        )
-        if same or not (model.contacts or any(s.tension_only for s in model.springs)):
-            break
-        state = np.packbits(np.concatenate([new, *c_new])).tobytes()
-        if state in seen:
-            raise ContactError(
-                f"active set cycles: the state of iteration {n_iter} repeats iteration "
-                f"{seen[state]} (tension-only springs and contact points switch back and "
-                "forth); try a smaller contact stiffness or stick contact"
-            )
-        seen[np.packbits(np.concatenate([active, *c_active])).tobytes()] = n_iter
         changed = sum(int((a != b).sum()) for a, b in zip(c_new, c_active, strict=True))
+        same = np.array_equal(new, active) and changed == 0
+        history.append(
+            {
+                "linear_iterations": int(info.iterations),
+                "residual": float(info.residual),
+                "tol": float(opts.tol),
+                "step": float(step),
+                "active_points": [int(a.sum()) for a in c_new],
+                "changed_points": changed,
+                "seconds": round(info.setup_s + info.solve_s, 3),
+            }
+        )
+        log.info(
+            "active set %d: step %.3f, %d linear iterations (tol %.0e), %s contact points "
+            "active (%d changed), %d springs",
+            n_iter,
+            step,
+            info.iterations,
+            opts.tol,
+            "/".join(str(int(a.sum())) for a in c_new) or "no",
+            changed,
+            int(new.sum()),
+        )
+        if not (model.contacts or any(s.tension_only for s in model.springs)):
+            break
+        if same and step == 1.0:
+            if tight:
+                break
+            tight = True  # confirm the active set at the case's tolerance
+            continue
+        if step == 1.0:
+            state = np.packbits(np.concatenate([new, *c_new])).tobytes() + bytes([tight])
+            if state in seen:
+                raise ContactError(
+                    f"active set cycles: the state of iteration {n_iter} repeats iteration "
+                    f"{seen[state]} (tension-only springs and contact points switch back and "
+                    "forth); try a smaller contact stiffness or stick contact"
+                )
+            seen[state] = n_iter
         if changed > REUSE_MAX_CHANGE * max(sum(int(a.sum()) for a in c_new), 1):
             cache.clear()  # a large change of the contact stiffness: a fresh hierarchy
         active, c_active = new, c_new
-        log.info(
-            "active set %d: %d springs, %s contact points active, re-solving",
-            n_iter,
-            int(active.sum()),
-            "/".join(str(int(a.sum())) for a in c_active) or "no",
-        )
         del A
     else:
         if model.contacts or any(s.tension_only for s in model.springs):
@@ -319,6 +452,10 @@ def solve(model: Model, solver: str | None = None) -> Result:
         c.name: contact_summary(c, x, a, n_iter)
         for c, a in zip(model.contacts, c_active, strict=True)
     }
+    for c in model.contacts:
+        contact[c.name]["linear_iterations_total"] = sum(h["linear_iterations"] for h in history)
+        contact[c.name]["newton"] = history
+        contact[c.name]["coarse_start"] = coarse_info
     for c, a in zip(model.contacts, c_active, strict=True):
         g = c.gaps(x)[a]
         e_springs += 0.5 * float(c.stiffness * (c.area[a] * g**2).sum())

@@ -170,4 +170,23 @@ def pressure_summary(pp: PlantarPressure, frame, applied_normal_N: float) -> dic
         "contact_force_N": round(pp.total_force, 3),
         "applied_load_N": round(applied_normal_N, 3),
         "force_balance_rel_error": float(err),
+        "footprint_islands": footprint_islands(pp),
     }
+
+
+def footprint_islands(pp: PlantarPressure, threshold_kPa: float | None = None) -> int:
+    """Number of connected contact regions: facets above ``threshold_kPa`` (default
+    :data:`CONTACT_THRESHOLD_KPA`) joined when they share a corner node."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    thr = CONTACT_THRESHOLD_KPA if threshold_kPa is None else threshold_kPa
+    on = np.flatnonzero(np.asarray(pp.pressure) * 1e3 > thr)
+    if len(on) == 0:
+        return 0
+    corners = np.asarray(pp.facets)[on, :3]
+    _, node = np.unique(corners.ravel(), return_inverse=True)
+    rows = np.repeat(np.arange(len(on)), 3)
+    inc = csr_matrix((np.ones(len(rows)), (rows, node)), shape=(len(on), node.max() + 1))
+    count, _ = connected_components(inc @ inc.T, directed=False)
+    return int(count)
