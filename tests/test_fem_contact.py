@@ -152,3 +152,51 @@ def test_foot_support_option_is_checked():
 
     with pytest.raises(ConfigError, match=r"support must be one of.*'glued'"):
         MeshOptions(support="glued")
+
+
+def test_line_search_step_minimises_the_penalty_energy_along_the_line():
+    from biofoot.fem.contact import line_search
+    from biofoot.fem.solve import stiffness
+
+    mesh, bottom, f = _eccentric(pull=0.0)
+    con = build_contact("ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1))
+    m = _model(mesh, f, [con])
+    K = stiffness(m)
+    rng = np.random.default_rng(0)
+    x = 0.05 * rng.standard_normal(3 * mesh.n_nodes)
+    x[2::3] -= 0.1  # some points penetrate, some are lifted
+    r = K @ x - f  # gradient of the elastic part: a descent direction, scaled so that the
+    d = -2.0 * r * (r @ r) / (r @ (K @ r))  # elastic minimum along it lies at t = 0.5
+
+    def energy(t):
+        u = x + t * d
+        g = con.gaps(u)
+        return (
+            0.5 * u @ (K @ u)
+            - f @ u
+            + 0.5 * (con.stiffness * con.area * np.minimum(g, 0) ** 2).sum()
+        )
+
+    t = line_search(x, d, lambda v: K @ v, f, (con,))
+    grid = np.linspace(0.0, 1.0, 2001)
+    best = grid[np.argmin([energy(s) for s in grid])]
+    assert 0.05 < t < 0.95  # the contact stops the step inside the line
+    assert abs(t - best) <= 1e-3  # the grid's resolution
+    assert energy(t) <= min(energy(0.0), energy(1.0))
+
+
+def test_footprint_islands_counts_connected_contact_regions():
+    from biofoot.post.pressure import PlantarPressure, footprint_islands
+
+    # four triangles: 0-1 share an edge, 2 touches 1 at a corner, 3 is apart
+    facets = np.array([[0, 1, 2], [1, 2, 3], [3, 4, 5], [7, 8, 9]])
+    facets = np.hstack([facets, facets + 100])  # mid-edge node ids (unused)
+    pp = PlantarPressure(
+        facets, np.zeros((4, 3)), np.ones(4), np.array([0.01, 0.01, 0.01, 0.01]), np.zeros(4), 0.04
+    )
+    assert footprint_islands(pp) == 2
+    # without facet 1 the corner-sharing chain 0-1-2 breaks: 0, 2 and 3 are apart
+    p2 = np.array([0.01, 0.0, 0.01, 0.01])
+    pp2 = PlantarPressure(facets, np.zeros((4, 3)), np.ones(4), p2, np.zeros(4), 0.03)
+    assert footprint_islands(pp2) == 3
+    assert footprint_islands(pp2, threshold_kPa=20.0) == 0

@@ -149,6 +149,7 @@ def line_search(
     f: np.ndarray,
     contacts: tuple,
     springs: tuple = (),
+    stuck: list | None = None,
 ) -> float:
     """Step length ``t`` in (0, 1] minimising the energy along ``x + t d``.
 
@@ -181,9 +182,17 @@ def line_search(
     r0 = float(d @ matvec(x) - d @ f)
     dad = float(d @ Ad)
     parts = []
-    for c in contacts:
+    for i, c in enumerate(contacts):
         g0 = c.gaps(x)
         parts.append((c.stiffness * c.area, g0, c.gaps(d) - c.gap0))
+        if c.tangential == "stick" and stuck is not None and stuck[i].any():
+            q = stuck[i]
+            n = c.normal
+            t0, dt = c.relative(x)[q], c.relative(d)[q]
+            t0, dt = t0 - np.outer(t0 @ n, n), dt - np.outer(dt @ n, n)
+            ka = c.stiffness * c.area[q]
+            r0 += float((ka * (t0 * dt).sum(1)).sum())
+            dad += float((ka * (dt * dt).sum(1)).sum())
     if springs:
         e0 = spring_elongations(springs, x)
         de = spring_elongations(springs, d)

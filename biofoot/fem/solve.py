@@ -155,7 +155,9 @@ def coarse_contact_start(model, K, S_fixed, fixed, transfer, c_active, active, m
             S, f = S + Kc, f + fc
         x_lin = P @ factorize(Kb + (P.T @ S @ P).tocsr()).solve(P.T @ f)
         d = x_lin - x
-        step = line_search(x, d, lambda v: K @ v + S_fixed @ v, f0, model.contacts, to_springs)
+        step = line_search(
+            x, d, lambda v: K @ v + S_fixed @ v, f0, model.contacts, to_springs, c_active
+        )
         x = x + step * d
         elong = spring_elongations(model.springs, x)
         new = np.array(
@@ -368,6 +370,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
                 f0,
                 model.contacts,
                 to_springs,
+                c_active,
             )
             if step < 1.0:
                 x = x_prev + step * d
