@@ -51,7 +51,7 @@ LOAD_PARAMS = {
     "contact_stiffness": Param("MPa/mm", 0.0, 1e6, plausible=(1.0, 1000.0), open_lo=True),
 }
 #: The other keys of a load case.
-LOAD_OTHER = ("direction", "insole", "fascia", "ligaments", "leg_support", "solver")
+LOAD_OTHER = ("direction", "insole", "fascia", "ligaments", "leg_support", "solver", "tangential")
 
 
 @dataclass(frozen=True)
