@@ -200,3 +200,16 @@ def test_footprint_islands_counts_connected_contact_regions():
     pp2 = PlantarPressure(facets, np.zeros((4, 3)), np.ones(4), p2, np.zeros(4), 0.03)
     assert footprint_islands(pp2) == 3
     assert footprint_islands(pp2, threshold_kPa=20.0) == 0
+
+
+def test_solve_many_refuses_contact_models():
+    from biofoot.errors import InputError
+    from biofoot.fem.multi import solve_many
+
+    mesh, bottom, top = _block()
+    f = np.zeros(3 * mesh.n_nodes)
+    add_facet_traction(f, mesh.nodes, top, None, pressure=0.01)
+    con = build_contact("ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1))
+    m = _model(mesh, f, [con], [_hold(mesh, top)])
+    with pytest.raises(InputError, match=r"contact .* not supported by solve_many"):
+        solve_many([m, m])

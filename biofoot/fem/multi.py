@@ -63,6 +63,11 @@ def _check_same(models: Sequence[Model]) -> None:
             )
     if a.rigid_body is not None and np.any(a.rigid_body >= 0):
         raise InputError(f"{a.name!r}: rigid regions are not supported by solve_many")
+    if any(m.contacts for m in models):
+        raise InputError(
+            f"{a.name!r}: contact ([[contact]]) is not supported by solve_many (each load has "
+            "its own active set): solve each load case on its own"
+        )
 
 
 def recover_many(
