@@ -1,5 +1,8 @@
-"""``biofoot sweep``: the 3 x 3 sweep on a LocalCluster with 2 workers, re-run skipping, a bad
-run reported by its parameters, load-only runs sharing one factorisation, sweep-file errors."""
+"""``biofoot sweep``: the 3 x 3 sweep on a LocalCluster with 2 workers with one bad run reported
+by its parameters, re-run skipping, load-only runs sharing one factorisation, sweep-file errors.
+
+The default suite sweeps the tests' few-thousand-tet foot (``tests/data/sweep_foot.toml``); the
+heavy tests (``-m heavy``) sweep the small foot of ``tests/data/small_foot.toml``."""
 
 from __future__ import annotations
 
@@ -14,6 +17,107 @@ import pytest
 from biofoot.errors import ConfigError
 from biofoot.sweep import read_sweep, run_sweep
 from biofoot.sweep.spec import LOAD_ONLY
+
+DATA = Path(__file__).parent / "data"
+#: insole E x soft-tissue E (MPa), every combination; soft-tissue nu 0.45, but 0.5 (not a valid
+#: isotropic Poisson ratio) in the combination insole 0.6 / soft tissue 0.225 (``run_006``).
+INSOLE_E, SOFT_E = (0.15, 0.3, 0.6), (0.225, 0.45, 0.9)
+BAD = {"insole_E_MPa": 0.6, "soft_tissue_E_MPa": 0.225, "soft_tissue_nu": 0.5}
+
+
+@pytest.fixture(scope="module")
+def sweep_bad_3x3(tmp_path_factory):
+    """The 3 x 3 sweep (insole modulus x soft-tissue modulus) of the tests' small foot on a
+    LocalCluster with 2 workers, from scratch (the base stages run once in ``base/``), one
+    combination with soft-tissue nu = 0.5: the outputs of cases/demo_sweep.toml."""
+    d = tmp_path_factory.mktemp("sweep_small")
+    combos = [(i, s) for i in INSOLE_E for s in SOFT_E]
+    nu = [
+        BAD["soft_tissue_nu"] if (i, s) == (BAD["insole_E_MPa"], BAD["soft_tissue_E_MPa"]) else 0.45
+        for i, s in combos
+    ]
+    text = (Path(__file__).parents[1] / "cases" / "demo_sweep.toml").read_text()
+    text = text.replace('case = "demo.toml"', f'case = "{DATA / "sweep_foot.toml"}"')
+    text = text.replace('design = "grid"', 'design = "zip"')
+    text = text.replace("values = [0.15, 0.3, 0.6]", f"values = {[i for i, _ in combos]}")
+    text = text.replace("values = [0.225, 0.45, 0.9]", f"values = {[s for _, s in combos]}")
+    text = text.replace(
+        "[outputs]",
+        f'[[parameter]]\nname = "soft_tissue_nu"\ntarget = "materials.soft_tissue.nu"\n'
+        f"values = {nu}\n\n[outputs]",
+    )
+    (d / "sweep.toml").write_text(text)
+    sw = read_sweep(d / "sweep.toml")
+    out = d / "out"
+    return sw, out, run_sweep(sw, out, workers=2)
+
+
+def test_3x3_sweep_with_a_bad_run_table_plots_and_physics(sweep_bad_3x3):
+    """Eight runs finish, the bad one is reported by its parameters with its error; the table
+    (Parquet and CSV) and both plots are written; every run is an ordinary case folder with the
+    base stages linked in; stiffer soft tissue or insole -> smaller displacement."""
+    import pyarrow.csv as pcsv
+    import pyarrow.parquet as pq
+
+    _, out, s = sweep_bad_3x3
+    assert s["runs"] == 9 and s["ok"] == 8 and s["cluster"]["local_workers"] == 2, s
+    assert [f["run"] for f in s["failed"]] == ["run_006"] and s["failed"][0]["values"] == BAD
+    err = s["failed"][0]["error"]
+    assert "nu" in err and "0.5" in err, err
+    t = pq.read_table(out / "table.parquet").to_pydict()
+    c = pcsv.read_csv(out / "table.csv").to_pydict()
+    assert t["run"] == c["run"] == [f"run_{i:03d}" for i in range(9)]
+    assert t["status"] == ["ok"] * 6 + ["failed"] + ["ok"] * 2
+    assert t["error"][6] == err and t["max_displacement_mm"][6] is None
+    for f in ("outputs_vs_parameters.png", "tornado.png"):
+        assert (out / f).stat().st_size > 10_000
+    for r in t["run"]:
+        run = out / "runs" / r
+        for st in ("ct", "read", "segment", "mesh"):
+            assert (run / st).is_symlink() and (run / st).resolve() == (out / "base" / st)
+        rec = json.loads((run / "run.json").read_text())
+        assert rec["status"] == t["status"][int(r[4:])]
+        assert (run / "solve" / "result.vtu").is_file() == (rec["status"] == "ok")
+    mesh = json.loads((out / "base" / "mesh" / "stage.json").read_text())["summary"]
+    assert mesh["size_mm"] == {"bone_edge": 12.0, "skin_edge": 20.0, "max_size": 25.0}
+    assert mesh["elements"] < 12_000  # tests/data/small_foot.toml: 17,314
+    ins = np.array(t["insole_E_MPa"]).reshape(3, 3)
+    soft = np.array(t["soft_tissue_E_MPa"]).reshape(3, 3)
+    assert np.all(ins == np.array(INSOLE_E)[:, None]) and np.all(soft == np.array(SOFT_E))
+    umax = np.array([np.nan if v is None else v for v in t["max_displacement_mm"]]).reshape(3, 3)
+    # along soft tissue (rows) and insole (columns); NaN (the bad run) compares False: skipped
+    for d in (np.diff(umax, axis=1), np.diff(umax, axis=0)):
+        assert np.all(d[np.isfinite(d)] < 0), umax
+    assert np.isfinite(umax).sum() == 8
+    area = np.array([v for v in t["contact_area_mm2"] if v is not None])
+    assert np.all(area > 1000)
+    force = json.loads((out / "runs" / "run_004" / "solve" / "summary.json").read_text())
+    assert force["pressure"]["contact_force_N"] == pytest.approx(350.0, rel=1e-6)
+
+
+def test_3x3_rerun_skips_done_runs_and_reports_the_bad_one(sweep_bad_3x3):
+    """``biofoot sweep`` again: the eight done runs are skipped, the failed one is tried again
+    and printed with its parameter values and error."""
+    sw, out, _ = sweep_bad_3x3
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "biofoot.cli.main",
+            "sweep",
+            str(sw.path),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "8 of 9 runs ok (8 already done)" in r.stdout, r.stdout
+    assert f"failed run_006 {BAD}: " in r.stdout and "nu" in r.stdout, r.stdout
+    assert json.loads((out / "sweep.json").read_text())["skipped_done"] == 8
 
 
 @pytest.mark.heavy

@@ -333,6 +333,10 @@ def run_sweep(
                 processes=True,
                 memory_limit=f"{int(mesh_mb)}MB" if workers is None else "auto",
                 dashboard_address=None,
+                # no dashboard, and the scheduler's HTTP server (/metrics) on a free port: the
+                # default 8787 is taken by any other sweep or cluster on this machine (a warning,
+                # and the port moves anyway)
+                scheduler_kwargs={"dashboard_address": ":0"},
                 env=env,
             )
             client = Client(cluster)

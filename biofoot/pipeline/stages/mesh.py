@@ -4,6 +4,10 @@ Options (``[stages.mesh]``)
 ---------------------------
 preset : "tiny" | "coarse" | "standard"
     Mesh size (see :data:`biofoot.model.mesh.PRESETS`).
+bone_edge, skin_edge, max_size : float
+    Override the preset's bone and skin surface edge lengths and largest tet edge (mm; each
+    one given replaces the preset's value; e.g. the tests' coarsest foot,
+    ``tests/data/sweep_foot.toml``).
 insole_thickness : float
     Insole slab thickness (mm, default 8).
 support : "bonded" | "contact" | "ground"
@@ -44,15 +48,20 @@ PARAMS = {
     "min_gap": Param("mm", 0.0, 20.0, plausible=(0.2, 5.0), open_lo=True),
     "cartilage_gap": Param("mm", 0.0, 20.0, plausible=(0.0, 5.0)),
     "tilt_deg": Param("deg", -45.0, 45.0, plausible=(-30.0, 30.0)),
+    "bone_edge": Param("mm", 0.0, 100.0, plausible=(1.0, 20.0), open_lo=True),
+    "skin_edge": Param("mm", 0.0, 100.0, plausible=(1.0, 30.0), open_lo=True),
+    "max_size": Param("mm", 0.0, 100.0, plausible=(1.0, 30.0), open_lo=True),
     "min_dihedral_deg": Param("deg", 0.0, 60.0, open_hi=True),
     "min_scaled_jacobian": Param("", -1.0, 1.0, open_hi=True),
 }
 OTHER = ("preset", "support")
+#: The options that override the preset's sizes (fields of :class:`~biofoot.model.mesh.SizePreset`).
+SIZES = ("bone_edge", "skin_edge", "max_size")
 
 
 def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     from biofoot.model.build import SUPPORTS, MeshOptions, build_foot_model, write_model
-    from biofoot.model.mesh import PRESETS
+    from biofoot.model.mesh import PRESETS, SizePreset
     from biofoot.model.quality import QualityThresholds
     from biofoot.model.surfaces import read_surfaces
 
@@ -70,8 +79,14 @@ def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
             f'{opt.where}: contact_depth applies to support = "bonded" only (the contact '
             'models find their own footprint); remove it or set support = "bonded"'
         )
+    preset = opt.string("preset", d.preset, choices=tuple(PRESETS))
+    size = None
+    if any(opt.has(k) for k in SIZES):
+        p = PRESETS[preset]
+        size = SizePreset(**{k: opt.param(k, PARAMS[k], getattr(p, k)) for k in SIZES})
     opts = MeshOptions(
-        preset=opt.string("preset", d.preset, choices=tuple(PRESETS)),
+        preset=preset,
+        size=size,
         insole_thickness=opt.param(
             "insole_thickness", PARAMS["insole_thickness"], d.insole_thickness
         ),
@@ -89,5 +104,7 @@ def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     model = build_foot_model(bones, skin, opts)
     summary = write_model(model, ctx.work)
     summary["preset"] = opts.preset
+    if size is not None:
+        summary["size_mm"] = dict(size.__dict__)
     summary["source"] = src.name  # the stage whose surfaces were meshed
     return summary
