@@ -34,6 +34,16 @@ log = logging.getLogger(__name__)
 
 #: Memory a worker needs for a foot solve: a base plus a share per DOF (MB), from the peak RSS
 #: of the direct (PARDISO) solve of the 54k-DOF phantom model (1.6 GB incl. the base).
+#: What a sweep writes into its output folder (claimed as a ``sweep`` output).
+SWEEP_ENTRIES = [
+    "base",
+    "runs",
+    "sweep.json",
+    "table.csv",
+    "table.parquet",
+    "outputs_vs_parameters.png",
+    "tornado.png",
+]
 WORKER_BASE_MB = 500.0
 WORKER_MB_PER_DOF = 0.02
 #: TET10 nodes per linear-mesh node and element (edges of a tet mesh: ~1.24 per element).
@@ -277,11 +287,17 @@ def run_sweep(
     """
     from dask.distributed import Client, LocalCluster, as_completed
 
+    from biofoot.io.outdir import claim_dir, read_marker
     from biofoot.pipeline.runner import run_case
     from biofoot.sweep.table import write_outputs
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    prev = read_marker(out)
+    if prev is None or prev["command"] == "sweep":
+        # what this call writes is a sweep output: `biofoot sweep` may re-run it (skipping the
+        # runs done) without --force; the CLI has checked the folder before (force or not)
+        claim_dir(out, "sweep", SWEEP_ENTRIES, force=True)
     t_start = time.perf_counter()
     order, stage_opts = _stage_order(sweep.case)
     first = min(order.index(p.stage) for p in sweep.parameters if p.stage in order)

@@ -28,23 +28,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-#: What a sweep writes into its output folder.
-SWEEP_ENTRIES = [
-    "base",
-    "runs",
-    "sweep.json",
-    "table.csv",
-    "table.parquet",
-    "outputs_vs_parameters.png",
-    "tornado.png",
-]
-
-
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from biofoot.io.outdir import claim_dir
     from biofoot.sweep import read_sweep, run_sweep
+    from biofoot.sweep.engine import SWEEP_ENTRIES
 
     sw = read_sweep(args.sweep)
     out = Path(args.out) if args.out else Path("out") / sw.name
