@@ -26,6 +26,7 @@ feet are of one specimen, so this is a leave-one-side-out test, not a new anatom
 from __future__ import annotations
 
 import base64
+import hashlib
 import json
 import zlib
 from dataclasses import dataclass, field
@@ -67,6 +68,11 @@ MIN_INSIDE = 0.3
 CROP_QUANTILES = (0.2, 0.35, 0.5, 0.65, 0.8)
 #: A crop is centred on the median of the reference points this near (mm, along the axis).
 CROP_SLAB_MM = 10.0
+#: A fit that maps at least this share of the reference points inside the field of view sees
+#: the whole foot: no crop restarts (they are for cut views; the phantom maps 100 %).
+COMPLETE_VIEW = 0.99
+#: Registrations kept per process (:func:`atlas_seeds`): the same foot block is fitted once.
+CACHE_SIZE = 16
 #: Target surface points used (at most).
 MAX_TARGET_POINTS = 40000
 #: Surface points stored per reference.
@@ -444,23 +450,12 @@ def atlas_seeds(
     prior : (labels (planes, rows, cols) uint8, names dict)
         Only with ``labels=True``.
     """
-    tries = [side] if side else ["right", "left"]
-    target = _surface_points(filled, affine)
     a = np.asarray(affine, float)
+    target = _surface_points(filled, affine)
     corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
     corners = (corners * (np.array(filled.shape) - 1)) @ a[:3, :3].T + a[:3, 3]
     box = (corners.min(axis=0), corners.max(axis=0))
-    best = None
-    for sd in tries:
-        ref = atlas if isinstance(atlas, Atlas) else get_atlas(resolve_atlas(atlas, sd))
-        m = np.array([1.0, 1.0, 1.0]) if sd == ref.side else np.array([-1.0, 1.0, 1.0])
-        res = fit(ref.points * m, target, box=box, restart=False)
-        if best is None or res[0] < best[0][0]:
-            best = (res, sd, m, ref)
-    if best[0][0] > RESTART_MM:  # a cut view: the restarts, for the better side only
-        res, sd, m, ref = best
-        best = (fit(ref.points * m, target, box=box, start=res), sd, m, ref)
-    (med, rot, s, t), sd, m, ref = best
+    (med, rot, s, t), sd, m, ref = _register(filled, a, target, box, side, atlas)
     if labels:
         prior = transfer_labels(ref, filled, a, rot, s, t, m)
     inv = np.linalg.inv(a)
@@ -491,6 +486,48 @@ def atlas_seeds(
     if labels:
         return out, med, sd, prior
     return out, med, sd
+
+
+_CACHE: dict = {}
+
+
+def _register(filled, affine, target, box, side, atlas):
+    """The similarity fit of :func:`atlas_seeds`, cached per process on the inputs' bytes.
+
+    Returns ((median mm, R (3, 3), scale, t (3,)), side, mirror (3,), Atlas).
+    """
+    h = hashlib.sha1()
+    for arr in (np.packbits(np.asarray(filled, bool)), np.asarray(filled.shape), affine):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    h.update(repr(side).encode())
+    if isinstance(atlas, Atlas):
+        h.update(np.ascontiguousarray(atlas.points, float).tobytes())
+        h.update(repr((atlas.side, sorted(atlas.seeds))).encode())
+    else:
+        h.update(repr(atlas).encode())
+    key = h.hexdigest()
+    hit = _CACHE.get(key)
+    if hit is not None and (not isinstance(atlas, Atlas) or hit[3] is atlas):
+        (med, rot, s, t), sd, m, ref = hit
+        return (med, rot.copy(), s, t.copy()), sd, m.copy(), ref
+    tries = [side] if side else ["right", "left"]
+    best = None
+    for sd in tries:
+        ref = atlas if isinstance(atlas, Atlas) else get_atlas(resolve_atlas(atlas, sd))
+        m = np.array([1.0, 1.0, 1.0]) if sd == ref.side else np.array([-1.0, 1.0, 1.0])
+        res = fit(ref.points * m, target, box=box, restart=False)
+        if best is None or res[0] < best[0][0]:
+            best = (res, sd, m, ref)
+    (med, rot, s, t), sd, m, ref = best
+    if med > RESTART_MM:  # a cut view: the restarts, for the better side only
+        x = s * (ref.points * m) @ rot.T + t
+        if _inside(x, box).mean() < COMPLETE_VIEW:  # (a view of the whole foot: none)
+            best = (fit(ref.points * m, target, box=box, start=best[0]), sd, m, ref)
+    if len(_CACHE) >= CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = best
+    (med, rot, s, t), sd, m, ref = best
+    return (med, rot.copy(), s, t.copy()), sd, m.copy(), ref
 
 
 def transfer_labels(ref: Atlas, filled, affine, rot, scale, t, mirror) -> tuple[np.ndarray, dict]:
