@@ -17,6 +17,7 @@ VHF = SHARED / "ct" / "vhf-feet"
 #: The modules of a minute or more, run first so that the pytest-xdist workers of `make test`
 #: (one module at a time each) do not end with one long module running alone.
 SLOW_FIRST = (
+    "test_sweep",
     "test_demo",
     "test_validate",
     "test_segment_phantom",
@@ -27,6 +28,7 @@ SLOW_FIRST = (
     "test_segment_calibrate",
     "test_phantom",
     "test_geometry_rebuild",
+    "test_fit",
 )
 
 

@@ -34,11 +34,6 @@ def test_label_map_grid_mismatch(phantom):
         segment_ct(phantom.volume, label_map=np.zeros((5, 5, 5), np.uint8))
 
 
-def test_side_absent(phantom):
-    with pytest.raises(InputError, match="right foot only"):
-        segment_ct(phantom.volume, side="left")
-
-
 def test_bad_side_name(phantom):
     with pytest.raises(InputError, match="side must be one of"):
         segment_ct(phantom.volume, side="middle")

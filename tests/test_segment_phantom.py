@@ -25,6 +25,15 @@ def seg(phantom):
     return segment_ct(phantom.volume, side="right")
 
 
+def test_side_absent(phantom, seg):
+    """Asking for the left foot of a right-foot CT is a clear error (after ``seg``: the
+    same volume, so the atlas fit comes from the per-process cache)."""
+    from biofoot.errors import InputError
+
+    with pytest.raises(InputError, match="right foot only"):
+        segment_ct(phantom.volume, side="left")
+
+
 def test_every_bone_one_label_with_its_name(phantom, seg):
     assert seg.sides == ("right",)
     assert sorted(seg.names.values()) == sorted(phantom.names.values())
