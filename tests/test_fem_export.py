@@ -232,17 +232,110 @@ def test_unknown_format_is_named(block, tmp_path):
         export_model(block[0], tmp_path / "x.vtk")
 
 
-@pytest.mark.parametrize("fmt", ["inp", "feb"])
-def test_contact_pairs_are_refused_by_name(block, tmp_path, fmt):
-    from dataclasses import replace
-
+def _contact_case(kind: str, tangential: str, k: float):
+    """A block on a rigid ground ("ground") or pressed onto a separate, larger block whose
+    bottom is fixed ("insole"), as in tests/test_fem_contact.py; 10 / 20 kPa on the top."""
     from biofoot.fem.contact import build_contact
+    from biofoot.fem.mesh import TetMesh, box_mesh
+    from biofoot.fem.model import Model, SolverOptions, Support, add_facet_traction
     from biofoot.fem.sets import face_table, region_boundary
 
-    m, _ = block
-    ft = face_table(m.mesh)
-    bnd = ft.faces[region_boundary(m.mesh, ft, None)]
-    bottom = bnd[np.all(np.abs(m.mesh.nodes[bnd[:, :3], 2]) < 1e-9, axis=1)]
-    con = build_contact("sole", m.mesh.nodes, bottom, (0, 0, 0), (0, 0, 1))
-    with pytest.raises(UnsupportedFeatureError, match=r"contact pair\(s\) sole"):
-        export_model(replace(m, contacts=(con,)), tmp_path / f"c.{fmt}")
+    def block(z0, div, size):
+        p, t = box_mesh(size, div, (-size[0] / 2, -size[1] / 2, z0))
+        mesh = TetMesh.from_arrays(p, t, None, {"block": 0})
+        ft = face_table(mesh)
+        bnd = ft.faces[region_boundary(mesh, ft, None)]
+        z = mesh.nodes[bnd[:, :3], 2]
+        return (
+            mesh,
+            bnd[np.all(np.abs(z - z0) < 1e-9, 1)],
+            bnd[np.all(np.abs(z - z0 - size[2]) < 1e-9, 1)],
+        )
+
+    if kind == "ground":
+        mesh, bottom, top = block(0.0, (4, 4, 2), (20.0, 20.0, 10.0))
+        nodes, el, region, names = mesh.nodes, mesh.elements, mesh.region, {"block": 0}
+        master, p0, fixed, top_set, pres = None, (0, 0, 0), np.zeros(0, np.int64), top, 0.01
+    else:
+        up, bottom, top_set = block(5.0, (4, 4, 2), (10.0, 10.0, 5.0))
+        lo, lo_bottom, lo_top = block(0.0, (5, 5, 2), (14.0, 14.0, 5.0))
+        n_up = up.n_nodes
+        nodes = np.vstack([up.nodes, lo.nodes])
+        el = np.vstack([up.elements, lo.elements + n_up])
+        region = np.r_[np.zeros(up.n_elements, int), np.ones(lo.n_elements, int)]
+        names = {"foot": 0, "insole": 1}
+        master, p0, pres = lo_top + n_up, (0, 0, 5.0), 0.02
+        fixed = np.sort((3 * (np.unique(lo_bottom) + n_up)[:, None] + np.arange(3)).ravel())
+    mesh = TetMesh(nodes, el, region, names)
+    f = np.zeros(3 * mesh.n_nodes)
+    add_facet_traction(f, nodes, top_set, None, pressure=pres)
+    con = build_contact(
+        "sole", nodes, bottom, p0, (0, 0, 1), master=master, tangential=tangential, stiffness=k
+    )
+    # frictionless contact leaves x, y to a sideways support of the top
+    hold = Support("hold", np.unique(top_set), 1e-2 * np.diag([1.0, 1.0, 0.0]))
+    return Model(
+        mesh,
+        np.full(mesh.n_elements, 1.0),
+        np.full(mesh.n_elements, 0.3),
+        fixed_dofs=fixed,
+        fixed_values=np.zeros(len(fixed)),
+        load=f,
+        contacts=(con,),
+        supports=(hold,) if tangential == "frictionless" else (),
+        solver=SolverOptions("direct"),
+    )
+
+
+@pytest.mark.parametrize("kind,tangential", [("ground", "frictionless"), ("insole", "stick")])
+def test_inp_contact_pair_keywords(tmp_path, kind, tangential):
+    from biofoot.fem.sets import LOCAL_FACES
+
+    m = _contact_case(kind, tangential, 20.0)
+    con = m.contacts[0]
+    text = export_model(m, tmp_path / "c.inp").read_text()
+    sect = text.split("*SURFACE, NAME=SLAVE_sole, TYPE=ELEMENT\n")[1].split("*")[0]
+    faces = [ln.split(", ") for ln in sect.strip().splitlines()]
+    assert len(faces) == len(np.unique(con.facet_of))
+    # every slave face label names the element face with the facet's corners
+    for (e, lab), fac in zip(faces, con.facets, strict=True):
+        lf = LOCAL_FACES[int(lab[1:]) - 1, :3]
+        assert set(m.mesh.elements[int(e) - 1, lf]) == set(fac[:3])
+    assert "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR\n2.000000000E+01\n" in text
+    assert ("*FRICTION" in text) == (tangential == "stick")
+    assert "*CONTACT PAIR, INTERACTION=SI_sole, TYPE=SURFACE TO SURFACE" in text
+    assert "SLAVE_sole, MASTER_sole" in text
+    assert ("TYPE=C3D8" in text) == (kind == "ground")  # a rigid plane: a fixed ground plate
+
+
+#: measured (ccx 2.20): ground 3.7e-7, insole (punch edge on a non-matching mesh) 1.0e-2
+CCX_CONTACT_TOL = {"ground": 1e-5, "insole": 1.5e-2}
+
+
+@pytest.mark.skipif(ccx_binary() is None, reason="CalculiX (ccx) not installed")
+@pytest.mark.parametrize(
+    "kind,tangential,k", [("ground", "frictionless", 1.0), ("insole", "stick", 20.0)]
+)
+def test_ccx_runs_the_contact_deck_and_agrees(tmp_path, kind, tangential, k):
+    m = _contact_case(kind, tangential, k)
+    r = fem.solve(m)
+    c = run_ccx(export_model(m, tmp_path / "c.inp"), m.mesh.n_nodes)
+    u = r.displacement
+    assert np.abs(c["displacement"] - u).max() <= CCX_CONTACT_TOL[kind] * np.abs(u).max()
+    load = -m.f.reshape(-1, 3).sum(axis=0)[2]
+    assert r.contact["sole"]["normal_force_N"] == pytest.approx(load, rel=1e-9)
+    if kind == "ground":  # the ground plate carries the whole load in ccx too
+        assert c["totals"]["NG_SOLE"][2] == pytest.approx(load, rel=1e-6)
+
+
+@pytest.mark.parametrize("fmt", ["inp"])
+def test_a_placement_that_is_no_rigid_move_of_the_master_is_refused(tmp_path, fmt):
+    from dataclasses import replace
+
+    m = _contact_case("ground", "frictionless", 20.0)
+    con = m.contacts[0]
+    # biofoot placed the slave 0.5 mm down onto master facets of its own body: the deck
+    # cannot move the master without moving the slave
+    bad = replace(con, master_facets=con.facets[:2], gap0=con.gap0 - 0.5)
+    with pytest.raises(UnsupportedFeatureError, match=r"contact pair sole: .*placed the slave"):
+        export_model(replace(m, contacts=(bad,)), tmp_path / f"c.{fmt}")

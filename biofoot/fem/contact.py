@@ -87,6 +87,10 @@ class Contact:
     max_iter: int = MAX_ITER
     facets: np.ndarray | None = None  # (f, 6) slave facets facing the support
     facet_of: np.ndarray | None = None  # (q,) index into facets of each point
+    master_facets: np.ndarray | None = None  # (g, 6) master facets (None: rigid plane)
+    #: the support plane's point as given, mm (``gap0 = (points - plane_point) . normal -
+    #: offset``: the offset is the placement, read by the exporters)
+    plane_point: np.ndarray | None = None
 
     def initial_active(self) -> np.ndarray:
         """Points (q,) bool of the facets with a point within :data:`INITIAL_CONTACT_MM` of
@@ -320,6 +324,8 @@ def build_contact(
         int(max_iter),
         slave,
         f_idx,
+        None if master is None else np.asarray(master, np.int64),
+        p0,
     )
 
 

@@ -66,9 +66,8 @@ def export_model(
     if fmt not in FORMATS:
         known = ", ".join(sorted(FORMATS))
         raise InputError(f"{path}: unknown export format {fmt!r}; expected one of {known}")
-    deck = deck_of(model, spring_active)
     try:
-        text = FORMATS[fmt][1](deck)
+        text = FORMATS[fmt][1](deck_of(model, spring_active))
     except NotImplementedError as exc:
         raise UnsupportedFeatureError(f"{fmt} export of model {model.name!r}: {exc}") from None
     return write_text(path, text)

@@ -17,6 +17,11 @@ from biofoot.fem.model import Model
 #: length (mm) of the ground springs that model an elastic support (any length gives the same
 #: linear stiffness; 10 mm keeps the ground nodes near the model)
 GROUND_SPRING_MM = 10.0
+#: the same for a model with contact: ccx's step is then nonlinear and a SPRINGA's force
+#: follows its deformed length, so a displacement ``w`` across a spring of length ``L``
+#: stretches it by ``w^2 / 2L`` (measured: 6.2e-4 mm of rigid drift on a block that sinks
+#: 0.11 mm with 10 mm ground springs); 1e5 mm makes that 1e-7 of biofoot's linear spring
+GROUND_SPRING_CONTACT_MM = 1.0e5
 #: coupling weights below this fraction of the largest are dropped (TET10 corner nodes of a
 #: flat facet set carry exactly zero area weight)
 WEIGHT_EPS = 1e-12
@@ -62,18 +67,162 @@ class Deck:
     springs: tuple[Spring, ...]
     ground: np.ndarray  # (g,) ground nodes (all components fixed)
     landmarks: dict[str, int]  # name -> node (spring-end reference nodes, anchors)
-    contacts: tuple[str, ...] = ()  # names of the model's contact pairs (not exported)
+    contacts: tuple[ContactPair, ...] = ()
+
+
+@dataclass(frozen=True)
+class ContactPair:
+    """A unilateral penalty contact pair in solver-neutral form.
+
+    ``slave`` (f, 2) and ``master`` (g, 2) are (element, local face) pairs, 0-based, the local
+    face numbered as Abaqus/CalculiX's C3D10 faces minus one (0: corners 1-2-3, 1: 1-4-2,
+    2: 2-4-3, 3: 3-4-1); ``slave_facets`` / ``master_facets`` the same faces as (., 6) node ids
+    (corners, then mid-edge nodes; outward normals). A rigid plane is written as a fixed
+    ground plate: ``ground_hex`` (h, 8) node ids of hexahedra (C3D8 / hex8 order) whose face
+    5-6-7-8 lies in the (placed) support plane, all their nodes fixed; ``ground_faces`` (h,)
+    the local face (1-based: 2) of those hexahedra that is the master surface.
+    """
+
+    name: str
+    slave: np.ndarray
+    slave_facets: np.ndarray
+    master: np.ndarray | None
+    master_facets: np.ndarray | None
+    ground_hex: np.ndarray | None
+    stiffness: float  # MPa/mm: contact pressure per unit overclosure
+    tangential: str  # "frictionless" or "stick"
+    normal: np.ndarray  # (3,) support normal towards the slave body
+    offset: float  # mm: biofoot's placement (the master moved by offset * normal)
+
+
+#: ground plates of rigid-plane contacts: cells per side and thickness (mm); margin around the
+#: slave's footprint as a fraction of its size
+GROUND_CELLS = 4
+GROUND_THICKNESS_MM = 5.0
+GROUND_MARGIN = 0.2
+#: |offset| (mm) below which biofoot's placement is taken as none
+OFFSET_EPS_MM = 1e-9
 
 
 def refuse_contacts(deck: Deck, fmt: str) -> None:
-    """Raise NotImplementedError naming the contact pairs (penalty Gauss-point contact has no
-    like-for-like counterpart in ``fmt``)."""
+    """Kept for writers without contact: raise NotImplementedError naming the pairs."""
     if deck.contacts:
         raise NotImplementedError(
-            f"contact pair(s) {', '.join(deck.contacts)}: biofoot's penalty Gauss-point "
-            f"contact has no like-for-like {fmt} keyword here; export the bonded model "
-            '(mesh stage support = "bonded") or the model without [[contact]]'
+            f"contact pair(s) {', '.join(c.name for c in deck.contacts)}: no {fmt} contact writer"
         )
+
+
+def _face_index(elements: np.ndarray) -> dict[tuple[int, int, int], tuple[int, int]]:
+    from biofoot.fem.sets import LOCAL_FACES
+
+    out = {}
+    for j, lf in enumerate(LOCAL_FACES):
+        for e, tri in enumerate(np.sort(elements[:, lf[:3]], axis=1).tolist()):
+            out[tuple(tri)] = (e, j)
+    return out
+
+
+def _faces_of(facets: np.ndarray, index: dict, what: str) -> np.ndarray:
+    out = np.zeros((len(facets), 2), np.int64)
+    for i, tri in enumerate(np.sort(facets[:, :3], axis=1).tolist()):
+        if tuple(tri) not in index:
+            raise NotImplementedError(f"{what}: facet {i} is not a face of any element")
+        out[i] = index[tuple(tri)]
+    return out
+
+
+def _component_nodes(mesh, seed_nodes: np.ndarray) -> np.ndarray:
+    """Mesh nodes (k,) connected (through elements) to ``seed_nodes``."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    el = mesh.elements
+    m, n = len(el), mesh.n_nodes
+    inc = sp.csr_matrix(
+        (np.ones(el.size), (np.repeat(np.arange(m), el.shape[1]), el.ravel())), shape=(m, n)
+    )
+    _, lab = connected_components(inc.T @ inc, directed=False)
+    return np.flatnonzero(np.isin(lab, np.unique(lab[seed_nodes])))
+
+
+def contact_pairs(model: Model, pts: list, next_id: int) -> tuple[list, int, np.ndarray]:
+    """The exported contact pairs of ``model``; appends ground-plate nodes to ``pts``.
+
+    Returns the pairs, the next free node id and the (n_mesh, 3) translation of the mesh
+    nodes (a deformable master's body moved by biofoot's placement offset).
+    """
+    mesh = model.mesh
+    shift = np.zeros((mesh.n_nodes, 3))
+    if not model.contacts:
+        return [], next_id, shift
+    index = _face_index(mesh.elements)
+    pairs = []
+    for c in model.contacts:
+        where = f"contact pair {c.name}"
+        if c.facets is None or c.plane_point is None:
+            raise NotImplementedError(f"{where}: built without its facets and plane")
+        n = np.asarray(c.normal, float)
+        used = np.unique(c.facet_of)  # slave facets with a point below max_height
+        sf = c.facets[used]
+        offset = float(np.mean((c.points - c.plane_point) @ n - c.gap0))
+        if abs(offset) < OFFSET_EPS_MM:
+            offset = 0.0
+        ground = None
+        mfaces = None
+        if c.master_facets is None:
+            p0 = c.plane_point + offset * n
+            t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+            t1 /= np.linalg.norm(t1)
+            t2 = np.cross(n, t1)
+            xy = (mesh.nodes[np.unique(sf)] - p0) @ np.stack([t1, t2], 1)
+            lo, hi = xy.min(0), xy.max(0)
+            pad = GROUND_MARGIN * (hi - lo).max() + 1.0
+            lo, hi = lo - pad, hi + pad
+            g = GROUND_CELLS
+            a = np.linspace(lo[0], hi[0], g + 1)
+            b = np.linspace(lo[1], hi[1], g + 1)
+            A, B = np.meshgrid(a, b, indexing="ij")
+            plane = p0 + A.ravel()[:, None] * t1 + B.ravel()[:, None] * t2  # (g+1)^2
+            base = next_id
+            pts += [plane - GROUND_THICKNESS_MM * n, plane]
+            next_id += 2 * len(plane)
+            hexes = []
+            for i in range(g):
+                for j in range(g):
+                    q = [
+                        i * (g + 1) + j,
+                        (i + 1) * (g + 1) + j,
+                        (i + 1) * (g + 1) + j + 1,
+                        i * (g + 1) + j + 1,
+                    ]  # counter-clockwise about n (t1 x t2 = n)
+                    hexes.append([base + k for k in q] + [base + len(plane) + k for k in q])
+            ground = np.asarray(hexes, np.int64)
+        else:
+            mfaces = _faces_of(c.master_facets, index, f"{where} master")
+            if offset:
+                moved = _component_nodes(mesh, np.unique(c.master_facets))
+                if np.isin(moved, np.unique(sf)).any():
+                    raise NotImplementedError(
+                        f"{where}: biofoot placed the slave {offset:.4g} mm along the normal "
+                        "and the master is connected to it: the placement cannot be written "
+                        "as a rigid move of the master (use place = false)"
+                    )
+                shift[moved] += offset * n
+        pairs.append(
+            ContactPair(
+                c.name,
+                _faces_of(sf, index, f"{where} slave"),
+                sf,
+                mfaces,
+                None if c.master_facets is None else c.master_facets,
+                ground,
+                float(c.stiffness),
+                c.tangential,
+                n,
+                offset,
+            )
+        )
+    return pairs, next_id, shift
 
 
 def safe_name(name: str) -> str:
@@ -115,10 +264,11 @@ def deck_of(model: Model, spring_active: dict[str, bool] | None = None) -> Deck:
         tension = s.tension_only and spring_active is None
         springs.append(Spring(s.name, ids[0], ids[1], float(s.stiffness), tension))
     ground = []
+    glen = GROUND_SPRING_CONTACT_MM if model.contacts else GROUND_SPRING_MM
     for sup in model.supports:
         lam, vec = np.linalg.eigh(sup.matrix)
         for j in np.flatnonzero(lam > 1e-12 * max(lam.max(), 1e-300)):
-            g = mesh.nodes[sup.nodes] + GROUND_SPRING_MM * vec[:, j][None, :]
+            g = mesh.nodes[sup.nodes] + glen * vec[:, j][None, :]
             gid = next_id + np.arange(len(sup.nodes))
             pts.append(g)
             ground.append(gid)
@@ -144,7 +294,9 @@ def deck_of(model: Model, spring_active: dict[str, bool] | None = None) -> Deck:
         pts.append(mesh.nodes[nodes].mean(axis=0)[None, :])
         rigid[rname] = next_id
         next_id += 1
+    pairs, next_id, shift = contact_pairs(model, pts, next_id)
     nodes = np.vstack(pts)
+    nodes[:n] += shift
     forces = np.zeros((len(nodes), 3))
     forces[: n + len(model.anchors)] = model.f.reshape(-1, 3)
     return Deck(
@@ -163,5 +315,5 @@ def deck_of(model: Model, spring_active: dict[str, bool] | None = None) -> Deck:
         tuple(springs),
         np.concatenate(ground) if ground else np.zeros(0, np.int64),
         landmarks,
-        tuple(c.name for c in model.contacts),
+        tuple(pairs),
     )

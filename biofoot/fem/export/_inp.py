@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from biofoot.fem.export._common import Deck, refuse_contacts, safe_name
+from biofoot.fem.export._common import ContactPair, Deck, safe_name
 
 #: entries per data line of a list (Abaqus: at most 16 per line)
 PER_LINE = 8
@@ -31,8 +31,7 @@ def _wrap(items: list[str], per_line: int = PER_LINE) -> list[str]:
 
 
 def inp_text(deck: Deck) -> str:
-    """The whole deck as text (one static step)."""
-    refuse_contacts(deck, "Abaqus/CalculiX")
+    """The whole deck as text (one static step; nonlinear in ccx when there is contact)."""
     bad = [s.name for s in deck.springs if s.tension_only]
     if bad:
         # a NONLINEAR *SPRING is not iterated in a linear *STATIC step (ccx 2.x keeps the
@@ -67,6 +66,15 @@ def inp_text(deck: Deck) -> str:
     for k, s in enumerate(deck.springs):
         L.append(f"*ELEMENT, TYPE=SPRINGA, ELSET=S_{safe_name(s.name)}")
         L.append(f"{n_el + k + 1}, {s.a + 1}, {s.b + 1}")
+    n_el += len(deck.springs)
+    for c in deck.contacts:
+        if c.ground_hex is not None:
+            L.append(f"*ELEMENT, TYPE=C3D8, ELSET=G_{safe_name(c.name)}")
+            L += [
+                f"{n_el + k + 1}, " + ", ".join(str(i + 1) for i in h)
+                for k, h in enumerate(c.ground_hex)
+            ]
+            n_el += len(c.ground_hex)
     for name, node in deck.landmarks.items():
         L += [f"*NSET, NSET=L_{safe_name(name)}", str(node + 1)]
     for mat, (E, nu) in deck.materials.items():
@@ -86,7 +94,26 @@ def inp_text(deck: Deck) -> str:
             L += _wrap(terms, 4)  # 4 terms (12 entries) per line
     for s in deck.springs:
         L += [f"*SPRING, ELSET=S_{safe_name(s.name)}", "", _real(s.k)]
-    L += ["*STEP", "*STATIC", "*BOUNDARY"]
+    first_ground = len(deck.elements) + len(deck.springs)
+    for c in deck.contacts:
+        L += _contact_lines(c, first_ground)
+        if c.ground_hex is not None:
+            first_ground += len(c.ground_hex)
+    if deck.contacts:
+        # contact makes the step nonlinear in ccx: one increment of the whole load (biofoot
+        # applies it at once; a sticking point keeps its tangential offset from the start),
+        # ccx cuts it back only if its contact iterations fail
+        L += [
+            "*STEP, INC=100",
+            "*STATIC",
+            f"{_real(1.0)}, {_real(1.0)}, {_real(1e-4)}, {_real(1.0)}",
+            "*BOUNDARY",
+        ]
+        for c in deck.contacts:
+            if c.ground_hex is not None:
+                L.append(f"NG_{safe_name(c.name)}, 1, 3, {_real(0.0)}")
+    else:
+        L += ["*STEP", "*STATIC", "*BOUNDARY"]
     if len(deck.ground):
         L += [f"{g + 1}, 1, 3, {_real(0.0)}" for g in deck.ground]
     for d, v in zip(deck.fixed, deck.fixed_values, strict=True):
@@ -95,6 +122,9 @@ def inp_text(deck: Deck) -> str:
     if len(nz):
         L.append("*CLOAD")
         L += [f"{i + 1}, {c + 1}, {_real(deck.forces[i, c])}" for i, c in nz]
+    for c in deck.contacts:
+        if c.ground_hex is not None:  # the plate's reactions: the contact force
+            L += [f"*NODE PRINT, NSET=NG_{safe_name(c.name)}, TOTALS=ONLY", "RF"]
     L += [
         "*NODE PRINT, NSET=NMESH",
         "U",
@@ -103,3 +133,42 @@ def inp_text(deck: Deck) -> str:
         "*END STEP",
     ]
     return "\n".join(L) + "\n"
+
+
+#: Coulomb coefficient standing for biofoot's "stick" (no slip where in contact): the
+#: tangential penalty never reaches the slip limit mu p
+STICK_MU = 1.0e4
+
+
+def _contact_lines(c: ContactPair, first_ground: int) -> list[str]:
+    """Model-definition lines of one contact pair (surfaces, interaction, pair)."""
+    name = safe_name(c.name)
+    L = [f"** contact pair {c.name}: penalty {c.stiffness:g} MPa/mm, {c.tangential}"]
+    if c.offset:
+        L.append(f"** master moved {c.offset:.9g} mm along the normal: biofoot's placement")
+    if c.ground_hex is not None:
+        nodes = np.unique(c.ground_hex) + 1
+        L += [f"*NSET, NSET=NG_{name}", *_wrap([str(i) for i in nodes])]
+        L += [f"*MATERIAL, NAME=GROUND_{name}", "*ELASTIC", f"{_real(1.0e3)}, {_real(0.3)}"]
+        L.append(f"*SOLID SECTION, ELSET=G_{name}, MATERIAL=GROUND_{name}")
+    L.append(f"*SURFACE, NAME=SLAVE_{name}, TYPE=ELEMENT")
+    L += [f"{e + 1}, S{j + 1}" for e, j in c.slave]
+    L.append(f"*SURFACE, NAME=MASTER_{name}, TYPE=ELEMENT")
+    if c.ground_hex is not None:
+        L += [f"{first_ground + k + 1}, S2" for k in range(len(c.ground_hex))]
+    else:
+        L += [f"{e + 1}, S{j + 1}" for e, j in c.master]
+    # surface-to-surface penalty: the linear law's slope is contact pressure per overclosure
+    # (MPa/mm), biofoot's stiffness, integrated over the slave faces as biofoot does
+    L += [
+        f"*SURFACE INTERACTION, NAME=SI_{name}",
+        "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR",
+        _real(c.stiffness),
+    ]
+    if c.tangential == "stick":
+        L += ["*FRICTION", f"{_real(STICK_MU)}, {_real(c.stiffness)}"]
+    L += [
+        f"*CONTACT PAIR, INTERACTION=SI_{name}, TYPE=SURFACE TO SURFACE, SMALL SLIDING",
+        f"SLAVE_{name}, MASTER_{name}",
+    ]
+    return L

@@ -32,7 +32,8 @@ def ccx_binary() -> str | None:
 def run_ccx(inp: str | os.PathLike[str], n_nodes: int, threads: int = 2) -> dict[str, np.ndarray]:
     """Run ``ccx`` on ``inp`` (in its folder); returns ``displacement`` (n, 3) mm and
     ``stress`` (n, 6) MPa (Voigt xx, yy, zz, yz, xz, xy, ccx's extrapolated nodal average) for
-    nodes ``0 .. n_nodes - 1``.
+    nodes ``0 .. n_nodes - 1``, ``totals`` (set name -> (3,) N, the printed reaction totals)
+    and ``log`` (ccx's output).
 
     Raises
     ------
@@ -55,8 +56,22 @@ def run_ccx(inp: str | os.PathLike[str], n_nodes: int, threads: int = 2) -> dict
     return {
         "displacement": read_dat_displacements(dat, n_nodes),
         "stress": read_frd_stress(frd, n_nodes),
+        "totals": read_dat_totals(dat),
         "log": out,
     }
+
+
+def read_dat_totals(path: Path) -> dict[str, np.ndarray]:
+    """Set name -> (3,) of the last ``total force`` block per set of a ``.dat`` file (the
+    ``*NODE PRINT, TOTALS=ONLY`` RF output: a contact pair's ground-plate reaction, N)."""
+    out = {}
+    lines = Path(path).read_text().splitlines()
+    for i, line in enumerate(lines):
+        m = re.match(r"\s*total force \(fx,fy,fz\) for set (\S+)", line)
+        if m:
+            vals = next(ln for ln in lines[i + 1 :] if ln.strip()).split()
+            out[m.group(1)] = np.array([float(v) for v in vals[:3]])
+    return out
 
 
 def read_dat_displacements(path: Path, n_nodes: int) -> np.ndarray:
