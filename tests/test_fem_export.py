@@ -156,11 +156,12 @@ FEB_SCHEMA = {
     "Module": ({"type"}, set()),
     "Control": (set(), {"analysis", "time_steps", "step_size", "solver"}),
     "Material": (set(), {"material"}),
-    "Mesh": (set(), {"Nodes", "Elements", "NodeSet", "DiscreteSet"}),
+    "Mesh": (set(), {"Nodes", "Elements", "NodeSet", "DiscreteSet", "Surface", "SurfacePair"}),
     "MeshDomains": (set(), {"SolidDomain"}),
     "MeshData": (set(), {"NodeData"}),
     "Boundary": (set(), {"bc"}),
     "Loads": (set(), {"nodal_load"}),
+    "Contact": (set(), {"contact"}),
     "Discrete": (set(), {"discrete_material", "discrete"}),
     "LoadData": (set(), {"load_controller"}),
     "Output": (set(), {"plotfile"}),
@@ -328,7 +329,60 @@ def test_ccx_runs_the_contact_deck_and_agrees(tmp_path, kind, tangential, k):
         assert c["totals"]["NG_SOLE"][2] == pytest.approx(load, rel=1e-6)
 
 
-@pytest.mark.parametrize("fmt", ["inp"])
+#: FEBio 4.0 user manual, sliding-elastic contact: the parameters this writer sets
+FEB_SLIDING_ELASTIC = {
+    "laugon",
+    "penalty",
+    "auto_penalty",
+    "two_pass",
+    "symmetric_stiffness",
+    "tension",
+    "search_tol",
+    "fric_coeff",
+}
+
+
+@pytest.mark.parametrize("kind,tangential", [("ground", "frictionless"), ("insole", "stick")])
+def test_feb_contact_is_well_formed_febio_4(tmp_path, kind, tangential):
+    m = _contact_case(kind, tangential, 20.0)
+    con = m.contacts[0]
+    root = ET.parse(export_model(m, tmp_path / "c.feb")).getroot()
+    names = [sec.tag for sec in root]
+    assert names.index("Loads") < names.index("Contact") < names.index("LoadData")
+    for sec in root:
+        attrs, children = FEB_SCHEMA[sec.tag]
+        assert attrs <= set(sec.attrib), sec.tag
+        assert {c.tag for c in sec} <= children, sec.tag
+    (c,) = root.findall("Contact/contact")
+    assert c.get("type") == "sliding-elastic" and c.get("surface_pair") == "sole"
+    assert {e.tag for e in c} == FEB_SLIDING_ELASTIC
+    assert float(c.find("penalty").text) == 20.0 and c.find("auto_penalty").text == "0"
+    assert c.find("tension").text == "0"
+    assert (float(c.find("fric_coeff").text) > 0) == (tangential == "stick")
+    mesh = root.find("Mesh")
+    pair = mesh.find("SurfacePair[@name='sole']")
+    surf = {s.get("name"): s for s in mesh.findall("Surface")}
+    sec, pri = surf[pair.find("secondary").text], surf[pair.find("primary").text]
+    tri = np.array([[int(i) - 1 for i in f.text.split(",")] for f in sec], np.int64)
+    assert {f.tag for f in sec} == {"tri6"}
+    assert np.array_equal(tri, con.facets[np.unique(con.facet_of)])  # outward, C3D10 order
+    xyz = np.array([[float(v) for v in n.text.split(",")] for n in mesh.find("Nodes")])
+    if kind == "ground":  # the plate's top faces lie in the support plane, all nodes fixed
+        assert {f.tag for f in pri} == {"quad4"}
+        top = np.array([[int(i) - 1 for i in f.text.split(",")] for f in pri])
+        assert np.allclose(xyz[top, 2], 0.0, atol=1e-9)
+        (hexes,) = [e for e in mesh.findall("Elements") if e.get("type") == "hex8"]
+        plate = {int(i) - 1 for e in hexes for i in e.text.split(",")}
+        bc = root.find("Boundary/bc[@name='ground_sole']")
+        held = {int(i) - 1 for i in mesh.find("NodeSet[@name='ground_sole']").text.split(",")}
+        assert bc.get("type") == "zero displacement" and held == plate
+        assert {d.get("name") for d in root.find("MeshDomains")} == {"block", "ground_sole"}
+    else:
+        master = np.array([[int(i) - 1 for i in f.text.split(",")] for f in pri], np.int64)
+        assert np.array_equal(master, con.master_facets)
+
+
+@pytest.mark.parametrize("fmt", ["inp", "feb"])
 def test_a_placement_that_is_no_rigid_move_of_the_master_is_refused(tmp_path, fmt):
     from dataclasses import replace
 

@@ -7,7 +7,9 @@ Sections used, as the FEBio 4.0 user manual documents them: ``Module`` (``solid`
 ``DiscreteSet``), ``MeshDomains`` (``SolidDomain``), ``MeshData`` (``NodeData`` vec3 map of
 the nodal forces), ``Boundary`` (``zero displacement``, ``prescribed displacement``,
 ``linear constraint`` for the distributing couplings), ``Loads`` (``nodal_load`` of type
-``nodal_force``), ``Discrete`` (``linear spring``), ``LoadData`` (one linear load curve) and
+``nodal_force``), ``Contact`` (``sliding-elastic`` on a ``SurfacePair`` of two ``Surface``
+sets of ``tri6`` / ``quad4`` faces; a rigid plane as a fixed ``hex8`` plate), ``Discrete``
+(``linear spring``), ``LoadData`` (one linear load curve) and
 ``Output``. FEBio's tet10 node order is meshio's (corners, then edges 1-2, 2-3, 3-1, 1-4,
 2-4, 3-4). FEBio solves finite-strain problems (``isotropic elastic`` is St Venant-Kirchhoff),
 which tends to biofoot's linear model for small displacements.
@@ -19,9 +21,11 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from biofoot.fem.export._common import Deck, refuse_contacts, safe_name
+from biofoot.fem.export._common import Deck, safe_name
 
 AXES = "xyz"
+#: Coulomb coefficient standing for biofoot's "stick" (the same as the .inp writer's)
+STICK_MU = 1.0e4
 
 
 def _ids(nodes) -> str:
@@ -30,7 +34,6 @@ def _ids(nodes) -> str:
 
 def feb_text(deck: Deck) -> str:
     """The whole ``.feb`` file as text."""
-    refuse_contacts(deck, "FEBio")
     bad = [s.name for s in deck.springs if s.tension_only]
     if bad:
         raise NotImplementedError(
@@ -75,6 +78,17 @@ def feb_text(deck: Deck) -> str:
             f"      <center_of_mass>{c[0]:.9g},{c[1]:.9g},{c[2]:.9g}</center_of_mass>",
             "    </material>",
         ]
+    for c in deck.contacts:
+        if c.ground_hex is not None:  # a fixed plate standing for the rigid plane
+            L += [
+                f'    <material id="{len(mat_id) + len(rigid_mat) + 1}" '
+                f'name="ground_{safe_name(c.name)}" type="isotropic elastic">',
+                "      <density>1</density>",
+                "      <E>1000</E>",
+                "      <v>0.3</v>",
+                "    </material>",
+            ]
+            rigid_mat[f"ground_{c.name}"] = f"ground_{safe_name(c.name)}"
     L += ["  </Material>", "  <Mesh>", '    <Nodes name="all">']
     L += [
         f'      <node id="{i + 1}">{x:.12g},{y:.12g},{z:.12g}</node>'
@@ -88,6 +102,16 @@ def feb_text(deck: Deck) -> str:
             for e, c in zip(idx, deck.elements[idx], strict=True)
         ]
         L.append("    </Elements>")
+    n_el = len(deck.elements)
+    for c in deck.contacts:
+        if c.ground_hex is not None:
+            L.append(f'    <Elements type="hex8" name="ground_{safe_name(c.name)}">')
+            L += [
+                f'      <elem id="{n_el + k + 1}">{_ids(h)}</elem>'
+                for k, h in enumerate(c.ground_hex)
+            ]
+            L.append("    </Elements>")
+            n_el += len(c.ground_hex)
     # node sets: prescribed DOFs grouped by (component, value); the loaded nodes; ground
     groups: dict[tuple[int, float], list[int]] = {}
     for d, v in zip(deck.fixed, deck.fixed_values, strict=True):
@@ -111,10 +135,37 @@ def feb_text(deck: Deck) -> str:
         L.append(f'    <DiscreteSet name="springs_{m + 1}">')
         L += [f"      <delem>{deck.springs[j].a + 1},{deck.springs[j].b + 1}</delem>" for j in js]
         L.append("    </DiscreteSet>")
+    for c in deck.contacts:
+        name = safe_name(c.name)
+        if c.ground_hex is not None:
+            L.append(f'    <NodeSet name="ground_{name}">{_ids(np.unique(c.ground_hex))}</NodeSet>')
+        L.append(f'    <Surface name="{name}_secondary">')
+        L += [f'      <tri6 id="{k + 1}">{_ids(f)}</tri6>' for k, f in enumerate(c.slave_facets)]
+        L += ["    </Surface>", f'    <Surface name="{name}_primary">']
+        if c.ground_hex is not None:  # the plates' faces 5-6-7-8: outward along the normal
+            L += [
+                f'      <quad4 id="{k + 1}">{_ids(h[4:])}</quad4>'
+                for k, h in enumerate(c.ground_hex)
+            ]
+        else:
+            L += [
+                f'      <tri6 id="{k + 1}">{_ids(f)}</tri6>' for k, f in enumerate(c.master_facets)
+            ]
+        L += [
+            "    </Surface>",
+            f'    <SurfacePair name="{name}">',
+            f"      <primary>{name}_primary</primary>",
+            f"      <secondary>{name}_secondary</secondary>",
+            "    </SurfacePair>",
+        ]
     L += ["  </Mesh>", "  <MeshDomains>"]
     for rname in deck.blocks:
         mat = rigid_mat.get(rname) or safe_name(deck.section[rname])
         L.append(f'    <SolidDomain name="{safe_name(rname)}" mat="{mat}"/>')
+    for c in deck.contacts:
+        if c.ground_hex is not None:
+            g = f"ground_{safe_name(c.name)}"
+            L.append(f'    <SolidDomain name="{g}" mat="{g}"/>')
     L.append("  </MeshDomains>")
     if len(loaded):
         L += [
@@ -134,6 +185,16 @@ def feb_text(deck: Deck) -> str:
             "      <z_dof>1</z_dof>",
             "    </bc>",
         ]
+    for c in deck.contacts:
+        if c.ground_hex is not None:
+            g = f"ground_{safe_name(c.name)}"
+            L += [
+                f'    <bc name="{g}" type="zero displacement" node_set="{g}">',
+                "      <x_dof>1</x_dof>",
+                "      <y_dof>1</y_dof>",
+                "      <z_dof>1</z_dof>",
+                "    </bc>",
+            ]
     for name, comp, val in bcs:
         if val == 0.0:
             flags = "".join(f"<{a}_dof>{int(i == comp)}</{a}_dof>" for i, a in enumerate(AXES))
@@ -172,6 +233,27 @@ def feb_text(deck: Deck) -> str:
             "    </nodal_load>",
             "  </Loads>",
         ]
+    if deck.contacts:
+        L.append("  <Contact>")
+        for c in deck.contacts:
+            # sliding-elastic with a plain penalty (no augmentation, no auto scaling): the
+            # contact traction is penalty x gap, penalty in pressure per length (MPa/mm), as
+            # biofoot's; no tension; "stick" as a friction coefficient no load reaches
+            mu = STICK_MU if c.tangential == "stick" else 0.0
+            L += [
+                f'    <contact type="sliding-elastic" name="{safe_name(c.name)}" '
+                f'surface_pair="{safe_name(c.name)}">',
+                "      <laugon>0</laugon>",
+                f"      <penalty>{c.stiffness:.12g}</penalty>",
+                "      <auto_penalty>0</auto_penalty>",
+                "      <two_pass>0</two_pass>",
+                "      <symmetric_stiffness>0</symmetric_stiffness>",
+                "      <tension>0</tension>",
+                "      <search_tol>0.01</search_tol>",
+                f"      <fric_coeff>{mu:.12g}</fric_coeff>",
+                "    </contact>",
+            ]
+        L.append("  </Contact>")
     if spring_groups:
         L.append("  <Discrete>")
         for m, (k, _) in enumerate(spring_groups):
