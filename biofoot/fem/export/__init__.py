@@ -6,7 +6,8 @@ the TET10 mesh (meshio node order = Abaqus C3D10 = FEBio tet10 order), one secti
 region, the *assembled* consistent nodal loads (so pressures, patch forces and gravity arrive
 exactly as biofoot integrated them), prescribed DOFs, springs between reference nodes tied to
 their patches by distributing couplings (``u_ref = sum w_i u_i``, biofoot's area weights) and
-elastic supports as spring pairs to fixed ground nodes.
+elastic supports as spring pairs to fixed ground nodes, and contact pairs as the target's
+penalty contact (CalculiX surface-to-surface, FEBio sliding-elastic; docs/fe_case.md).
 
 >>> from biofoot.fem.export import export_model
 >>> export_model(model, "foot.inp")  # doctest: +SKIP

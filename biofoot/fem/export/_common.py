@@ -2,7 +2,8 @@
 
 Node ids in a :class:`Deck` are 0-based; the writers add 1. Nodes: the mesh nodes, then the
 anchors, then one reference node per spring end on a set, then the ground nodes of the
-elastic supports, then one reference node per rigid body.
+elastic supports, then one reference node per rigid body, then the nodes of the ground plate
+of each rigid-plane contact pair.
 """
 
 from __future__ import annotations
