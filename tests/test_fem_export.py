@@ -156,11 +156,12 @@ FEB_SCHEMA = {
     "Module": ({"type"}, set()),
     "Control": (set(), {"analysis", "time_steps", "step_size", "solver"}),
     "Material": (set(), {"material"}),
-    "Mesh": (set(), {"Nodes", "Elements", "NodeSet", "DiscreteSet"}),
+    "Mesh": (set(), {"Nodes", "Elements", "NodeSet", "DiscreteSet", "Surface", "SurfacePair"}),
     "MeshDomains": (set(), {"SolidDomain"}),
     "MeshData": (set(), {"NodeData"}),
     "Boundary": (set(), {"bc"}),
     "Loads": (set(), {"nodal_load"}),
+    "Contact": (set(), {"contact"}),
     "Discrete": (set(), {"discrete_material", "discrete"}),
     "LoadData": (set(), {"load_controller"}),
     "Output": (set(), {"plotfile"}),
@@ -232,17 +233,163 @@ def test_unknown_format_is_named(block, tmp_path):
         export_model(block[0], tmp_path / "x.vtk")
 
 
-@pytest.mark.parametrize("fmt", ["inp", "feb"])
-def test_contact_pairs_are_refused_by_name(block, tmp_path, fmt):
-    from dataclasses import replace
-
+def _contact_case(kind: str, tangential: str, k: float):
+    """A block on a rigid ground ("ground") or pressed onto a separate, larger block whose
+    bottom is fixed ("insole"), as in tests/test_fem_contact.py; 10 / 20 kPa on the top."""
     from biofoot.fem.contact import build_contact
+    from biofoot.fem.mesh import TetMesh, box_mesh
+    from biofoot.fem.model import Model, SolverOptions, Support, add_facet_traction
     from biofoot.fem.sets import face_table, region_boundary
 
-    m, _ = block
-    ft = face_table(m.mesh)
-    bnd = ft.faces[region_boundary(m.mesh, ft, None)]
-    bottom = bnd[np.all(np.abs(m.mesh.nodes[bnd[:, :3], 2]) < 1e-9, axis=1)]
-    con = build_contact("sole", m.mesh.nodes, bottom, (0, 0, 0), (0, 0, 1))
-    with pytest.raises(UnsupportedFeatureError, match=r"contact pair\(s\) sole"):
-        export_model(replace(m, contacts=(con,)), tmp_path / f"c.{fmt}")
+    def block(z0, div, size):
+        p, t = box_mesh(size, div, (-size[0] / 2, -size[1] / 2, z0))
+        mesh = TetMesh.from_arrays(p, t, None, {"block": 0})
+        ft = face_table(mesh)
+        bnd = ft.faces[region_boundary(mesh, ft, None)]
+        z = mesh.nodes[bnd[:, :3], 2]
+        return (
+            mesh,
+            bnd[np.all(np.abs(z - z0) < 1e-9, 1)],
+            bnd[np.all(np.abs(z - z0 - size[2]) < 1e-9, 1)],
+        )
+
+    if kind == "ground":
+        mesh, bottom, top = block(0.0, (4, 4, 2), (20.0, 20.0, 10.0))
+        nodes, el, region, names = mesh.nodes, mesh.elements, mesh.region, {"block": 0}
+        master, p0, fixed, top_set, pres = None, (0, 0, 0), np.zeros(0, np.int64), top, 0.01
+    else:
+        up, bottom, top_set = block(5.0, (4, 4, 2), (10.0, 10.0, 5.0))
+        lo, lo_bottom, lo_top = block(0.0, (5, 5, 2), (14.0, 14.0, 5.0))
+        n_up = up.n_nodes
+        nodes = np.vstack([up.nodes, lo.nodes])
+        el = np.vstack([up.elements, lo.elements + n_up])
+        region = np.r_[np.zeros(up.n_elements, int), np.ones(lo.n_elements, int)]
+        names = {"foot": 0, "insole": 1}
+        master, p0, pres = lo_top + n_up, (0, 0, 5.0), 0.02
+        fixed = np.sort((3 * (np.unique(lo_bottom) + n_up)[:, None] + np.arange(3)).ravel())
+    mesh = TetMesh(nodes, el, region, names)
+    f = np.zeros(3 * mesh.n_nodes)
+    add_facet_traction(f, nodes, top_set, None, pressure=pres)
+    con = build_contact(
+        "sole", nodes, bottom, p0, (0, 0, 1), master=master, tangential=tangential, stiffness=k
+    )
+    # frictionless contact leaves x, y to a sideways support of the top
+    hold = Support("hold", np.unique(top_set), 1e-2 * np.diag([1.0, 1.0, 0.0]))
+    return Model(
+        mesh,
+        np.full(mesh.n_elements, 1.0),
+        np.full(mesh.n_elements, 0.3),
+        fixed_dofs=fixed,
+        fixed_values=np.zeros(len(fixed)),
+        load=f,
+        contacts=(con,),
+        supports=(hold,) if tangential == "frictionless" else (),
+        solver=SolverOptions("direct"),
+    )
+
+
+@pytest.mark.parametrize("kind,tangential", [("ground", "frictionless"), ("insole", "stick")])
+def test_inp_contact_pair_keywords(tmp_path, kind, tangential):
+    from biofoot.fem.sets import LOCAL_FACES
+
+    m = _contact_case(kind, tangential, 20.0)
+    con = m.contacts[0]
+    text = export_model(m, tmp_path / "c.inp").read_text()
+    sect = text.split("*SURFACE, NAME=SLAVE_sole, TYPE=ELEMENT\n")[1].split("*")[0]
+    faces = [ln.split(", ") for ln in sect.strip().splitlines()]
+    assert len(faces) == len(np.unique(con.facet_of))
+    # every slave face label names the element face with the facet's corners
+    for (e, lab), fac in zip(faces, con.facets, strict=True):
+        lf = LOCAL_FACES[int(lab[1:]) - 1, :3]
+        assert set(m.mesh.elements[int(e) - 1, lf]) == set(fac[:3])
+    assert "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR\n2.000000000E+01\n" in text
+    assert ("*FRICTION" in text) == (tangential == "stick")
+    assert "*CONTACT PAIR, INTERACTION=SI_sole, TYPE=SURFACE TO SURFACE" in text
+    assert "SLAVE_sole, MASTER_sole" in text
+    assert ("TYPE=C3D8" in text) == (kind == "ground")  # a rigid plane: a fixed ground plate
+
+
+#: measured (ccx 2.20): ground 3.7e-7, insole (punch edge on a non-matching mesh) 1.0e-2
+CCX_CONTACT_TOL = {"ground": 1e-5, "insole": 1.5e-2}
+
+
+@pytest.mark.skipif(ccx_binary() is None, reason="CalculiX (ccx) not installed")
+@pytest.mark.parametrize(
+    "kind,tangential,k", [("ground", "frictionless", 1.0), ("insole", "stick", 20.0)]
+)
+def test_ccx_runs_the_contact_deck_and_agrees(tmp_path, kind, tangential, k):
+    m = _contact_case(kind, tangential, k)
+    r = fem.solve(m)
+    c = run_ccx(export_model(m, tmp_path / "c.inp"), m.mesh.n_nodes)
+    u = r.displacement
+    assert np.abs(c["displacement"] - u).max() <= CCX_CONTACT_TOL[kind] * np.abs(u).max()
+    load = -m.f.reshape(-1, 3).sum(axis=0)[2]
+    assert r.contact["sole"]["normal_force_N"] == pytest.approx(load, rel=1e-9)
+    if kind == "ground":  # the ground plate carries the whole load in ccx too
+        assert c["totals"]["NG_SOLE"][2] == pytest.approx(load, rel=1e-6)
+
+
+#: FEBio 4.0 user manual, sliding-elastic contact: the parameters this writer sets
+FEB_SLIDING_ELASTIC = {
+    "laugon",
+    "penalty",
+    "auto_penalty",
+    "two_pass",
+    "symmetric_stiffness",
+    "tension",
+    "search_tol",
+    "fric_coeff",
+}
+
+
+@pytest.mark.parametrize("kind,tangential", [("ground", "frictionless"), ("insole", "stick")])
+def test_feb_contact_is_well_formed_febio_4(tmp_path, kind, tangential):
+    m = _contact_case(kind, tangential, 20.0)
+    con = m.contacts[0]
+    root = ET.parse(export_model(m, tmp_path / "c.feb")).getroot()
+    names = [sec.tag for sec in root]
+    assert names.index("Loads") < names.index("Contact") < names.index("LoadData")
+    for sec in root:
+        attrs, children = FEB_SCHEMA[sec.tag]
+        assert attrs <= set(sec.attrib), sec.tag
+        assert {c.tag for c in sec} <= children, sec.tag
+    (c,) = root.findall("Contact/contact")
+    assert c.get("type") == "sliding-elastic" and c.get("surface_pair") == "sole"
+    assert {e.tag for e in c} == FEB_SLIDING_ELASTIC
+    assert float(c.find("penalty").text) == 20.0 and c.find("auto_penalty").text == "0"
+    assert c.find("tension").text == "0"
+    assert (float(c.find("fric_coeff").text) > 0) == (tangential == "stick")
+    mesh = root.find("Mesh")
+    pair = mesh.find("SurfacePair[@name='sole']")
+    surf = {s.get("name"): s for s in mesh.findall("Surface")}
+    sec, pri = surf[pair.find("secondary").text], surf[pair.find("primary").text]
+    tri = np.array([[int(i) - 1 for i in f.text.split(",")] for f in sec], np.int64)
+    assert {f.tag for f in sec} == {"tri6"}
+    assert np.array_equal(tri, con.facets[np.unique(con.facet_of)])  # outward, C3D10 order
+    xyz = np.array([[float(v) for v in n.text.split(",")] for n in mesh.find("Nodes")])
+    if kind == "ground":  # the plate's top faces lie in the support plane, all nodes fixed
+        assert {f.tag for f in pri} == {"quad4"}
+        top = np.array([[int(i) - 1 for i in f.text.split(",")] for f in pri])
+        assert np.allclose(xyz[top, 2], 0.0, atol=1e-9)
+        (hexes,) = [e for e in mesh.findall("Elements") if e.get("type") == "hex8"]
+        plate = {int(i) - 1 for e in hexes for i in e.text.split(",")}
+        bc = root.find("Boundary/bc[@name='ground_sole']")
+        held = {int(i) - 1 for i in mesh.find("NodeSet[@name='ground_sole']").text.split(",")}
+        assert bc.get("type") == "zero displacement" and held == plate
+        assert {d.get("name") for d in root.find("MeshDomains")} == {"block", "ground_sole"}
+    else:
+        master = np.array([[int(i) - 1 for i in f.text.split(",")] for f in pri], np.int64)
+        assert np.array_equal(master, con.master_facets)
+
+
+@pytest.mark.parametrize("fmt", ["inp", "feb"])
+def test_a_placement_that_is_no_rigid_move_of_the_master_is_refused(tmp_path, fmt):
+    from dataclasses import replace
+
+    m = _contact_case("ground", "frictionless", 20.0)
+    con = m.contacts[0]
+    # biofoot placed the slave 0.5 mm down onto master facets of its own body: the deck
+    # cannot move the master without moving the slave
+    bad = replace(con, master_facets=con.facets[:2], gap0=con.gap0 - 0.5)
+    with pytest.raises(UnsupportedFeatureError, match=r"contact pair sole: .*placed the slave"):
+        export_model(replace(m, contacts=(bad,)), tmp_path / f"c.{fmt}")
