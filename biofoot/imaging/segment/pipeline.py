@@ -85,6 +85,14 @@ SEED_FLOOD_MIN = 8
 NO_FOOT_MM = 4.0
 
 
+def _bone_found(filled, spacing) -> str:
+    """What bone was found, for a "no foot found" message: its volume (cm^3) and extent (mm)."""
+    idx = np.argwhere(filled)
+    ext = (idx.max(axis=0) - idx.min(axis=0) + 1) * np.asarray(spacing)
+    vol = filled.sum() * float(np.prod(spacing)) / 1000.0
+    return f"the bone ({vol:.0f} cm^3, extent {ext[0]:.0f} x {ext[1]:.0f} x {ext[2]:.0f} mm)"
+
+
 def _check_foot(filled, affine, spacing, side, resid):
     """Refuse bone that fits no reference foot (a knee, a hand), naming what was found."""
     best = resid
@@ -93,12 +101,9 @@ def _check_foot(filled, affine, spacing, side, resid):
         best = min(best, r)
         if best <= NO_FOOT_MM:
             return
-    idx = np.argwhere(filled)
-    ext = (idx.max(axis=0) - idx.min(axis=0) + 1) * np.asarray(spacing)
-    vol = filled.sum() * float(np.prod(spacing)) / 1000.0
     raise InputError(
-        f"no foot found: the bone ({vol:.0f} cm^3, extent {ext[0]:.0f} x {ext[1]:.0f} x "
-        f"{ext[2]:.0f} mm) fits no reference foot (best median surface distance {best:.1f} mm "
+        f"no foot found: {_bone_found(filled, spacing)} fits no reference foot "
+        f"(best median surface distance {best:.1f} mm "
         f"> {NO_FOOT_MM:g} mm over {', '.join(ATLASES)})"
     )
 
@@ -114,12 +119,9 @@ def _check_hindfoot(filled, spacing, names, resid):
     found = sorted(set(names.values()))
     if set(HINDFOOT) & set(found):
         return
-    idx = np.argwhere(filled)
-    ext = (idx.max(axis=0) - idx.min(axis=0) + 1) * np.asarray(spacing)
-    vol = filled.sum() * float(np.prod(spacing)) / 1000.0
     raise InputError(
-        f"no foot found: the bone ({vol:.0f} cm^3, extent {ext[0]:.0f} x {ext[1]:.0f} x "
-        f"{ext[2]:.0f} mm) fits no reference foot (median surface distance {resid:.1f} mm > "
+        f"no foot found: {_bone_found(filled, spacing)} fits no reference foot "
+        f"(median surface distance {resid:.1f} mm > "
         f"{ATLAS_MAX_RESIDUAL_MM:g} mm) and holds no {' or '.join(HINDFOOT)} (found: "
         f"{', '.join(found) or 'no named bone'})"
     )
