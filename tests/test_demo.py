@@ -49,6 +49,12 @@ def test_demo_case_runs_to_a_report_and_a_failed_rerun_keeps_it(tmp_path):
     assert s["solver"]["residual"] <= 1e-8
     assert s["pressure"]["footprint_islands"] >= 1
     assert re.search(r"stage segment: method .{1,6}truth", html)  # the fallback is reported
+    # the stage's fe_case.toml reads from where it landed (its mesh path was once relative to
+    # the stage's temporary folder, so `biofoot export out/demo/solve/fe_case.toml` failed)
+    from biofoot import fem
+
+    model = fem.build_model(fem.read_case(out / "solve" / "fe_case.toml"))
+    assert model.mesh.n_elements == s["solver"]["elements"]
     before = (out / "solve" / "summary.json").read_text()
     with pytest.raises(InputError, match="mesh fails quality thresholds"):
         run_case(

@@ -42,6 +42,7 @@ def solve_foot(
     name: str = "foot",
     materials: Path | None = None,
     mesh=None,
+    final_dir: Path | None = None,
 ) -> FootResult:
     """Solve a meshed foot (``model_dir`` of the mesh stage) under ``load``; write into ``out``.
 
@@ -58,17 +59,28 @@ def solve_foot(
         Material set (default ``models/foot.toml``).
     mesh : biofoot.model.mesh.FootMesh, optional
         The mesh already in memory (skips reading it back).
+    final_dir : Path, optional
+        Where ``out`` is moved once the stage succeeds (default ``out`` itself): the mesh path
+        in ``fe_case.toml`` is written relative to it, so the case reads from there.
     """
     from biofoot import fem
 
     t0 = time.perf_counter()
-    model, frame = _foot_model(model_dir, out, load, name, materials, mesh)
+    model, frame = _foot_model(model_dir, out, load, name, materials, mesh, final_dir)
     result = fem.solve(model)
     return _finish(result, model, frame, load, out, t0)
 
 
-def _foot_model(model_dir: Path, out: Path, load: LoadCase, name, materials, mesh):
-    """Write ``fe_case.toml`` into ``out`` and build the engine model: (Model, FootFrame)."""
+def _foot_model(
+    model_dir: Path, out: Path, load: LoadCase, name, materials, mesh, final_dir=None
+):
+    """Write ``fe_case.toml`` into ``out`` and build the engine model: (Model, FootFrame).
+
+    The case is read back from ``out`` with paths relative to ``out``; the file left there has
+    its mesh path relative to ``final_dir`` (the folder ``out`` becomes), so that
+    ``biofoot solve/export .../fe_case.toml`` works on the stage's output.
+    """
+    import os
     from biofoot import fem
     from biofoot.io.atomic import write_text
     from biofoot.model.build import springs_from_json
@@ -96,6 +108,9 @@ def _foot_model(model_dir: Path, out: Path, load: LoadCase, name, materials, mes
     )
     case_path = write_text(out / "fe_case.toml", to_toml(doc))
     case = fem.read_case(case_path)
+    if final_dir is not None and Path(final_dir).resolve() != Path(out).resolve():
+        doc["mesh"]["file"] = os.path.relpath(model_dir / "mesh.msh", final_dir)
+        write_text(case_path, to_toml(doc))
     tmesh = fem.TetMesh.from_arrays(
         fmesh.nodes,
         fmesh.elements,

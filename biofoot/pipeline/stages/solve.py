@@ -72,7 +72,14 @@ def solve_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     src = ctx.upstream.get("mesh")
     if src is None:
         raise InputError(f"{opt.where}: stage 'solve' needs stage 'mesh' before it")
-    fr = solve_foot(src, ctx.work, load, name=ctx.out_root.name, materials=materials)
+    fr = solve_foot(
+        src,
+        ctx.work,
+        load,
+        name=ctx.out_root.name,
+        materials=materials,
+        final_dir=ctx.out_root / ctx.name,
+    )
     return {
         "pressure": fr.summary["pressure"],
         "measures": fr.summary["measures"],
