@@ -71,9 +71,7 @@ def solve_foot(
     return _finish(result, model, frame, load, out, t0)
 
 
-def _foot_model(
-    model_dir: Path, out: Path, load: LoadCase, name, materials, mesh, final_dir=None
-):
+def _foot_model(model_dir: Path, out: Path, load: LoadCase, name, materials, mesh, final_dir=None):
     """Write ``fe_case.toml`` into ``out`` and build the engine model: (Model, FootFrame).
 
     The case is read back from ``out`` with paths relative to ``out``; the file left there has
@@ -81,6 +79,7 @@ def _foot_model(
     ``biofoot solve/export .../fe_case.toml`` works on the stage's output.
     """
     import os
+
     from biofoot import fem
     from biofoot.io.atomic import write_text
     from biofoot.model.build import springs_from_json
