@@ -113,6 +113,10 @@ def test_failed_stage_leaves_earlier_outputs_intact(tmp_path):
             r"key 'path'.*nowhere does not exist",
         ),
         ('[case]\nname = "t"\n[stages.ct]\nspacing = 9\n', r"'spacing' must be in 0\.2\.\.3 mm"),
+        (  # refused before the first stage (it used to stop at the mesh stage, minutes in)
+            '[case]\nname = "t"\n[stages.mesh]\nsupport = "contact"\ncontact_depth = 6.0\n',
+            r"\[stages\.mesh\]: contact_depth applies to support = .bonded. only",
+        ),
     ],
 )
 def test_bad_case_files(tmp_path, body, match):

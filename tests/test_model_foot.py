@@ -6,6 +6,8 @@ solved three times (soft insole, rigid insole, soft without plantar fascia).
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -271,3 +273,41 @@ def test_the_same_surfaces_give_the_same_foot_mesh_bit_for_bit(model):
         assert a.tobytes() == b.tobytes()
     assert model.mesh.region.tobytes() == again.region.tobytes()
     assert again.counts()["cartilage"] > 0
+
+
+def test_balanced_direction_sums_the_loads_to_the_ground_reaction_along_the_normal(
+    model, model_dir
+):
+    """``direction = "balanced"``: with the leg 38 deg from the insole normal (the VHF's
+    plantar-flexed tibia) the talar load cancels the Achilles force's shear, so the applied
+    loads sum to the ground reaction along the normal; ``"plane"`` leaves that shear
+    (175 N sin 38 deg = 108 N) to the supports."""
+    import dataclasses
+
+    from biofoot.model.case import fe_case
+
+    fr = model.frame
+    leg = np.cos(np.radians(38.0)) * fr.up + np.sin(np.radians(38.0)) * fr.forward
+    tilted = dataclasses.replace(fr, leg_axis=leg / np.linalg.norm(leg))
+    info = json.loads((model_dir / "model.json").read_text())
+    marks = {k: np.asarray(v) for k, v in info["landmarks"].items()}
+    total = {}
+    for direction in ("plane", "balanced"):
+        load = LoadCase(direction=direction)  # 350 N, Achilles 0.5 x 350 N
+        doc = fe_case(
+            "t",
+            model_dir / "mesh.msh",
+            model.mesh,
+            tilted,
+            marks,
+            model.springs,
+            load,
+            model_dir / "m.toml",
+            model_dir,
+        )
+        total[direction] = np.sum([ld["force"] for ld in doc["load"]], axis=0)
+    for direction, f in total.items():  # the normal part is the ground reaction either way
+        assert f @ fr.up == pytest.approx(-350.0, abs=1e-9), direction
+    shear = {d: np.linalg.norm(f - (f @ fr.up) * fr.up) for d, f in total.items()}
+    assert shear["balanced"] < 1e-9
+    assert shear["plane"] == pytest.approx(175.0 * np.sin(np.radians(38.0)), rel=1e-9)

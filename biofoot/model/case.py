@@ -51,6 +51,8 @@ LOAD_PARAMS = {
     "contact_stiffness": Param("MPa/mm", 0.0, 1e6, plausible=(1.0, 1000.0), open_lo=True),
 }
 #: The other keys of a load case.
+#: Load directions of :class:`LoadCase` (see its ``direction``).
+DIRECTIONS = ("plane", "balanced", "leg")
 LOAD_OTHER = ("direction", "insole", "fascia", "ligaments", "leg_support", "solver", "tangential")
 
 
@@ -65,8 +67,12 @@ class LoadCase:
     achilles_fraction : float
         Achilles force as a fraction of the ground reaction (>= 0).
     direction : str
-        ``"plane"``: loads along the insole-plane normal (ground reaction normal to the
-        insole); ``"leg"``: the talar load along the leg axis.
+        ``"plane"``: the talar load along the insole-plane normal (the Achilles force's
+        component along the insole is left to the supports); ``"balanced"``: the talar load
+        also cancels the Achilles force's component along the insole, so the applied loads
+        sum to the ground reaction along the insole normal (the ankle joint reaction a
+        frictionless support needs: it can carry no shear); ``"leg"``: the talar load along
+        the leg axis.
     insole : str
         Material name of the insole (``insole_soft`` / ``insole_rigid``).
     fascia, ligaments : bool
@@ -113,7 +119,7 @@ class LoadCase:
             achilles_fraction=t.param(
                 "achilles_fraction", p["achilles_fraction"], d.achilles_fraction
             ),
-            direction=t.string("direction", d.direction, choices=("plane", "leg")),
+            direction=t.string("direction", d.direction, choices=DIRECTIONS),
             insole=t.string("insole", d.insole),
             fascia=t.boolean("fascia", d.fascia),
             ligaments=t.boolean("ligaments", d.ligaments),
@@ -221,7 +227,7 @@ def fe_case(
 
     require_bones(mesh.region_names.values(), LOAD_BONES, "the load case")
     up = frame.up
-    down = -up if load.direction == "plane" else -frame.leg_axis
+    down = -frame.leg_axis if load.direction == "leg" else -up
     regions = {}
     for rname in mesh.region_names.values():
         if rname == INSOLE:
@@ -314,7 +320,11 @@ def fe_case(
     talar = (load.ground_reaction_N + load.achilles_force_N * float(frame.leg_axis @ up)) / float(
         -(down @ up)
     )
-    loads = [{"kind": "force", "set": "talar_dome", "force": (talar * down).tolist()}]
+    f_talar = talar * down
+    if load.direction == "balanced":  # + minus the Achilles force's in-plane component
+        a_vec = load.achilles_force_N * frame.leg_axis
+        f_talar = f_talar - (a_vec - (a_vec @ up) * up)
+    loads = [{"kind": "force", "set": "talar_dome", "force": f_talar.tolist()}]
     if load.achilles_force_N > 0:
         loads.append(
             {

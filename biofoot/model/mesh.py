@@ -45,10 +45,12 @@ class SizePreset:
 
 
 #: Presets, tuned on the phantom foot (tiny ~10k for the demo and tests, coarse ~40k,
-#: standard ~200k tets).
+#: standard ~200k tets); medium (~100k tets on the VHF foot) is the real foot's contact
+#: model (coarse leaves degenerate tets between the VHF's close bones).
 PRESETS = {
     "tiny": SizePreset(bone_edge=6.0, skin_edge=10.0, max_size=10.0),
     "coarse": SizePreset(bone_edge=4.0, skin_edge=6.0, max_size=6.0),
+    "medium": SizePreset(bone_edge=3.0, skin_edge=4.5, max_size=5.0),
     "standard": SizePreset(bone_edge=2.2, skin_edge=3.2, max_size=3.5),
 }
 

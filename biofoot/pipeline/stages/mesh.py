@@ -59,6 +59,23 @@ OTHER = ("preset", "support")
 SIZES = ("bone_edge", "skin_edge", "max_size")
 
 
+def _check_support(opt: Table, default: str) -> None:
+    if opt.has("contact_depth") and opt.raw("support", default) != "bonded":
+        from biofoot.errors import ConfigError
+
+        raise ConfigError(
+            f'{opt.where}: contact_depth applies to support = "bonded" only (the contact '
+            'models find their own footprint); remove it or set support = "bonded"'
+        )
+
+
+def precheck(opt: Table) -> None:
+    """Options that exclude each other, before the first stage runs."""
+    from biofoot.model.build import MeshOptions
+
+    _check_support(opt, MeshOptions().support)
+
+
 def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     from biofoot.model.build import SUPPORTS, MeshOptions, build_foot_model, write_model
     from biofoot.model.mesh import PRESETS, SizePreset
@@ -72,13 +89,7 @@ def mesh_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
             "min_scaled_jacobian", PARAMS["min_scaled_jacobian"], d.thresholds.min_scaled_jacobian
         ),
     )
-    if opt.has("contact_depth") and opt.raw("support", d.support) != "bonded":
-        from biofoot.errors import ConfigError
-
-        raise ConfigError(
-            f'{opt.where}: contact_depth applies to support = "bonded" only (the contact '
-            'models find their own footprint); remove it or set support = "bonded"'
-        )
+    _check_support(opt, d.support)
     preset = opt.string("preset", d.preset, choices=tuple(PRESETS))
     size = None
     if any(opt.has(k) for k in SIZES):

@@ -8,8 +8,11 @@ ground_reaction_N : float
     Net load through the foot into the insole (default 350 N: half body weight, standing).
 achilles_fraction : float
     Achilles force / ground reaction (default 0.5).
-direction : "plane" | "leg"
-    Loads along the insole normal (default) or the talar load along the leg axis.
+direction : "plane" | "balanced" | "leg"
+    The talar load along the insole normal (default); "balanced": it also cancels the
+    Achilles force's component along the insole (the applied loads then sum to the ground
+    reaction along the normal: what a frictionless support can carry); "leg": along the leg
+    axis.
 insole : str
     Insole material: ``insole_soft`` (default) or ``insole_rigid``.
 fascia, ligaments : bool
