@@ -110,23 +110,42 @@ class Contact:
         """Relative displacement (q, 3) slave - master, mm."""
         return np.einsum("qk,qkc->qc", self.weights, u.reshape(-1, 3)[self.nodes])
 
-    def system(self, active: np.ndarray, n_dofs: int) -> tuple[sp.csr_matrix, np.ndarray]:
-        """Penalty stiffness (n_dofs, n_dofs) N/mm and load (n_dofs,) N of the active points."""
+    def system(
+        self, active: np.ndarray, n_dofs: int, stuck: np.ndarray | None = None
+    ) -> tuple[sp.csr_matrix, np.ndarray]:
+        """Penalty stiffness (n_dofs, n_dofs) N/mm and load (n_dofs,) N of the active points.
+
+        The normal penalty acts at the ``active`` points (q,) bool. With ``tangential =
+        "stick"`` the tangential penalty (no slip from the unloaded state) acts at the
+        ``stuck`` points (q,) bool (default: the active ones); ``stuck`` is ignored for a
+        frictionless contact.
+        """
+        n = self.normal
+        Nn = np.outer(n, n)
+        K = sp.kron(self._point_matrix(active, n_dofs), sp.csr_matrix(Nn), format="csr")
+        if self.tangential == "stick":
+            st = active if stuck is None else stuck
+            if st.any():
+                K = K + sp.kron(
+                    self._point_matrix(st, n_dofs), sp.csr_matrix(np.eye(3) - Nn), format="csr"
+                )
         q = np.flatnonzero(active)
+        nd, w, ka = self.nodes[q], self.weights[q], self.stiffness * self.area[q]
+        f = np.zeros((n_dofs // 3, 3))
+        load = -(ka * self.gap0[q])[:, None] * w  # (q, k)
+        np.add.at(f, nd.ravel(), load.ravel()[:, None] * n[None, :])
+        return K, f.ravel()
+
+    def _point_matrix(self, sel: np.ndarray, n_dofs: int) -> sp.csr_matrix:
+        """Nodal matrix (n_nodes, n_nodes) of ``sum_q k a_q w_q w_q^T`` over the points ``sel``."""
+        q = np.flatnonzero(sel)
         nd, w, ka = self.nodes[q], self.weights[q], self.stiffness * self.area[q]
         n_nodes = n_dofs // 3
         k = nd.shape[1]
         rows = np.repeat(nd, k, axis=1).ravel()
         cols = np.tile(nd, (1, k)).ravel()
         vals = (ka[:, None, None] * w[:, :, None] * w[:, None, :]).ravel()
-        S = sp.csr_matrix((vals, (rows, cols)), shape=(n_nodes, n_nodes))
-        n = self.normal
-        M = np.eye(3) if self.tangential == "stick" else np.outer(n, n)
-        K = sp.kron(S, sp.csr_matrix(M), format="csr")
-        f = np.zeros((n_nodes, 3))
-        load = -(ka * self.gap0[q])[:, None] * w  # (q, k)
-        np.add.at(f, nd.ravel(), load.ravel()[:, None] * n[None, :])
-        return K, f.ravel()
+        return sp.csr_matrix((vals, (rows, cols)), shape=(n_nodes, n_nodes))
 
     def pressure(self, u: np.ndarray, active: np.ndarray) -> np.ndarray:
         """Contact pressure (q,) MPa at the points (compression positive, 0 where inactive)."""

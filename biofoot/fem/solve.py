@@ -20,6 +20,11 @@ from biofoot.fem.solvers import SOLVERS, SolveInfo, choose, p1_transfer, rigid_m
 from biofoot.fem.springs import spring_elongations, spring_matrix
 
 log = logging.getLogger(__name__)
+#: stick contact: the outer loop stops when at most this fraction of the footprint's points
+#: would change their tie (reported as ``stick_mismatch_points``)
+STICK_SLACK = 0.01
+#: stick contact: a tied point stays tied while its gap is below this (mm)
+STICK_LIFT_MM = 0.05
 
 #: maximum active-set iterations for tension-only springs
 MAX_ACTIVE_SET_ITER = 20
@@ -151,13 +156,11 @@ def coarse_contact_start(model, K, S_fixed, fixed, transfer, c_active, active, m
         )
         f = f0
         for c, a in zip(model.contacts, c_active, strict=True):
-            Kc, fc = c.system(a, n)
+            Kc, fc = c.system(a, n, stuck=np.zeros_like(a))  # the start finds the footprint
             S, f = S + Kc, f + fc
         x_lin = P @ factorize(Kb + (P.T @ S @ P).tocsr()).solve(P.T @ f)
         d = x_lin - x
-        step = line_search(
-            x, d, lambda v: K @ v + S_fixed @ v, f0, model.contacts, to_springs, c_active
-        )
+        step = line_search(x, d, lambda v: K @ v + S_fixed @ v, f0, model.contacts, to_springs)
         x = x + step * d
         elong = spring_elongations(model.springs, x)
         new = np.array(
@@ -309,13 +312,21 @@ def solve(model: Model, solver: str | None = None) -> Result:
             model, K, S_fixed, fixed, transfer, c_active, active, max_iter
         )
         times["contact_start"] = time.perf_counter() - t
+    # stick contacts: the points tied tangentially (no slip from the unloaded state) are held
+    # fixed while the normal active set converges (a convex problem), then set to the converged
+    # footprint, until the two agree (an outer loop; a repeated footprint is reported)
+    c_stuck = [a.copy() for a in c_active]
+    has_stick = any(c.tangential == "stick" for c in model.contacts)
+    stick_updates = 0
+    stick_mismatch: dict[str, int] = {}
+    seen_stuck: set[bytes] = set()
     for n_iter in range(1, max_iter + 1):
         S = spring_matrix([s for s, a in zip(model.springs, active, strict=True) if a], n_dofs)
         if S_supports is not None:
             S = S + S_supports
         f = f0
-        for c, a in zip(model.contacts, c_active, strict=True):
-            Kc, fc = c.system(a, n_dofs)
+        for c, a, st in zip(model.contacts, c_active, c_stuck, strict=True):
+            Kc, fc = c.system(a, n_dofs, stuck=st)
             S, f = S + Kc, f + fc
         # without springs K itself is constrained in place (no copy of the largest array)
         extra = model.springs or model.supports or model.contacts
@@ -351,7 +362,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
                 f0,
                 model.contacts,
                 to_springs,
-                c_active,
+                c_stuck,
             )
             if step < 1.0:
                 x = x_prev + step * d
@@ -389,12 +400,44 @@ def solve(model: Model, solver: str | None = None) -> Result:
         if not (model.contacts or any(s.tension_only for s in model.springs)):
             break
         if same and step == 1.0:
+            # the next tied set: the footprint, plus tied points that stay within
+            # STICK_LIFT_MM of the support (hysteresis: rim points otherwise touch and lift in
+            # turn as the ties move); mismatch = points whose tie changes
+            next_stuck = [
+                (a | (st & (c.gaps(x) < STICK_LIFT_MM))) if c.tangential == "stick" else st
+                for c, st, a in zip(model.contacts, c_stuck, c_new, strict=True)
+            ]
+            mismatch = [int((st != nx).sum()) for st, nx in zip(c_stuck, next_stuck, strict=True)]
+            slack = [
+                STICK_SLACK * max(int(a.sum()), 1) if c.tangential == "stick" else 0
+                for c, a in zip(model.contacts, c_new, strict=True)
+            ]
+            if has_stick and any(m > t for m, t in zip(mismatch, slack, strict=True)):
+                key = np.packbits(np.concatenate(c_new)).tobytes()
+                if key in seen_stuck:
+                    raise ContactError(
+                        f"stick contact: the tied footprint cycles (a footprint of iteration "
+                        f"{n_iter} was tied before, after {stick_updates} updates); try "
+                        "tangential = 'frictionless' or a smaller contact stiffness"
+                    )
+                seen_stuck.add(key)
+                stick_updates += 1
+                log.info(
+                    "stick: tying the converged footprint (%s points, %s differed from the "
+                    "tied ones; update %d)",
+                    "/".join(str(int(a.sum())) for a in c_new),
+                    "/".join(str(m) for m in mismatch),
+                    stick_updates,
+                )
+                c_stuck = next_stuck
+                tight = not (newton and iterative and model.solver.tol < NEWTON_TOL)
+                continue
             if tight:
                 break
             tight = True  # confirm the active set at the case's tolerance
             continue
         if step == 1.0:
-            state = np.packbits(np.concatenate([new, *c_new])).tobytes() + bytes([tight])
+            state = np.packbits(np.concatenate([new, *c_new, *c_stuck])).tobytes() + bytes([tight])
             if state in seen:
                 raise ContactError(
                     f"active set cycles: the state of iteration {n_iter} repeats iteration "
@@ -437,12 +480,19 @@ def solve(model: Model, solver: str | None = None) -> Result:
         for c, a in zip(model.contacts, c_active, strict=True)
     }
     for c in model.contacts:
+        if c.tangential == "stick":
+            contact[c.name]["stick_updates"] = stick_updates
+            contact[c.name]["stick_mismatch_points"] = stick_mismatch.get(c.name, 0)
         contact[c.name]["linear_iterations_total"] = sum(h["linear_iterations"] for h in history)
         contact[c.name]["newton"] = history
         contact[c.name]["coarse_start"] = coarse_info
-    for c, a in zip(model.contacts, c_active, strict=True):
+    for c, a, st in zip(model.contacts, c_active, c_stuck, strict=True):
         g = c.gaps(x)[a]
         e_springs += 0.5 * float(c.stiffness * (c.area[a] * g**2).sum())
+        if c.tangential == "stick" and st.any():
+            t = c.relative(x)[st]
+            t = t - np.outer(t @ c.normal, c.normal)
+            e_springs += 0.5 * float(c.stiffness * (c.area[st] * (t * t).sum(1)).sum())
     forces = {
         s.name: float(s.stiffness * e) if a else 0.0
         for s, e, a in zip(model.springs, elong, active, strict=True)

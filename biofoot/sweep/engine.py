@@ -57,14 +57,18 @@ def estimate_worker_mb(mesh_summary: dict) -> float:
     return WORKER_BASE_MB + WORKER_MB_PER_DOF * dofs
 
 
+def machine_memory_mb() -> float:
+    """Physical memory of this machine, MB (8192 where the platform does not say)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20
+    except (ValueError, OSError):  # not on every platform
+        return 8192.0
+
+
 def machine_workers(n_tasks: int, threads: int, worker_mb: float) -> int:
     """Workers for this machine: ``threads x workers <= cores`` and memory for each."""
     cores = os.cpu_count() or 1
-    try:
-        total_mb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20
-    except (ValueError, OSError):  # not on every platform
-        total_mb = 8192.0
-    by_mem = int(0.8 * total_mb // max(worker_mb, 1.0))
+    by_mem = int(0.8 * machine_memory_mb() // max(worker_mb, 1.0))
     return max(1, min(cores // max(threads, 1), by_mem, n_tasks))
 
 
@@ -343,11 +347,15 @@ def run_sweep(
         else:
             n = workers or machine_workers(len(groups), threads, mesh_mb)
             env = {k: str(threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+            # the estimate decides how many workers fit; each gets at least its share of the
+            # machine (the nanny restarts a worker past 95 % of its limit, killing its solve:
+            # the contact demo peaks at ~4.4 GB, its estimate was 4.4 GB)
+            worker_mb = max(mesh_mb, 0.8 * machine_memory_mb() / n)
             cluster = LocalCluster(
                 n_workers=n,
                 threads_per_worker=1,
                 processes=True,
-                memory_limit=f"{int(mesh_mb)}MB" if workers is None else "auto",
+                memory_limit=f"{int(worker_mb)}MB",
                 dashboard_address=None,
                 # no dashboard, and the scheduler's HTTP server (/metrics) on a free port: the
                 # default 8787 is taken by any other sweep or cluster on this machine (a warning,
@@ -356,7 +364,12 @@ def run_sweep(
                 env=env,
             )
             client = Client(cluster)
-            cluster_info = {"local_workers": n, "threads": threads, "worker_mb": round(mesh_mb)}
+            cluster_info = {
+                "local_workers": n,
+                "threads": threads,
+                "worker_mb": round(worker_mb),
+                "estimate_mb": round(mesh_mb),
+            }
         try:
             futures = [
                 client.submit(
