@@ -413,10 +413,10 @@ def solve(model: Model, solver: str | None = None) -> Result:
                 for c, a in zip(model.contacts, c_new, strict=True)
             ]
             if has_stick and any(m > t for m, t in zip(mismatch, slack, strict=True)):
-                key = np.packbits(np.concatenate(c_new)).tobytes()
+                key = np.packbits(np.concatenate(next_stuck)).tobytes()
                 if key in seen_stuck:
                     raise ContactError(
-                        f"stick contact: the tied footprint cycles (a footprint of iteration "
+                        f"stick contact: the tied points cycle (the set to tie at iteration "
                         f"{n_iter} was tied before, after {stick_updates} updates); try "
                         "tangential = 'frictionless' or a smaller contact stiffness"
                     )
