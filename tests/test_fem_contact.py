@@ -79,6 +79,10 @@ def test_eccentric_load_lifts_part_of_the_base_and_the_active_set_converges():
     # the block was placed on the ground (it started 0.3 mm above) and the centre of
     # pressure lies under the push (x > 14 mm) within the base
     assert 10.0 < s["centre_of_pressure_mm"][0] < 20.0
+    # stick: the ties started on the whole base and followed the footprint as it lifted (an
+    # outer loop), ending on the points in contact, which do not slip (penalty: microns)
+    assert s["stick_updates"] >= 1 and s["stick_mismatch_points"] == 0
+    assert s["max_slip_mm"] < 0.01
 
 
 def test_a_body_that_never_reaches_the_support_is_refused():
