@@ -58,6 +58,71 @@ def test_dino_hull_contains_every_bbox_point_inside_all_silhouettes(dino):
     assert f.min() >= -hull.voxel / 4, np.sort(f)[:5]
 
 
+@pytest.mark.realdata
+def test_dino_exact_hull_contains_every_sampled_inside_point(dino):
+    """The containment-exact route (``exact_voxel_mm``), at a coarse 2 mm lattice / 0.5 mm
+    cells to stay fast: every point of a 60 000-point draw in the published box that is
+    inside all silhouettes (nearest pixel, views that see it) is inside the watertight mesh;
+    x and z within the measured 2 mm of the published box (docs/scan.md; the example's
+    0.5 / 0.25 mm setting is measured in benchmarks/silhouette_containment.py)."""
+    from biofoot.scan.silhouette.exact import contains
+
+    m, masks, _, _, _ = dino
+    _, hull, mesh, _ = pipeline.reconstruct(m, voxel=2.0, exact=0.5)
+    assert mesh.is_watertight and hull.voxel == 2.0
+    g = DINO_BBOX[0] + np.random.default_rng(7).random((60000, 3)) * np.ptp(DINO_BBOX, 0)
+    inside = np.ones(len(g), bool)
+    for v, mk in zip(m.views, masks, strict=True):
+        uv, _ = v.camera.project(g)
+        ui = np.round(uv).astype(int)
+        h, w = mk.shape
+        seen = (ui[:, 0] >= 0) & (ui[:, 0] < w) & (ui[:, 1] >= 0) & (ui[:, 1] < h)
+        inside &= ~seen | mk[ui[:, 1].clip(0, h - 1), ui[:, 0].clip(0, w - 1)]
+    assert inside.sum() > 10000
+    out = ~contains(mesh, g[inside])
+    assert not out.any(), g[inside][out][:5]
+    # a hull: never inside the inside set's own box (x min +0.42, z max -0.17 mm), and tight
+    d = mesh.bounds - DINO_BBOX
+    assert d[0, 0] < 0.42 and d[1, 2] > -0.17 and np.abs(d)[:, [0, 2]].max() <= 2.0, d
+
+
+def test_exact_voxel_must_divide_the_voxel_by_a_power_of_two(ring_data, tmp_path):
+    from biofoot.errors import ConfigError
+
+    folder = ring_data[2]
+    text = (folder / "manifest.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("levels = 3", "levels = 3\nexact_voxel_mm = 1.1"))
+    msg = r"\[hull\]: key 'exact_voxel_mm' must be > 0 mm with voxel_mm \(3.0\)"
+    with pytest.raises(ConfigError, match=msg):
+        pipeline.load(bad, root=folder)
+
+
+def test_virtual_ring_exact_hull_contains_every_truth_vertex(ring_data):
+    """Rendered silhouettes of a known solid: every point just inside it (its vertices
+    pulled 3 % towards the centre) whose nearest pixel is in every silhouette (nearly all)
+    is inside the exact hull, with no tolerance."""
+    from biofoot.scan.silhouette.exact import contains
+
+    solid, _, _, manifest = ring_data
+    m = pipeline.load(manifest)
+    masks, _, mesh, _ = pipeline.reconstruct(m, voxel=3.0, exact=1.5)
+    assert mesh.is_watertight
+    c = solid.vertices.mean(0)
+    p = c + 0.97 * (solid.vertices - c)
+    inside = np.ones(len(p), bool)
+    for v, mk in zip(m.views, masks, strict=True):
+        uv, _ = v.camera.project(p)
+        ui = np.round(uv).astype(int)
+        h, w = mk.shape
+        seen = (ui[:, 0] >= 0) & (ui[:, 0] < w) & (ui[:, 1] >= 0) & (ui[:, 1] < h)
+        inside &= ~seen | mk[ui[:, 1].clip(0, h - 1), ui[:, 0].clip(0, w - 1)]
+    assert inside.mean() > 0.9, inside.mean()
+    assert contains(mesh, p[inside]).all()
+    # never smaller than the solid; +17.7 % measured (1.5 mm cells on 150 x 200 px views)
+    assert 0 <= mesh.volume / solid.volume - 1 < 0.20, mesh.volume / solid.volume
+
+
 def _dino_root():
     from tests.conftest import SHARED
 

@@ -7,7 +7,10 @@ Manifest (TOML, unknown keys are errors, paths relative to the manifest or ``roo
     [images]       files = "dinoSR*.png"  (glob or list), masks = "masks/*.png" (optional)
     [calibration]  format = "middlebury" | "opencv", file / files, mm_per_unit, keys
     [silhouette]   threshold = 0.19 (fraction of full scale) or "otsu", dilate_px, erode_px
-    [hull]         bounds = [[x, y, z], [x, y, z]] mm, voxel_mm, levels, min_views
+    [hull]         bounds = [[x, y, z], [x, y, z]] mm, voxel_mm, levels, min_views,
+                   exact_voxel_mm (optional: the containment-exact route, octree cells down
+                   to this size, voxel_mm / exact_voxel_mm a power of two; see
+                   :mod:`biofoot.scan.silhouette.exact`)
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ class SilhouetteManifest:
     voxel: float
     levels: int
     min_views: int
+    exact_voxel: float | None = None
 
 
 def load(path: str | Path, root: str | Path | None = None) -> SilhouetteManifest:
@@ -62,6 +66,12 @@ def load(path: str | Path, root: str | Path | None = None) -> SilhouetteManifest
     voxel = ht.number("voxel_mm", 1.0, check=lambda v: v > 0, expect="> 0 mm")
     levels = ht.number("levels", 3, integer=True, check=lambda v: 0 <= v <= 8, expect="0..8")
     mv = ht.number("min_views", 2, integer=True, check=lambda v: v >= 1, expect=">= 1")
+    exact = ht.number(
+        "exact_voxel_mm",
+        None,
+        check=lambda v: v > 0 and _power_of_two(voxel / v),
+        expect=f"> 0 mm with voxel_mm ({voxel}) / exact_voxel_mm a power of two 1..256",
+    )
     ht.done()
     rd.done()
     return SilhouetteManifest(
@@ -75,7 +85,13 @@ def load(path: str | Path, root: str | Path | None = None) -> SilhouetteManifest
         voxel,
         levels,
         mv,
+        exact,
     )
+
+
+def _power_of_two(ratio: float) -> bool:
+    k = round(float(np.log2(ratio))) if ratio >= 1 else -1
+    return 0 <= k <= 8 and abs(2**k - ratio) <= 1e-9 * ratio
 
 
 def view_masks(m: SilhouetteManifest) -> list[np.ndarray]:
@@ -102,15 +118,30 @@ def view_masks(m: SilhouetteManifest) -> list[np.ndarray]:
     return out
 
 
-def reconstruct(m: SilhouetteManifest, voxel: float | None = None):
-    """Silhouettes, hull and mesh of a manifest: ``(masks, Hull, trimesh, timing_s)``."""
+def reconstruct(m: SilhouetteManifest, voxel: float | None = None, exact: float | None = None):
+    """Silhouettes, hull and mesh of a manifest: ``(masks, Hull, trimesh, timing_s)``.
+
+    ``voxel`` and ``exact`` (mm) override the manifest's ``voxel_mm`` and
+    ``exact_voxel_mm``; with an exact voxel the hull is the raised field of
+    :func:`~biofoot.scan.silhouette.exact.exact_hull` and the mesh holds every point inside
+    all silhouettes.
+    """
     times = {}
     t0 = time.perf_counter()
     masks = view_masks(m)
     times["silhouettes"] = round(time.perf_counter() - t0, 3)
     vox = float(voxel) if voxel is not None else m.voxel
-    t0 = time.perf_counter()
+    fine = exact if exact is not None else (m.exact_voxel if voxel is None else None)
     pairs = [(v.camera, mk) for v, mk in zip(m.views, masks, strict=True)]
+    t0 = time.perf_counter()
+    if fine is not None:
+        from biofoot.scan.silhouette.exact import exact_hull
+
+        hull, mesh, _ = exact_hull(
+            pairs, m.bounds, vox, float(fine), levels=m.levels, min_views=m.min_views
+        )
+        times["exact_hull"] = round(time.perf_counter() - t0, 3)
+        return masks, hull, mesh, times
     hull = carve(pairs, m.bounds, vox, levels=m.levels, min_views=m.min_views)
     times["carve"] = round(time.perf_counter() - t0, 3)
     t0 = time.perf_counter()
@@ -122,7 +153,8 @@ def reconstruct(m: SilhouetteManifest, voxel: float | None = None):
 def run(manifest: str | Path | SilhouetteManifest, out_dir: str | Path, *, root=None, voxel=None):
     """Carve the hull of a manifest's views; writes the outputs, returns the summary.
 
-    ``voxel`` (mm) overrides the manifest's ``voxel_mm`` (a quick look).
+    ``voxel`` (mm) overrides the manifest's ``voxel_mm`` (a quick look: the plain field
+    route, without ``exact_voxel_mm``).
     """
     import cv2
 
@@ -140,6 +172,7 @@ def run(manifest: str | Path | SilhouetteManifest, out_dir: str | Path, *, root=
         "scanner": "silhouette",
         "views": len(m.views),
         "voxel_mm": vox,
+        "exact_voxel_mm": m.exact_voxel if voxel is None else None,
         "grid": list(hull.field.shape),
         "samples_evaluated": hull.evaluated,
         "volume_mm3": float(mesh.volume),
