@@ -42,6 +42,7 @@ EPS_PX = 1e-6  # rounding of the projection (float64) against a pixel edge
 DELTA = 1e-4  # mm, the field at every kept point is at least this (strictly inside)
 RAISE_PASSES = 6  # damped least-norm passes before the full one
 RAISE_DAMP = 0.5
+PREFER_OUT = 0.05  # relative weight of the corners still outside in the raise
 KUHN = np.array(  # (6, 4, 3): the tets of a unit cube along its main diagonal
     [
         np.cumsum([np.zeros(3, int), *np.eye(3, dtype=int)[list(p)]], axis=0)
@@ -239,6 +240,7 @@ def exact_hull(
     *,
     levels: int = 3,
     min_views: int = 2,
+    box_levels: int = 3,
 ):
     """Containment-exact hull of silhouettes inside ``bounds``.
 
@@ -250,6 +252,8 @@ def exact_hull(
     fine : float, mm, the finest octree cell (``voxel / fine`` a power of two, 1..256)
     levels : octree levels above ``voxel`` (top cells of ``2**levels`` voxels)
     min_views : a point seen by fewer images is not in the hull
+    box_levels : extra octree levels for the kept cells in the outermost layer of each face
+        of the kept box (they set the hull's bounding box)
 
     Returns
     -------
@@ -325,7 +329,8 @@ def exact_hull(
     G[near[1]] = np.maximum(G[near[1]], DELTA)  # corners of full coarse cells
     # 3. finer cells: the corners of every kept cell finer than the lattice must be > 0
     # (the field is linear on each fine tet, so the whole cell is then inside)
-    pts = []
+    pts = []  # (corner indices on the lattice fine / 2**e, e)
+    finest = cells[:0]
     cells = children(cells) if r > 0 else cells[:0]
     for k in range(r - 1, -1, -1):
         if not len(cells):
@@ -333,15 +338,41 @@ def exact_hull(
         may, full = test(cells, k)
         split = may & ~full
         counts.append((fine * 2**k, len(cells), int(full.sum()), int(split.sum())))
-        last = full | split if k == 0 else full
-        pts.append((cells[last][:, None, :] + corner8[None]).reshape(-1, 3) * 2**k)
+        if k == 0:
+            finest = cells[full | split]
+        else:
+            pts.append(((cells[full][:, None, :] + corner8[None]).reshape(-1, 3) * 2**k, 0))
         cells = children(cells[split]) if k > 0 else cells[:0]
+    # 3b. the kept cells in the outermost layer of the kept box, on each of its six faces,
+    # split box_levels times more (the hull's bounding box is then set by cells of
+    # fine / 2**box_levels there)
+    groups = {0: finest}
+    for e in range(box_levels):
+        c = groups[e]
+        if not len(c):
+            break
+        blo = np.min([g.min(0) / 2**j for j, g in groups.items() if len(g)], 0)
+        bhi = np.max([(g.max(0) + 1) / 2**j for j, g in groups.items() if len(g)], 0)
+        # a face on the search box is set by the box, not by the silhouettes: left alone
+        free_lo = origin + blo * fine > bounds[0] + 1e-9
+        free_hi = origin + bhi * fine < bounds[1] - 1e-9
+        lo_c, hi_c = c / 2**e, (c + 1) / 2**e
+        edge = ((lo_c <= blo + 0.5 / 2**e) & free_lo | (hi_c >= bhi - 0.5 / 2**e) & free_hi).any(1)
+        ch = children(c[edge])
+        may, _ = test(ch, -(e + 1))
+        groups[e] = c[~edge]
+        groups[e + 1] = ch[may]
+        counts.append((fine / 2 ** (e + 1), len(ch), 0, int(may.sum())))
+    E = max(groups)
+    for e, c in groups.items():
+        pts.append(((c[:, None, :] + corner8[None]).reshape(-1, 3), e))
+    pts = [p * 2 ** (E - e) for p, e in pts if len(p)]
     if pts:  # corners shared by neighbouring cells once (sorted: deterministic)
         p = np.concatenate(pts)
-        shape = tuple(n_c * 2**r + 1)
+        shape = tuple(n_c * 2 ** (r + E) + 1)
         key = np.sort(np.ravel_multi_index(tuple(p.T), shape))
         key = key[np.r_[True, key[1:] != key[:-1]]]
-        pts = [np.array(np.unravel_index(key, shape)).T / 2**r]
+        pts = [np.array(np.unravel_index(key, shape)).T / 2 ** (r + E)]
     # 4. raise: a few damped least-norm passes (less over-raise where points share corners),
     # then one full pass, which alone fixes every point
     raised = 0.0
@@ -359,7 +390,13 @@ def exact_hull(
                 break
             qq = qq[bad]
             damp = 1.0 if it == RAISE_PASSES else RAISE_DAMP
-            rk = damp * short[bad, None] * w[bad] / (w[bad] ** 2).sum(1, keepdims=True)
+            # raise mostly the corners already inside (a corner that turns from outside to
+            # inside moves the surface by a whole part of an edge): weights w * omega,
+            # omega = 1 inside, PREFER_OUT outside; sum(w * raise) = the shortfall
+            wb = w[bad]
+            gc = G[tuple(corners[bad].reshape(-1, 3).T)].reshape(-1, 4)
+            om = wb * np.where(gc > 0, 1.0, PREFER_OUT)
+            rk = damp * short[bad, None] * om / (wb * om).sum(1, keepdims=True)
             D = np.zeros_like(G)
             np.maximum.at(D, tuple(corners[bad].reshape(-1, 3).T), rk.reshape(-1))
             G += D
