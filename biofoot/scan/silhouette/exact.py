@@ -20,9 +20,12 @@ distance (zero half a pixel outside the silhouette's pixel centres, in mm at the
 depth), then raised so that it is > 0 at every corner of every kept cell finer than the
 lattice. The fine lattice refines the coarse Kuhn triangulation, so the field is linear on
 each fine tet and > 0 at a cell's corners means > 0 on the whole cell. The raise of a
-corner point short by ``s`` lifts its tet's four corners by ``s w_k / sum(w^2)`` (the least
-change that fixes that point alone), the largest over the points that share a corner: one
-pass fixes every point, since the field is monotone in its corner values.
+corner point short by ``s`` lifts its tet's corners by ``s w_k om_k / sum(w om)`` (``om`` 1
+for a corner already inside, ``PREFER_OUT`` for one outside: the surface moves little), the
+largest over the points that share a corner; damped passes, then one full pass, which alone
+fixes every point, since the field is monotone in its corner values. The kept cells in the
+outermost layer of each face of the kept box are split ``box_levels`` times more: they set
+the hull's bounding box.
 """
 
 from __future__ import annotations
