@@ -59,17 +59,17 @@ def test_dino_hull_contains_every_bbox_point_inside_all_silhouettes(dino):
 
 
 @pytest.mark.realdata
-def test_dino_exact_hull_contains_every_sampled_inside_point(dino):
-    """The containment-exact route (``exact_voxel_mm``), at a coarse 2 mm lattice / 0.5 mm
-    cells to stay fast: every point of a 60 000-point draw in the published box that is
-    inside all silhouettes (nearest pixel, views that see it) is inside the watertight mesh;
-    x and z within the measured 2 mm of the published box (docs/scan.md; the example's
-    0.5 / 0.25 mm setting is measured in benchmarks/silhouette_containment.py)."""
+def test_dino_example_as_shipped_contains_every_inside_point_within_1mm_of_the_box(dino):
+    """Issue 15's acceptance on the example as shipped (``examples/scans/middlebury_dino.toml``:
+    0.5 mm lattice, containment-exact 0.25 mm cells; ~30 s CPU): every point of a 60 000-point
+    draw in the published box that is inside all silhouettes (nearest pixel, views that see
+    it) is inside the watertight mesh, and the mesh's box is within 1 mm of the published one
+    in x and z (measured +0.26..+0.88, -0.97..+0.28 mm; docs/scan.md)."""
     from biofoot.scan.silhouette.exact import contains
 
     m, masks, _, _, _ = dino
-    _, hull, mesh, _ = pipeline.reconstruct(m, voxel=2.0, exact=0.5)
-    assert mesh.is_watertight and hull.voxel == 2.0
+    _, hull, mesh, _ = pipeline.reconstruct(m)
+    assert mesh.is_watertight and hull.voxel == 0.5
     g = DINO_BBOX[0] + np.random.default_rng(7).random((60000, 3)) * np.ptp(DINO_BBOX, 0)
     inside = np.ones(len(g), bool)
     for v, mk in zip(m.views, masks, strict=True):
@@ -81,9 +81,8 @@ def test_dino_exact_hull_contains_every_sampled_inside_point(dino):
     assert inside.sum() > 10000
     out = ~contains(mesh, g[inside])
     assert not out.any(), g[inside][out][:5]
-    # a hull: never inside the inside set's own box (x min +0.42, z max -0.17 mm), and tight
     d = mesh.bounds - DINO_BBOX
-    assert d[0, 0] < 0.42 and d[1, 2] > -0.17 and np.abs(d)[:, [0, 2]].max() <= 2.0, d
+    assert np.abs(d)[:, [0, 2]].max() <= 1.0, d
 
 
 def test_exact_voxel_must_divide_the_voxel_by_a_power_of_two(ring_data, tmp_path):
