@@ -30,21 +30,14 @@ SEEDS = (0, 1, 2)
 
 def main(configs, extent=False):
     from biofoot.scan.silhouette import pipeline
-    from biofoot.scan.silhouette.exact import contains
+    from biofoot.scan.silhouette.exact import contains, inside_silhouettes
     from tests.conftest import ROOT
 
     m = pipeline.load(ROOT / "examples/scans/middlebury_dino.toml")
     masks = pipeline.view_masks(m)
 
     def inside(g):
-        ins = np.ones(len(g), bool)
-        for v, mk in zip(m.views, masks, strict=True):
-            uv, _ = v.camera.project(g)
-            ui = np.round(uv).astype(int)
-            h, w = mk.shape
-            seen = (ui[:, 0] >= 0) & (ui[:, 0] < w) & (ui[:, 1] >= 0) & (ui[:, 1] < h)
-            ins &= ~seen | mk[ui[:, 1].clip(0, h - 1), ui[:, 0].clip(0, w - 1)]
-        return ins
+        return inside_silhouettes(m.views, masks, g)
 
     for ax in (0, 2) if extent else ():  # the inside set's own extent vs the published box
         for side in (0, 1):

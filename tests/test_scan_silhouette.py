@@ -10,22 +10,10 @@ import pytest
 from biofoot.cli.main import main
 from biofoot.errors import InputError
 from biofoot.scan.silhouette import pipeline
+from biofoot.scan.silhouette.exact import inside_silhouettes
 from biofoot.scan.virtual import views
 
 DINO_BBOX = np.array([[-0.061897, -0.018874, -0.057845], [0.010897, 0.068227, 0.015495]]) * 1000
-
-
-def inside_all_silhouettes(views, masks, points: np.ndarray) -> np.ndarray:
-    """(n,) bool: points (n, 3) mm whose nearest pixel is in the silhouette of every view that
-    sees them (the acceptance's "inside all silhouettes")."""
-    inside = np.ones(len(points), bool)
-    for v, mk in zip(views, masks, strict=True):
-        uv, _ = v.camera.project(points)
-        ui = np.round(uv).astype(int)
-        h, w = mk.shape
-        seen = (ui[:, 0] >= 0) & (ui[:, 0] < w) & (ui[:, 1] >= 0) & (ui[:, 1] < h)
-        inside &= ~seen | mk[ui[:, 1].clip(0, h - 1), ui[:, 0].clip(0, w - 1)]
-    return inside
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +47,7 @@ def test_dino_hull_contains_every_bbox_point_inside_all_silhouettes(dino):
     m, masks, hull, _, _ = dino
     axes = [np.linspace(*DINO_BBOX[:, i], 24) for i in range(3)]
     g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    inside = inside_all_silhouettes(m.views, masks, g)
+    inside = inside_silhouettes(m.views, masks, g)
     f = map_coordinates(hull.field, ((g[inside] - hull.origin) / hull.voxel).T, order=1)
     assert inside.sum() > 3000
     assert f.min() >= -hull.voxel / 4, np.sort(f)[:5]
@@ -78,7 +66,7 @@ def test_dino_example_as_shipped_contains_every_inside_point_within_1mm_of_the_b
     _, hull, mesh, _ = pipeline.reconstruct(m)
     assert mesh.is_watertight and hull.voxel == 0.5
     g = DINO_BBOX[0] + np.random.default_rng(7).random((60000, 3)) * np.ptp(DINO_BBOX, 0)
-    inside = inside_all_silhouettes(m.views, masks, g)
+    inside = inside_silhouettes(m.views, masks, g)
     assert inside.sum() > 10000
     out = ~contains(mesh, g[inside])
     assert not out.any(), g[inside][out][:5]
@@ -110,7 +98,7 @@ def test_virtual_ring_exact_hull_contains_every_truth_vertex(ring_data):
     assert mesh.is_watertight
     c = solid.vertices.mean(0)
     p = c + 0.97 * (solid.vertices - c)
-    inside = inside_all_silhouettes(m.views, masks, p)
+    inside = inside_silhouettes(m.views, masks, p)
     assert inside.mean() > 0.9, inside.mean()
     assert contains(mesh, p[inside]).all()
     # never smaller than the solid; +17.7 % measured (1.5 mm cells on 150 x 200 px views)

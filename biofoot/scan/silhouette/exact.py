@@ -418,6 +418,31 @@ def exact_hull(
     return Hull(G.astype(np.float32), origin, float(voxel), int(len(idx) + n_pts)), mesh, stats
 
 
+def inside_silhouettes(views, masks, points: np.ndarray) -> np.ndarray:
+    """``(n,) bool``: points ``(n, 3)`` mm whose nearest pixel lies in the silhouette of every
+    view that sees them (a view the point projects outside of does not count) — the set the
+    exact hull contains by construction.
+
+    Parameters
+    ----------
+    views : list
+        Calibrated views (``view.camera.project(points) -> (uv (n, 2) px, depth)``).
+    masks : list of (h, w) bool
+        Silhouette of each view.
+    points : (n, 3) float
+        Points, mm.
+    """
+    points = np.asarray(points, float)
+    inside = np.ones(len(points), bool)
+    for v, mk in zip(views, masks, strict=True):
+        uv, _ = v.camera.project(points)
+        ui = np.round(uv).astype(int)
+        h, w = mk.shape
+        seen = (ui[:, 0] >= 0) & (ui[:, 0] < w) & (ui[:, 1] >= 0) & (ui[:, 1] < h)
+        inside &= ~seen | mk[ui[:, 1].clip(0, h - 1), ui[:, 0].clip(0, w - 1)]
+    return inside
+
+
 def contains(mesh, pts: np.ndarray, bucket: float | None = None) -> np.ndarray:
     """``(n,) bool``: points ``(n, 3)`` inside a watertight mesh, by the parity of +z ray
     crossings (triangles bucketed on a 2-D grid of ``bucket`` mm; trimesh's ``contains``
