@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -28,10 +29,12 @@ BOX = np.array([[-0.061897, -0.018874, -0.057845], [0.010897, 0.068227, 0.015495
 SEEDS = (0, 1, 2)
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
 def main(configs, extent=False):
     from biofoot.scan.silhouette import pipeline
     from biofoot.scan.silhouette.exact import contains, inside_silhouettes
-    from tests.conftest import ROOT
 
     m = pipeline.load(ROOT / "examples/scans/middlebury_dino.toml")
     masks = pipeline.view_masks(m)
