@@ -16,6 +16,10 @@ BONE_HU = 250.0
 #: Depth under the skin where no bone is looked for (mm): removes the thin dense wires and
 #: tubes lying on the skin of the VHF specimen.
 SKIN_MARGIN_MM = 1.5
+#: Radius of the opening that detaches thin objects lying on the skin (mm): wires, tubes,
+#: markers, the edge of a cushion (the VHF's right heel rests on a ~3 mm tube that the
+#: threshold joins to the skin; it made the lowest "skin" point and a ridge under the heel).
+SKIN_OPEN_MM = 2.0
 #: Smallest connected bone piece kept (mm^3): drops specks of noise and calcification.
 MIN_PIECE_MM3 = 50.0
 #: Closing radius that fills cancellous pores before hole filling (mm).
@@ -75,6 +79,40 @@ def skin_mask(hu: np.ndarray, foot: np.ndarray | None = None) -> np.ndarray:
     if foot is not None:
         body &= foot
     return fill_slices(fill_closed(largest_component(body)))
+
+
+def detach_objects(
+    skin: np.ndarray, spacing: tuple[float, float, float], radius_mm: float = SKIN_OPEN_MM
+) -> np.ndarray:
+    """The skin envelope without the thin objects that touch it (an opening by a ball).
+
+    Erodes by ``radius_mm``, keeps the largest piece, dilates back inside the envelope: an
+    object thinner than ``2 * radius_mm`` joined to the skin by a neck (a wire, a tube, a
+    marker, a cushion's edge) is removed; convex edges of the foot are rounded to the radius,
+    concave ones (between the toes) are kept. Outside the block counts as tissue, so a leg cut
+    by the end of the scan keeps its cut face.
+
+    Parameters
+    ----------
+    skin : (planes, rows, cols) bool
+        Filled skin envelope (:func:`skin_mask`).
+    spacing : (3,) float
+        Voxel size (mm) along the array axes.
+    radius_mm : float
+        Opening radius (mm); ``0`` returns ``skin`` unchanged.
+
+    Returns
+    -------
+    (planes, rows, cols) bool
+    """
+    skin = np.asarray(skin, bool)
+    if radius_mm <= 0 or not skin.any():
+        return skin
+    ball = _ball(radius_mm / np.asarray(spacing, float))
+    core = largest_component(ndimage.binary_erosion(skin, ball, border_value=1))
+    if not core.any():  # thinner than the ball everywhere: nothing to open
+        return skin
+    return ndimage.binary_dilation(core, ball) & skin
 
 
 def _ball(radius_vox: np.ndarray) -> np.ndarray:

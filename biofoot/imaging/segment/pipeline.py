@@ -15,7 +15,13 @@ from biofoot.imaging.segment.atlas import MAX_RESIDUAL_MM as ATLAS_MAX_RESIDUAL_
 from biofoot.imaging.segment.calibrate import Levels, calibrate, denoise
 from biofoot.imaging.segment.feet import Foot, split_feet
 from biofoot.imaging.segment.joints import sheetness
-from biofoot.imaging.segment.masks import BONE_HU, bone_mask, fill_cavities, skin_mask
+from biofoot.imaging.segment.masks import (
+    BONE_HU,
+    bone_mask,
+    detach_objects,
+    fill_cavities,
+    skin_mask,
+)
 from biofoot.imaging.segment.naming import name_regions
 from biofoot.imaging.segment.regions import (
     JOINT_SHEET,
@@ -224,7 +230,7 @@ def _one_foot(
     lap("naming")
     if resid is not None and resid > ATLAS_MAX_RESIDUAL_MM:
         _check_hindfoot(filled, volume.spacing, names, resid)
-    return labels, names, skin, side
+    return labels, names, detach_objects(skin, volume.spacing), side
 
 
 #: A transferred atlas label becomes its bone's marker where it lies this deep inside the
