@@ -292,6 +292,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
     max_iter = max(c.max_iter for c in model.contacts) if model.contacts else MAX_ACTIVE_SET_ITER
     seen: dict[bytes, int] = {}
     cache: dict = {}  # preconditioner kept across the active-set iterations
+    changed_since = 0  # contact points switched since the cached hierarchy was built
     newton = bool(model.contacts)
     iterative = name not in ("direct",)
     # the contact loop: damped (line-searched) semi-smooth Newton steps from the unloaded
@@ -431,10 +432,17 @@ def solve(model: Model, solver: str | None = None) -> Result:
                 )
                 c_stuck = next_stuck
                 tight = not (newton and iterative and model.solver.tol < NEWTON_TOL)
+                cache.clear()  # new ties: a new tangential stiffness, a fresh hierarchy
+                changed_since = 0
                 continue
             if tight:
                 break
             tight = True  # confirm the active set at the case's tolerance
+            if changed_since:
+                # the long solve: a hierarchy of today's matrix (setup ~1 % of a stale one's
+                # extra iterations; real foot 167 -> see docs/foot_model.md)
+                cache.clear()
+                changed_since = 0
             continue
         if step == 1.0:
             state = np.packbits(np.concatenate([new, *c_new, *c_stuck])).tobytes() + bytes([tight])
@@ -445,8 +453,12 @@ def solve(model: Model, solver: str | None = None) -> Result:
                     "forth); try a smaller contact stiffness or stick contact"
                 )
             seen[state] = n_iter
-        if changed > REUSE_MAX_CHANGE * max(sum(int(a.sum()) for a in c_new), 1):
-            cache.clear()  # a large change of the contact stiffness: a fresh hierarchy
+        changed_since += changed
+        if changed_since > REUSE_MAX_CHANGE * max(sum(int(a.sum()) for a in c_new), 1):
+            # the contact stiffness moved far from the one the hierarchy was built for (the
+            # changes summed over the steps that reused it): a fresh hierarchy
+            cache.clear()
+            changed_since = 0
         active, c_active = new, c_new
         del A
     else:

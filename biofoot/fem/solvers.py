@@ -230,7 +230,6 @@ def pmg_hierarchy(A, B, transfer: P1Transfer, fixed=None, nullspace: bool = True
     """
     import pyamg
     from pyamg.multilevel import MultilevelSolver
-    from pyamg.relaxation.smoothing import change_smoothers
 
     n = A.shape[0]
     Pn = transfer.P.tocoo()
@@ -260,14 +259,29 @@ def pmg_hierarchy(A, B, transfer: P1Transfer, fixed=None, nullspace: bool = True
     top = MultilevelSolver.Level()
     top.A, top.P, top.R = Af, P, sp.bsr_matrix(P.T, blocksize=(3, 3))
     ml = MultilevelSolver([top, *coarse.levels], coarse_solver=AMG_OPTIONS["coarse_solver"])
-    # forward sweep before, backward after: a symmetric V-cycle at half the cost of symmetric
-    # sweeps on both sides (measured 36 iterations at 0.36 s vs 27 at 0.73 s, 447k DOFs)
-    change_smoothers(
-        ml,
-        presmoother=("gauss_seidel", {"sweep": "forward"}),
-        postsmoother=("gauss_seidel", {"sweep": "backward"}),
-    )
+    _smoothers(ml)
     return ml
+
+
+#: Gauss-Seidel sweeps on the quadratic (TET10) level: "symmetric" (forward + backward, before
+#: and after) or "single" (forward before, backward after: half the cost per cycle). The P1
+#: levels below always take single sweeps. See docs/fe_case.md ("How it is fast").
+PMG_TOP_SWEEP = "single"
+
+
+def _smoothers(ml) -> None:
+    """Set the V-cycle's smoothers (:data:`PMG_TOP_SWEEP` on the top level)."""
+    from pyamg.relaxation.smoothing import change_smoothers
+
+    fwd, bwd = ("gauss_seidel", {"sweep": "forward"}), ("gauss_seidel", {"sweep": "backward"})
+    if PMG_TOP_SWEEP == "symmetric":
+        sym = ("gauss_seidel", {"sweep": "symmetric"})
+        change_smoothers(ml, presmoother=[sym, fwd], postsmoother=[sym, bwd])
+    else:
+        # forward sweep before, backward after: a symmetric V-cycle at half the cost of
+        # symmetric sweeps on both sides (measured 36 iterations at 0.36 s vs 27 at 0.73 s,
+        # 447k DOFs, on the box with an inclusion)
+        change_smoothers(ml, presmoother=fwd, postsmoother=bwd)
 
 
 def solve_pmg(
@@ -287,15 +301,9 @@ def solve_pmg(
         t0 = time.perf_counter()
         key = None if fixed is None else hash(np.asarray(fixed).tobytes())
         if cache is not None and cache.get("pmg_key") == key and "pmg" in cache:
-            from pyamg.relaxation.smoothing import change_smoothers
-
             ml = cache["pmg"]
             ml.levels[0].A = sp.csr_matrix(A)
-            change_smoothers(
-                ml,
-                presmoother=("gauss_seidel", {"sweep": "forward"}),
-                postsmoother=("gauss_seidel", {"sweep": "backward"}),
-            )
+            _smoothers(ml)
             log.info("pmg: reusing the coarse levels of the previous solve")
         else:
             ml = pmg_hierarchy(A, B, transfer, fixed, opts.nullspace)
