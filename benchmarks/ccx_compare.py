@@ -1,7 +1,7 @@
 """CalculiX cross-check of biofoot: export, run ``ccx`` on the deck unmodified, compare.
 
 Run: .venv/bin/python benchmarks/ccx_compare.py [--case out/demo/solve/fe_case.toml]
-     [--le10 100 30] [--keep DIR]
+     [--le10 100 30 | --no-le10] [--keep DIR]
 
 Needs ``ccx`` (Debian/Ubuntu package ``calculix-ccx``). For each model prints the DOFs, both
 solvers' times, the max-norm relative displacement difference ``max|u_ccx - u| / max|u|`` and
@@ -79,6 +79,7 @@ def main() -> None:
     ap.add_argument("--case", nargs="*", default=["out/demo/solve/fe_case.toml"])
     ap.add_argument("--le10", nargs=2, type=float, default=[100.0, 30.0], metavar=("H", "H_D"))
     ap.add_argument("--keep", default=None, help="keep the decks and ccx outputs here")
+    ap.add_argument("--no-le10", action="store_true", help="only the --case models")
     args = ap.parse_args()
     work = Path(args.keep or tempfile.mkdtemp(prefix="ccx_compare_"))
     work.mkdir(parents=True, exist_ok=True)
@@ -96,6 +97,9 @@ def main() -> None:
         )
         for k, (um, d) in s["landmarks"].items():
             print(f"  {k:22s} |u| {um:8.4f} mm   relative difference {d:.2e}")
+    if args.no_le10:
+        print(f"decks and ccx outputs in {work}")
+        return
     from biofoot.fem.nafems import LE10_SIGMA_YY_D, le10_mesh, le10_model, node_at_d
 
     mesh = le10_mesh(*args.le10)

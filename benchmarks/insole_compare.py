@@ -12,7 +12,9 @@ inactive point mm, contact force vs applied load, active-set iterations, final r
 solver times and peak memory; then the peak pressure per zone (heel, midfoot, metatarsal
 heads 1-5, hallux, kPa) of both runs and the soft-vs-rigid change beside Cheung & Zhang
 (2005: heel -31.6 %, metatarsal heads -40.7 %); and whether each run's peak facet is a *rim*
-facet (a contact facet, > 2 kPa, sharing a corner with a facet that carries no contact).
+facet (a contact facet, > 2 kPa, sharing a corner with a facet that carries no contact); the
+same for the pressure-plate readout (5 mm cells: peaks per zone, and whether the peak cell has
+an unloaded neighbour).
 Figures: docs/foot_model.md ("The real CT with contact").
 """
 
@@ -46,8 +48,26 @@ def rim_check(stage: Path) -> dict:
     }
 
 
-def mth_peak(zones: dict) -> float:
-    return max(zones[f"mth{i}"]["peak_kPa"] for i in range(1, 6) if f"mth{i}" in zones)
+def sensor_rim_check(stage: Path) -> dict:
+    """The peak cell of the pressure-plate readout and whether it is a *rim* cell (one of its
+    8 neighbours carries <= 2 kPa or no force)."""
+    d = np.load(stage / "pressure.npz")
+    if "sensor_kPa" not in d:
+        return {}
+    cells, p = d["sensor_cells"], d["sensor_kPa"]
+    on = {tuple(c) for c, v in zip(cells.tolist(), p, strict=True) if v > CONTACT_KPA}
+    k = int(np.argmax(p))
+    i, j = cells[k]
+    around = [(i + a, j + b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b]
+    return {
+        "sensor_peak_kPa": float(p[k]),
+        "peak_cell_is_rim": not all(c in on for c in around),
+        "pitch_mm": float(d["sensor_pitch_mm"]),
+    }
+
+
+def mth_peak(zones: dict, key: str = "peak_kPa") -> float:
+    return max(zones[f"mth{i}"].get(key, 0.0) for i in range(1, 6) if f"mth{i}" in zones)
 
 
 def main() -> None:
@@ -80,19 +100,23 @@ def main() -> None:
             f"{s['pressure']['footprint_islands']}; measures {s['measures']}"
         )
         print(f"  rim check: {rim_check(out / 'solve')}")
+        print(f"  pressure plate: {sensor_rim_check(out / 'solve')}")
     zs, zr = runs["soft"]["zones"], runs["rigid"]["zones"]
-    print("\n| zone | soft kPa | rigid kPa | change | published |")
-    print("|---|---|---|---|---|")
-    for z in zs:
-        a, b = zs[z]["peak_kPa"], zr.get(z, {}).get("peak_kPa", 0.0)
-        ch = f"{100 * (a - b) / b:+.1f} %" if b > 0 else "-"
-        pub = f"{PUBLISHED['heel']:+.1f} %" if z == "heel" else ""
-        print(f"| {z} | {a:.1f} | {b:.1f} | {ch} | {pub} |")
-    a, b = mth_peak(zs), mth_peak(zr)
-    print(
-        f"| metatarsal heads (max of 1-5) | {a:.1f} | {b:.1f} | {100 * (a - b) / b:+.1f} % | "
-        f"{PUBLISHED['mth']:+.1f} % |"
-    )
+    for key, what in (("peak_kPa", "facet peaks"), ("sensor_peak_kPa", "pressure-plate peaks")):
+        if not any(key in v for v in zs.values()):
+            continue
+        print(f"\n{what}\n| zone | soft kPa | rigid kPa | change | published |")
+        print("|---|---|---|---|---|")
+        for z in zs:
+            a, b = zs[z].get(key, 0.0), zr.get(z, {}).get(key, 0.0)
+            ch = f"{100 * (a - b) / b:+.1f} %" if b > 0 else "-"
+            pub = f"{PUBLISHED['heel']:+.1f} %" if z == "heel" else ""
+            print(f"| {z} | {a:.1f} | {b:.1f} | {ch} | {pub} |")
+        a, b = mth_peak(zs, key), mth_peak(zr, key)
+        print(
+            f"| metatarsal heads (max of 1-5) | {a:.1f} | {b:.1f} | {100 * (a - b) / b:+.1f} % |"
+            f" {PUBLISHED['mth']:+.1f} % |"
+        )
 
 
 if __name__ == "__main__":

@@ -217,3 +217,33 @@ def test_solve_many_refuses_contact_models():
     m = _model(mesh, f, [con], [_hold(mesh, top)])
     with pytest.raises(InputError, match=r"contact .* not supported by solve_many"):
         solve_many([m, m])
+
+
+def test_sensor_grid_reads_the_uniform_pressure_and_keeps_the_force():
+    """A pressure plate of 5 mm cells under the uniform block: every cell inside the 20 x 20 mm
+    base reads the applied 10 kPa (the base covers 4 x 4 whole cells when the grid is aligned
+    with it), and the cells' forces sum to the contact force."""
+    from types import SimpleNamespace
+
+    from biofoot.post.pressure import contact_pressure, sensor_grid
+
+    mesh, bottom, top = _block()
+    f = np.zeros(3 * mesh.n_nodes)
+    add_facet_traction(f, mesh.nodes, top, None, pressure=0.01)
+    con = build_contact("ground", mesh.nodes, bottom, (0, 0, 0), (0, 0, 1))
+    r = fem.solve(_model(mesh, f, [con], [_hold(mesh, top)]))
+    pp = contact_pressure(r, "ground")
+    frame = SimpleNamespace(to_local=lambda x: np.asarray(x, float) - [-10.0, -10.0, 0.0])
+    g = sensor_grid(pp, frame, pitch_mm=5.0)
+    assert len(g["cells"]) == 16
+    # the 4 mm facets cut the 5 mm cells: each cell holds its share to a sub-triangle
+    np.testing.assert_allclose(g["pressure_kPa"], 10.0, rtol=0.02)
+    assert g["pressure_kPa"].sum() * 25.0 / 1e3 == pytest.approx(pp.total_force, rel=1e-9)
+    np.testing.assert_allclose(g["facet_kPa"], 10.0, rtol=0.02)
+    # shifted by half a cell the rim cells are half covered: 25 cells, the force unchanged
+    shifted = SimpleNamespace(to_local=lambda x: np.asarray(x, float) - [-12.5, -12.5, 0.0])
+    h = sensor_grid(pp, shifted, pitch_mm=5.0)
+    assert len(h["cells"]) == 25
+    assert h["pressure_kPa"].sum() * 25.0 / 1e3 == pytest.approx(pp.total_force, rel=1e-9)
+    assert h["pressure_kPa"].max() == pytest.approx(10.0, rel=0.02)
+    assert h["pressure_kPa"].min() == pytest.approx(2.5, rel=0.05)  # a corner cell: 1/4 covered

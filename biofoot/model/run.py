@@ -124,7 +124,12 @@ def _finish(result, model, frame: FootFrame, load: LoadCase, out: Path, t0: floa
     from biofoot import fem
     from biofoot.io.atomic import write_json
     from biofoot.post.measures import foot_measures
-    from biofoot.post.pressure import contact_pressure, plantar_pressure, pressure_summary
+    from biofoot.post.pressure import (
+        contact_pressure,
+        plantar_pressure,
+        pressure_summary,
+        sensor_grid,
+    )
     from biofoot.post.results import (
         bone_stress,
         centre_of_pressure,
@@ -142,10 +147,13 @@ def _finish(result, model, frame: FootFrame, load: LoadCase, out: Path, t0: floa
     )
     applied = model.f.reshape(-1, 3).sum(axis=0)
     p_sum = pressure_summary(pp, frame, float(-(applied @ frame.up)))
+    sensor = sensor_grid(pp, frame)
+    p_sum["sensor_peak_kPa"] = round(float(sensor["pressure_kPa"].max(initial=0.0)), 2)
+    p_sum["sensor_pitch_mm"] = sensor["pitch_mm"]
     measures = foot_measures(model.mesh, result.displacement, frame)
     bones = [n for n, m in model.region_material.items() if m == "bone"]
     readout = {
-        "zones": pressure_zones(pp, model.mesh, frame),
+        "zones": pressure_zones(pp, model.mesh, frame, sensor_kPa=sensor["facet_kPa"]),
         "centre_of_pressure": centre_of_pressure(pp, frame),
         "bone_von_mises": bone_stress(result, bones),
         "strain": strain_report(result),
@@ -156,9 +164,13 @@ def _finish(result, model, frame: FootFrame, load: LoadCase, out: Path, t0: floa
         pressure_kPa=np.asarray(pp.pressure) * 1e3,
         area_mm2=pp.area,
         centroids_mm=pp.centroids,
+        sensor_cells=sensor["cells"],
+        sensor_kPa=sensor["pressure_kPa"],
+        sensor_pitch_mm=sensor["pitch_mm"],
         units=np.array(
             "pressure_kPa: kPa per facet; area_mm2: mm^2; centroids_mm: patient mm; "
-            "facets: node ids (TET10 face, 6 nodes)"
+            "facets: node ids (TET10 face, 6 nodes); sensor_cells: (forward, medial) indices "
+            "of sensor_pitch_mm cells of the foot frame's plane; sensor_kPa: kPa per cell"
         ),
     )
     summary = {

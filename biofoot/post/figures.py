@@ -133,3 +133,47 @@ def pressure_png(pp, nodes: np.ndarray, frame, out: Path, summary: dict) -> str:
     path = out / "plantar_pressure.png"
     rules.save(pressure_figure(pp, nodes, frame, summary), path)
     return path.name
+
+
+def sensor_png(cells: np.ndarray, kpa: np.ndarray, pitch_mm: float, out: Path) -> str:
+    """``plantar_pressure_sensor.png``: the contact forces read on a pressure plate of
+    ``pitch_mm`` cells (:func:`biofoot.post.pressure.sensor_grid`), kPa, heel at the left.
+
+    Parameters
+    ----------
+    cells : (c, 2) int
+        Cell indices (forward, medial) of the loaded cells.
+    kpa : (c,) float
+        Cell pressure, kPa.
+    pitch_mm : float
+    out : Path
+        Folder.
+    """
+    path = out / "plantar_pressure_sensor.png"
+    cells = np.asarray(cells, np.int64).reshape(-1, 2)
+    kpa = np.asarray(kpa, float)
+    lo = cells.min(axis=0) - 2 if len(cells) else np.zeros(2, np.int64)
+    hi = cells.max(axis=0) + 3 if len(cells) else np.ones(2, np.int64)
+    img = np.full((int(hi[1] - lo[1]), int(hi[0] - lo[0])), np.nan)
+    img[cells[:, 1] - lo[1], cells[:, 0] - lo[0]] = kpa
+    rng = rules.colour_range(kpa if kpa.size else np.zeros(1), floor=0.0)
+    span = (hi - lo) * pitch_mm
+    fig, ax = rules.new_figure(10, float(np.clip(8.8 * span[1] / span[0] + 2.4, 3.6, 9.0)))
+    im = ax.imshow(
+        np.ma.masked_invalid(img),
+        origin="lower",
+        extent=(lo[0] * pitch_mm, hi[0] * pitch_mm, lo[1] * pitch_mm, hi[1] * pitch_mm),
+        cmap="jet",
+        vmin=rng.vmin,
+        vmax=rng.vmax,
+        interpolation="nearest",
+    )
+    ax.set_facecolor(rules.NO_DATA_COLOUR)
+    ax.set(xlabel="forward from the heel support point (mm)", ylabel="medial (mm)")
+    rules.colour_bar(fig, im, ax, rng, "pressure", "kPa", location="bottom", shrink=0.8)
+    ax.set_title(
+        f"pressure-plate readout ({pitch_mm:g} mm cells): peak {kpa.max(initial=0.0):.0f} kPa, "
+        f"{int((kpa > 2.0).sum())} loaded cells"
+    )
+    rules.save(fig, path)
+    return path.name

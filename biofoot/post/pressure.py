@@ -23,6 +23,12 @@ import numpy as np
 CONTACT_THRESHOLD_KPA = 2.0
 #: Sub-triangles of a 6-node facet (corners a, b, c; mid-edges ab, bc, ca at 3, 4, 5).
 _SUBTRI = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]])
+#: Sensor pitch of the pressure-plate readout (mm): a square grid of 5 mm cells on the support
+#: plane, the resolution of a 4 sensors/cm^2 plate (Novel emed). A cell's pressure is the
+#: contact force inside it over its area, as a plate measures it; peaks read on it do not
+#: depend on the mesh's facet size (a single facet's value does: the penalty pressure of a
+#: quadratic contact surface alternates from facet to facet).
+SENSOR_PITCH_MM = 5.0
 #: Zones along the foot as fractions of the footprint length from the heel.
 HEEL_ZONE = (0.0, 0.3)
 FOREFOOT_ZONE = (0.55, 1.0)
@@ -46,6 +52,8 @@ class PlantarPressure:
         Normal contact force per interface node, N (compression positive).
     total_force : float
         Sum of the normal contact forces, N.
+    corners : (f, 3, 3) float or None
+        Corner positions of each facet (mm).
     """
 
     facets: np.ndarray
@@ -54,6 +62,7 @@ class PlantarPressure:
     pressure: np.ndarray
     node_force: np.ndarray
     total_force: float
+    corners: np.ndarray | None = None
 
     def contact_area(self, threshold_kpa: float = CONTACT_THRESHOLD_KPA) -> float:
         """Area (mm^2) of facets with pressure above ``threshold_kpa``."""
@@ -117,6 +126,7 @@ def plantar_pressure(
         facet_force / np.maximum(facet_trib, 1e-300),
         fn,
         float(fn.sum()),
+        mesh.nodes[facets[:, :3]],
     )
 
 
@@ -143,7 +153,76 @@ def contact_pressure(result, name: str) -> PlantarPressure:
         fsum / np.maximum(area, 1e-300),
         force,
         float(force.sum()),
+        nodes[c.facets[:, :3]],
     )
+
+
+#: Each facet is split into this many squared sub-triangles for the sensor grid: a cell then
+#: holds its share of a facet it cuts to about a sub-triangle's size (0.5 mm for 4 mm facets).
+SENSOR_SUBDIVISION = 8
+
+
+def _subtriangle_centres(level: int) -> np.ndarray:
+    """Barycentric centres (level^2, 3) of the ``level^2`` equal sub-triangles of a triangle."""
+    out = []
+    for i in range(level):
+        for j in range(level - i):
+            out.append([i + 1 / 3, j + 1 / 3, level - i - j - 2 / 3])  # upright
+            if i + j < level - 1:
+                out.append([i + 2 / 3, j + 2 / 3, level - i - j - 4 / 3])  # inverted
+    return np.array(out) / level
+
+
+def sensor_grid(pp: PlantarPressure, frame, pitch_mm: float = SENSOR_PITCH_MM) -> dict:
+    """The contact pressure read on a square sensor grid on the support plane (a pressure plate).
+
+    Cells of ``pitch_mm`` (the frame's forward and medial axes, aligned with the frame origin:
+    the same grid for every run of a foot). Each facet's force (its pressure times its area)
+    is spread evenly over :data:`SENSOR_SUBDIVISION` ^ 2 equal sub-triangles; a cell's
+    pressure is the force of the sub-triangles whose centres project into it over the cell's
+    area. The cells' forces sum to the facets' (the contact force of a contact pair).
+
+    Parameters
+    ----------
+    pp : PlantarPressure
+        With ``corners``.
+    frame : biofoot.model.frame.FootFrame
+        Anything with ``to_local`` (points (n, 3) -> (forward, medial, up) mm).
+    pitch_mm : float
+
+    Returns
+    -------
+    dict
+        ``cells`` (c, 2) int cell indices (forward, medial) of the cells that carry force,
+        ``centres`` (c, 2) mm in the frame's plane, ``pressure_kPa`` (c,), ``pitch_mm``, and
+        ``facet_kPa`` (f,): each facet's cell pressure (the cell of its centroid; 0 where no
+        force fell).
+    """
+    if pp.corners is None:
+        raise ValueError("sensor_grid needs a PlantarPressure with corners")
+    bary = _subtriangle_centres(SENSOR_SUBDIVISION)
+    pts = np.einsum("sk,fkd->fsd", bary, np.asarray(pp.corners, float))  # (f, s, 3)
+    load = np.clip(np.asarray(pp.pressure, float), 0.0, None) * np.asarray(pp.area, float)
+    frc = np.repeat(load / len(bary), len(bary))
+
+    def cell(x):
+        loc = frame.to_local(np.asarray(x, float).reshape(-1, 3))[:, :2]
+        return np.floor(loc / pitch_mm).astype(np.int64)
+
+    keys, inv = np.unique(cell(pts), axis=0, return_inverse=True)
+    force = np.bincount(inv.ravel(), frc, len(keys))
+    keep = force > 0
+    keys, force = keys[keep], force[keep]
+    p = force / pitch_mm**2 * 1e3
+    lookup = {tuple(k): v for k, v in zip(keys.tolist(), p.tolist(), strict=True)}
+    facet_kpa = np.array([lookup.get(tuple(k), 0.0) for k in cell(pp.centroids).tolist()])
+    return {
+        "cells": keys,
+        "centres": (keys + 0.5) * pitch_mm,
+        "pressure_kPa": p,
+        "pitch_mm": float(pitch_mm),
+        "facet_kPa": facet_kpa,
+    }
 
 
 def zone_masks(pp: PlantarPressure, frame) -> dict[str, np.ndarray]:

@@ -86,8 +86,13 @@ def bone_stress(result, bones) -> dict:
     return out
 
 
-def pressure_zones(pp, mesh, frame) -> dict:
-    """Peak and mean pressure (kPa), area (mm^2) and force (N) per zone of the footprint."""
+def pressure_zones(pp, mesh, frame, sensor_kPa: np.ndarray | None = None) -> dict:
+    """Peak and mean pressure (kPa), area (mm^2) and force (N) per zone of the footprint.
+
+    ``sensor_kPa`` (f,): each facet's pressure-plate cell value
+    (:func:`biofoot.post.pressure.sensor_grid`); then each zone also gets ``sensor_peak_kPa``,
+    the largest cell pressure over the zone's facets.
+    """
     s = (pp.centroids - frame.origin) @ frame.forward
     loaded = pp.pressure > 0
     if not loaded.any():
@@ -134,6 +139,9 @@ def pressure_zones(pp, mesh, frame) -> dict:
             "area_mm2": round(a, 1),
             "force_N": round(f, 3),
         }
+        if sensor_kPa is not None:
+            sp_ = np.asarray(sensor_kPa, float)[m]
+            out[name]["sensor_peak_kPa"] = round(float(sp_.max()), 2) if sp_.size else 0.0
     return out
 
 

@@ -98,7 +98,12 @@ def _solver_table(summary: dict):
 def report_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     from biofoot.io.meshfile import read_meshio
     from biofoot.model.frame import frame_from_dict
-    from biofoot.post.figures import displacement_pngs, pressure_png, von_mises_png
+    from biofoot.post.figures import (
+        displacement_pngs,
+        pressure_png,
+        sensor_png,
+        von_mises_png,
+    )
     from biofoot.post.report import Table, quantities, write_report
 
     solve, mesh_dir = ctx.upstream.get("solve"), ctx.upstream.get("mesh")
@@ -122,6 +127,12 @@ def report_stage(ctx: StageContext, opt: Table) -> dict[str, Any]:
     images["Plantar pressure on the insole top (kPa), heel at the left"] = pressure_png(
         pp_from(solve), mesh.nodes, frame, ctx.work, summary["pressure"]
     )
+    pz = np.load(solve / "pressure.npz")
+    if "sensor_kPa" in pz:
+        pitch = float(pz["sensor_pitch_mm"])
+        images[f"The same read on a pressure plate of {pitch:g} mm cells (kPa)"] = sensor_png(
+            pz["sensor_cells"], pz["sensor_kPa"], pitch, ctx.work
+        )
     images["von Mises stress in the bones (MPa), medial view"] = von_mises_png(
         mesh, np.asarray(res.point_data["von_mises"]), frame, ctx.work, bone_ids
     )
