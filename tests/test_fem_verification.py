@@ -7,12 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from biofoot.errors import InputError
 from biofoot.fem import TetMesh, build_model, read_case, solve, write_mesh
 from biofoot.fem.assembly import assemble_stiffness, basis_at, gradients, jacobians, lame
 from biofoot.fem.generate import box_with_inclusion, sphere_shell_octant
 from biofoot.fem.mesh import box_mesh
+from biofoot.fem.model import Model, SolverOptions
 from biofoot.fem.solvers import p1_transfer
 
 
@@ -424,6 +426,42 @@ def test_pmg_converges_where_tets_hang_on_the_inclusion_by_an_edge(tmp_path):
     scale = np.abs(direct.displacement).max()
     assert pmg.info.iterations < 100
     assert np.abs(pmg.displacement - direct.displacement).max() < 1e-6 * scale
+
+
+def test_deflated_pmg_matches_direct_on_a_box_with_stiff_inclusions():
+    """[solver] deflate: each stiff region's six rigid modes solved exactly in CG (A-DEF2)."""
+    from dataclasses import replace
+
+    from biofoot.fem.solvers import deflated_cg
+
+    mesh = box_with_inclusion((10.0, 10.0, 10.0), (6, 6, 6), center=(5, 5, 5), radius=2.5)
+    E = np.where(mesh.region == 2, 7300.0, 0.5)
+    bottom = np.flatnonzero(mesh.nodes[:, 2] < 1e-9)
+    top = np.flatnonzero(mesh.nodes[:, 2] > 10.0 - 1e-9)
+    fixed = np.sort((3 * bottom[:, None] + np.arange(3)).ravel())
+    f = np.zeros(3 * mesh.n_nodes)
+    f[3 * top + 2], f[3 * top] = -1.0 / len(top), 0.2 / len(top)
+    base = Model(
+        mesh,
+        E,
+        np.full(len(E), 0.45),
+        fixed_dofs=fixed,
+        fixed_values=np.zeros(len(fixed)),
+        load=f,
+        solver=SolverOptions("direct"),
+    )
+    ref = solve(base).displacement
+    got = solve(replace(base, solver=SolverOptions("pmg", tol=1e-10, deflate=True)))
+    assert np.abs(got.displacement - ref).max() < 1e-7 * np.abs(ref).max()
+    # the bare routine on an SPD system whose slow modes are the deflated ones
+    rng = np.random.default_rng(0)
+    Q, _ = np.linalg.qr(rng.normal(size=(60, 60)))
+    lam = np.r_[1e-6 * np.ones(3), np.linspace(1.0, 2.0, 57)]
+    A = sp.csr_matrix((Q * lam) @ Q.T)
+    b = rng.normal(size=60)
+    x, res = deflated_cg(A, b, lambda r: r, sp.csc_matrix(Q[:, :3]), tol=1e-10, maxiter=200)
+    assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b) * 1.0001
+    assert len(res) - 1 <= 20  # the 1e-6 eigenvalues are gone: kappa 2 left
 
 
 def test_gravity_body_force_and_nodal_loads_balance(tmp_path):

@@ -93,6 +93,9 @@ class SolverOptions:
     #: also give each stiff region (E >= STIFF_RATIO x the softest) its own six rigid-body
     #: modes in the AMG near-nullspace (piecewise rigid bones in soft tissue)
     region_modes: bool = False
+    #: p-multigrid CG: deflate each stiff region's six rigid-body modes (a coarse space of
+    #: piecewise rigid bones solved exactly at every iteration, A-DEF2 of Tang et al. 2009)
+    deflate: bool = False
 
 
 @dataclass(frozen=True)

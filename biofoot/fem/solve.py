@@ -230,8 +230,47 @@ def set_reactions(
     return reactions, shared
 
 
+def stiff_region_modes_sparse(model: Model, points: np.ndarray) -> sp.csc_matrix:
+    """:func:`stiff_region_modes` as a sparse (3 N, 6 k) matrix (non-zero on each region's
+    nodes only): the deflation space of ``[solver] deflate``."""
+    mesh = model.mesh
+    soft = float(model.E.min())
+    rows, cols, vals = [], [], []
+    k = 0
+    for rid in sorted(set(mesh.region_names.values())):
+        sel = mesh.region == rid
+        if not sel.any() or float(model.E[sel].min()) < STIFF_RATIO * soft:
+            continue
+        nodes = np.unique(mesh.elements[sel])
+        Bk = rigid_modes(points[nodes])  # (3 n, 6)
+        dof = (3 * nodes[:, None] + np.arange(3)).ravel()
+        for j in range(6):
+            rows.append(dof)
+            cols.append(np.full(len(dof), k + j))
+            vals.append(Bk[:, j])
+        k += 6
+    if not k:
+        return sp.csc_matrix((3 * len(points), 0))
+    return sp.csc_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(3 * len(points), k),
+    )
+
+
 def _constrain_and_solve(
-    A, f, fixed, uc, B, name, model, scale, transfer=None, cache=None, x0=None, opts=None
+    A,
+    f,
+    fixed,
+    uc,
+    B,
+    name,
+    model,
+    scale,
+    transfer=None,
+    cache=None,
+    x0=None,
+    opts=None,
+    deflation=None,
 ):
     """Solve ``A x = f`` with ``x[fixed] = uc``; returns x, info and the reactions (fixed,).
 
@@ -239,7 +278,8 @@ def _constrain_and_solve(
     opts = model.solver if opts is None else opts
     c = constrain(A, f, fixed, uc, scale)
     if name in ("amg", "pmg") and transfer is not None:
-        x, info = SOLVERS[name](c.A, c.b, B, opts, transfer, fixed, cache, x0)
+        kw = {"deflation": deflation} if deflation is not None else {}
+        x, info = SOLVERS[name](c.A, c.b, B, opts, transfer, fixed, cache, x0, **kw)
     else:
         x, info = SOLVERS[name](c.A, c.b, B, opts, transfer, fixed)
     x[fixed] = uc
@@ -282,6 +322,10 @@ def solve(model: Model, solver: str | None = None) -> Result:
     transfer = None
     if red is None and model.mesh.elements.shape[1] == 10 and name in ("amg", "pmg"):
         transfer = p1_transfer(model.mesh.elements, len(points))
+    deflation = None
+    if model.solver.deflate and transfer is not None:
+        deflation = stiff_region_modes_sparse(model, points)
+        log.info("deflation: %d rigid-body modes of the stiff regions", deflation.shape[1])
     active = np.ones(len(model.springs), bool)
     f = model.f
     info = None
@@ -335,7 +379,7 @@ def solve(model: Model, solver: str | None = None) -> Result:
         opts = model.solver if tight else loose
         if red is None:
             x, info, r_fixed = _constrain_and_solve(
-                A, f, fixed, uc, B, name, model, scale, transfer, cache, x_prev, opts
+                A, f, fixed, uc, B, name, model, scale, transfer, cache, x_prev, opts, deflation
             )
         else:
             # reduced system; prescribed DOFs on rigid nodes by a penalty on their body

@@ -285,7 +285,7 @@ def _smoothers(ml) -> None:
 
 
 def solve_pmg(
-    A, b, B, opts: SolverOptions, transfer=None, fixed=None, cache=None, x0=None
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None, cache=None, x0=None, deflation=None
 ) -> tuple[np.ndarray, SolveInfo]:
     """p-multigrid preconditioned CG (see the module docstring); needs a :class:`P1Transfer`;
     ``fixed`` are the eliminated DOFs of ``A``.
@@ -294,6 +294,7 @@ def solve_pmg(
     active-set iterations) keeps the hierarchy: a later system with the same eliminated DOFs
     reuses its coarse levels (only the top-level matrix and smoother are replaced), which stays
     a symmetric positive definite preconditioner of the new matrix; ``x0`` warm-starts CG.
+    ``deflation`` (N, k) sparse: vectors deflated in CG (:func:`deflated_cg`).
     """
     if transfer is None:
         raise StageError("solver 'pmg' needs a TET10 mesh (no P1 transfer for this system)")
@@ -311,7 +312,113 @@ def solve_pmg(
                 cache["pmg"], cache["pmg_key"] = ml, key
         t1 = time.perf_counter()
         log.info("pmg: hierarchy of %d levels in %.1f s", len(ml.levels), t1 - t0)
+        if deflation is not None:
+            return _deflated(ml, A, b, opts, t1 - t0, x0, deflation, fixed)
         return _krylov(ml, A, b, opts, "pmg", t1 - t0, x0)
+
+
+def deflated_cg(A, b, M, Z, x0=None, tol=1e-8, maxiter=1000, callback=None):
+    """Deflated preconditioned CG (A-DEF2, Tang, Nabben, Vuik & Erlangga 2009, J Sci Comput
+    39:340): the space of ``Z`` is solved exactly at every iteration (``E = Z^T A Z``), CG
+    with the preconditioner ``M`` works on the rest.
+
+    Parameters
+    ----------
+    A : sparse (N, N), symmetric positive definite
+    b : (N,) float
+    M : callable or LinearOperator
+        The preconditioner ``r -> M^-1 r``.
+    Z : sparse (N, k)
+        Deflation vectors (e.g. the rigid-body modes of each stiff region).
+    x0 : (N,) float, optional
+    tol : float
+        Relative residual ``|b - A x| / |b|`` to reach.
+    maxiter : int
+    callback : callable, optional
+        Called with the residual norm after every iteration.
+
+    Returns
+    -------
+    x : (N,) float
+    residuals : list of float
+        Residual norms, the first one of ``x0``'s projection.
+    """
+    import scipy.linalg as sla
+
+    AZ = sp.csc_matrix(A @ Z)
+    E = np.asarray((Z.T @ AZ).todense())
+    E = 0.5 * (E + E.T)
+    cho = sla.cho_factor(E)
+
+    def coarse(v):  # E^-1 v
+        return sla.cho_solve(cho, v)
+
+    def pt(v):  # P^T v = v - Z E^-1 (AZ)^T v
+        return v - Z @ coarse(AZ.T @ v)
+
+    Mv = M.matvec if hasattr(M, "matvec") else M
+    x = np.zeros_like(b) if x0 is None else np.array(x0, float)
+    x = Z @ coarse(Z.T @ b) + pt(x)
+    r = b - A @ x
+    nb = float(np.linalg.norm(b)) or 1.0
+    res = [float(np.linalg.norm(r))]
+    y = pt(Mv(r))
+    p = y.copy()
+    ry = float(r @ y)
+    for _ in range(maxiter):
+        if res[-1] <= tol * nb:
+            break
+        w = A @ p
+        alpha = ry / float(p @ w)
+        x += alpha * p
+        r -= alpha * w
+        res.append(float(np.linalg.norm(r)))
+        if callback is not None:
+            callback(res[-1])
+        if res[-1] <= tol * nb:
+            break
+        y = pt(Mv(r))
+        ry_new = float(r @ y)
+        p = y + (ry_new / ry) * p
+        ry = ry_new
+    return x, res
+
+
+def _deflated(ml, A, b, opts: SolverOptions, setup_s: float, x0, Z, fixed):
+    from biofoot.progress import Progress
+
+    t1 = time.perf_counter()
+    Z = sp.csr_matrix(Z)
+    if fixed is not None and len(fixed):
+        keep = np.ones(Z.shape[0])
+        keep[fixed] = 0.0
+        Z = sp.diags(keep) @ Z
+    Z = sp.csc_matrix(Z)
+    Z = Z[:, np.flatnonzero(np.asarray(abs(Z).sum(axis=0)).ravel() > 0)]
+    nb = float(np.linalg.norm(b)) or 1.0
+    with Progress(
+        f"deflated pmg solve ({A.shape[0]} DOFs, {Z.shape[1]} modes)", opts.maxiter, "it"
+    ) as bar:
+        x, res = deflated_cg(
+            A,
+            b,
+            ml.aspreconditioner(cycle="V"),
+            Z,
+            x0=x0,
+            tol=opts.tol,
+            maxiter=opts.maxiter,
+            callback=lambda rn: bar.update(1, residual=f"{rn / nb:.1e}"),
+        )
+    t2 = time.perf_counter()
+    it = max(len(res) - 1, 0)
+    rr = _relres(A, x, b)
+    log.info("pmg (deflated, %d modes): %d iterations, residual %.2e", Z.shape[1], it, rr)
+    if not rr <= 100 * opts.tol:
+        raise StageError(
+            f"deflated pmg did not converge: relative residual {rr:.2e} after {it} iterations "
+            f"(tol {opts.tol:g}, maxiter {opts.maxiter}); raise maxiter or try solver 'direct'"
+        )
+    return x, SolveInfo("pmg", it, rr, setup_s, t2 - t1, len(ml.levels))
 
 
 def _solve_amg(A, b, B, opts: SolverOptions) -> tuple[np.ndarray, SolveInfo]:
