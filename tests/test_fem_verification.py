@@ -451,7 +451,8 @@ def test_deflated_pmg_matches_direct_on_a_box_with_stiff_inclusions():
         solver=SolverOptions("direct"),
     )
     ref = solve(base).displacement
-    got = solve(replace(base, solver=SolverOptions("pmg", tol=1e-10, deflate=True)))
+    got = solve(replace(base, solver=SolverOptions("amg", tol=1e-10, deflate=True)))
+    assert got.info.solver == "pmg"  # "amg" on TET10 is the p-multigrid route
     assert np.abs(got.displacement - ref).max() < 1e-7 * np.abs(ref).max()
     # the bare routine on an SPD system whose slow modes are the deflated ones
     rng = np.random.default_rng(0)

@@ -205,11 +205,11 @@ def _one_blas_thread():
 
 
 def solve_amg(
-    A, b, B, opts: SolverOptions, transfer=None, fixed=None, cache=None, x0=None
+    A, b, B, opts: SolverOptions, transfer=None, fixed=None, cache=None, x0=None, deflation=None
 ) -> tuple[np.ndarray, SolveInfo]:
     """p-multigrid (:func:`solve_pmg`) for TET10 systems with a transfer, else :func:`solve_sa`."""
     if transfer is not None:
-        return solve_pmg(A, b, B, opts, transfer, fixed, cache, x0)
+        return solve_pmg(A, b, B, opts, transfer, fixed, cache, x0, deflation)
     return solve_sa(A, b, B, opts)
 
 
