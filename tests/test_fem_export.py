@@ -393,3 +393,40 @@ def test_a_placement_that_is_no_rigid_move_of_the_master_is_refused(tmp_path, fm
     bad = replace(con, master_facets=con.facets[:2], gap0=con.gap0 - 0.5)
     with pytest.raises(UnsupportedFeatureError, match=r"contact pair sole: .*placed the slave"):
         export_model(replace(m, contacts=(bad,)), tmp_path / f"c.{fmt}")
+
+
+@pytest.mark.skipif(ccx_binary() is None, reason="CalculiX (ccx) not installed")
+def test_ccx_contact_deck_with_a_spring_keeps_it_linear(tmp_path):
+    """In a contact deck (ccx's step is nonlinear) a spring is a SPRING1 on an elongation node
+    tied by *EQUATION to d . (u_b - u_a); the block slides 0.5-0.7 mm held by it and agrees."""
+    from dataclasses import replace
+
+    from biofoot.fem.model import Anchor, Spring, SpringEnd
+
+    m = _contact_case("ground", "frictionless", 1.0)
+    top = np.flatnonzero(np.abs(m.mesh.nodes[:, 2] - 10.0) < 1e-9)
+    corner = int(top[np.argmax(m.mesh.nodes[top, 0] + m.mesh.nodes[top, 1])])
+    at = m.mesh.nodes[corner] + np.array([30.0, 0.0, 5.0])
+    anchor = Anchor("post", at, np.ones(3, bool), np.zeros(3))
+    end_a = SpringEnd("corner", np.array([corner]), np.ones(1), m.mesh.nodes[corner])
+    end_b = SpringEnd("post", np.array([m.mesh.n_nodes]), np.ones(1), at)
+    f = np.zeros(3 * (m.mesh.n_nodes + 1))
+    f[: 3 * m.mesh.n_nodes] = m.f
+    f[3 * top] -= 0.5 / len(top)  # pulls the block away from the post
+    post = 3 * m.mesh.n_nodes + np.arange(3)
+    m = replace(
+        m,
+        anchors=(anchor,),
+        springs=(Spring("tie", end_a, end_b, 0.1),),
+        load=f,
+        fixed_dofs=np.r_[m.fixed_dofs, post],
+        fixed_values=np.r_[m.fixed_values, np.zeros(3)],
+    )
+    r = fem.solve(m)
+    deck = export_model(m, tmp_path / "s.inp")
+    text = deck.read_text()
+    assert "TYPE=SPRING1" in text and "TYPE=SPRINGA" not in text
+    c = run_ccx(deck, m.mesh.n_nodes)
+    u = r.displacement
+    assert np.abs(u[:, 0]).max() > 0.4  # it slides (and tilts) on the ground
+    assert np.abs(c["displacement"] - u).max() <= 1e-5 * np.abs(u).max()

@@ -3,8 +3,9 @@
 Keywords used (CalculiX 2.x manual, Abaqus Keywords Reference): ``*NODE``, ``*ELEMENT``
 (``C3D10``, ``SPRINGA``), ``*NSET``, ``*MATERIAL`` / ``*ELASTIC``, ``*SOLID SECTION``,
 ``*RIGID BODY``, ``*EQUATION`` (the distributing couplings), ``*SPRING`` (linear; tension-only
-springs are written in the state a biofoot solve found), ``*STEP`` / ``*STATIC``,
-``*BOUNDARY``, ``*CLOAD``, ``*NODE PRINT`` / ``*NODE FILE`` / ``*EL FILE``.
+springs are written in the state a biofoot solve found; in a contact deck, whose ccx step is
+nonlinear, each spring is a ``SPRING1`` on an extra node tied to its elongation),
+``*STEP`` / ``*STATIC``, ``*BOUNDARY``, ``*CLOAD``, ``*NODE PRINT`` / ``*NODE FILE`` / ``*EL FILE``.
 
 C3D10 node order equals meshio's ``tetra10``: corners 1-4, then the mid-edge nodes of edges
 1-2, 2-3, 3-1, 1-4, 2-4, 3-4. Abaqus allows at most 16 entries per data line; CalculiX reads
@@ -56,6 +57,17 @@ def inp_text(deck: Deck) -> str:
         "*NODE, NSET=NALL",
     ]
     L += [f"{i + 1}, {x:.12g}, {y:.12g}, {z:.12g}" for i, (x, y, z) in enumerate(deck.nodes)]
+    # contact makes ccx's step nonlinear, and a SPRINGA then follows its deformed length; the
+    # springs are written linear instead: an extra node per spring whose x DOF is tied to the
+    # elongation d . (u_b - u_a) along the undeformed direction d (*EQUATION), held by a
+    # SPRING1 of the spring's stiffness (energy k e^2 / 2, biofoot's spring exactly)
+    linear = bool(deck.contacts) and bool(deck.springs)
+    aux0 = len(deck.nodes)
+    if linear:
+        L += [
+            f"{aux0 + k + 1}, {x:.12g}, {y:.12g}, {z:.12g}"
+            for k, (x, y, z) in enumerate(deck.nodes[[sp.a for sp in deck.springs]])
+        ]
     L.append("*NSET, NSET=NMESH, GENERATE")
     L.append(f"1, {deck.n_mesh_nodes}, 1")
     for rname, idx in deck.blocks.items():
@@ -64,8 +76,12 @@ def inp_text(deck: Deck) -> str:
         L += [f"{e + 1}, " + ", ".join(map(str, c)) for e, c in zip(idx, conn, strict=True)]
     n_el = len(deck.elements)
     for k, s in enumerate(deck.springs):
-        L.append(f"*ELEMENT, TYPE=SPRINGA, ELSET=S_{safe_name(s.name)}")
-        L.append(f"{n_el + k + 1}, {s.a + 1}, {s.b + 1}")
+        if linear:
+            L.append(f"*ELEMENT, TYPE=SPRING1, ELSET=S_{safe_name(s.name)}")
+            L.append(f"{n_el + k + 1}, {aux0 + k + 1}")
+        else:
+            L.append(f"*ELEMENT, TYPE=SPRINGA, ELSET=S_{safe_name(s.name)}")
+            L.append(f"{n_el + k + 1}, {s.a + 1}, {s.b + 1}")
     n_el += len(deck.springs)
     for c in deck.contacts:
         if c.ground_hex is not None:
@@ -92,8 +108,20 @@ def inp_text(deck: Deck) -> str:
                 f"{n + 1}, {dof}, {_real(-w)}" for n, w in zip(c.nodes, c.weights, strict=True)
             ]
             L += _wrap(terms, 4)  # 4 terms (12 entries) per line
-    for s in deck.springs:
-        L += [f"*SPRING, ELSET=S_{safe_name(s.name)}", "", _real(s.k)]
+    for k, s in enumerate(deck.springs):
+        if linear:
+            d = deck.nodes[s.b] - deck.nodes[s.a]
+            d = d / np.linalg.norm(d)
+            terms = [f"{aux0 + k + 1}, 1, {_real(1.0)}"]
+            for node, sign in ((s.b, -1.0), (s.a, 1.0)):
+                terms += [
+                    f"{node + 1}, {c + 1}, {_real(sign * d[c])}" for c in range(3) if d[c] != 0.0
+                ]
+            L += [f"** linear spring {s.name}: elongation at node {aux0 + k + 1}, DOF 1"]
+            L += ["*EQUATION", str(len(terms)), *_wrap(terms, 4)]
+            L += [f"*SPRING, ELSET=S_{safe_name(s.name)}", "1", _real(s.k)]
+        else:
+            L += [f"*SPRING, ELSET=S_{safe_name(s.name)}", "", _real(s.k)]
     first_ground = len(deck.elements) + len(deck.springs)
     for c in deck.contacts:
         L += _contact_lines(c, first_ground)
@@ -116,6 +144,8 @@ def inp_text(deck: Deck) -> str:
         L += ["*STEP", "*STATIC", "*BOUNDARY"]
     if len(deck.ground):
         L += [f"{g + 1}, 1, 3, {_real(0.0)}" for g in deck.ground]
+    if linear:  # the elongation nodes carry their x DOF only
+        L += [f"{aux0 + k + 1}, 2, 3, {_real(0.0)}" for k in range(len(deck.springs))]
     for d, v in zip(deck.fixed, deck.fixed_values, strict=True):
         L.append(f"{d // 3 + 1}, {d % 3 + 1}, {d % 3 + 1}, {_real(v)}")
     nz = np.argwhere(deck.forces != 0.0)
