@@ -94,8 +94,9 @@ class SolverOptions:
     #: modes in the AMG near-nullspace (piecewise rigid bones in soft tissue)
     region_modes: bool = False
     #: p-multigrid CG: deflate each stiff region's six rigid-body modes (a coarse space of
-    #: piecewise rigid bones solved exactly at every iteration, A-DEF2 of Tang et al. 2009)
-    deflate: bool = False
+    #: piecewise rigid bones solved exactly at every iteration, A-DEF2 of Tang et al. 2009;
+    #: real foot: 167 -> 68 CG iterations for the confirming solve, docs/foot_model.md)
+    deflate: bool = True
 
 
 @dataclass(frozen=True)

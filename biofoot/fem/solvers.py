@@ -312,8 +312,13 @@ def solve_pmg(
                 cache["pmg"], cache["pmg_key"] = ml, key
         t1 = time.perf_counter()
         log.info("pmg: hierarchy of %d levels in %.1f s", len(ml.levels), t1 - t0)
-        if deflation is not None:
-            return _deflated(ml, A, b, opts, t1 - t0, x0, deflation, fixed)
+        if deflation is not None and deflation.shape[1]:
+            import scipy.linalg as sla
+
+            try:
+                return _deflated(ml, A, b, opts, t1 - t0, x0, deflation, fixed)
+            except sla.LinAlgError as exc:  # Z^T A Z not positive definite: modes dependent
+                log.warning("deflation skipped (%s): plain p-multigrid CG", exc)
         return _krylov(ml, A, b, opts, "pmg", t1 - t0, x0)
 
 
