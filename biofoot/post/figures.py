@@ -104,6 +104,18 @@ def von_mises_png(mesh, von_mises: np.ndarray, frame, out: Path, bone_ids) -> st
     return path.name
 
 
+def _plan_figure(span: np.ndarray):
+    """A figure for a map of the support plane whose extent is ``span`` (2,) mm."""
+    return rules.new_figure(10, float(np.clip(8.8 * span[1] / span[0] + 2.4, 3.6, 9.0)))
+
+
+def _plan_axes(fig, ax, mappable, rng) -> None:
+    """Labels, background and pressure colour bar of a map of the support plane."""
+    ax.set_facecolor(rules.NO_DATA_COLOUR)
+    ax.set(xlabel="forward from the heel support point (mm)", ylabel="medial (mm)")
+    rules.colour_bar(fig, mappable, ax, rng, "pressure", "kPa", location="bottom", shrink=0.8)
+
+
 def pressure_figure(pp, nodes: np.ndarray, frame, summary: dict):
     """The figure of :func:`pressure_png` (not saved)."""
     import matplotlib.tri as mtri
@@ -113,14 +125,11 @@ def pressure_figure(pp, nodes: np.ndarray, frame, summary: dict):
     loc = frame.to_local(nodes[used])
     kpa = np.asarray(pp.pressure, float) * 1e3
     rng = rules.colour_range(kpa, floor=0.0)
-    span = np.ptp(loc[:, :2], axis=0) + 10.0
-    fig, ax = rules.new_figure(10, float(np.clip(8.8 * span[1] / span[0] + 2.4, 3.6, 9.0)))
+    fig, ax = _plan_figure(np.ptp(loc[:, :2], axis=0) + 10.0)
     tri = mtri.Triangulation(loc[:, 0], loc[:, 1], inv.reshape(-1, 3))
     tp = ax.tripcolor(tri, facecolors=kpa, cmap="jet", vmin=rng.vmin, vmax=rng.vmax)
     ax.set_aspect("equal")
-    ax.set_facecolor(rules.NO_DATA_COLOUR)
-    ax.set(xlabel="forward from the heel support point (mm)", ylabel="medial (mm)")
-    rules.colour_bar(fig, tp, ax, rng, "pressure", "kPa", location="bottom", shrink=0.8)
+    _plan_axes(fig, ax, tp, rng)
     ax.set_title(
         f"plantar pressure: peak {summary['peak_pressure_kPa']:.0f} kPa, contact area "
         f"{summary['contact_area_mm2'] / 100:.1f} cm², force {summary['contact_force_N']:.1f} N"
@@ -157,8 +166,7 @@ def sensor_png(cells: np.ndarray, kpa: np.ndarray, pitch_mm: float, out: Path) -
     img = np.full((int(hi[1] - lo[1]), int(hi[0] - lo[0])), np.nan)
     img[cells[:, 1] - lo[1], cells[:, 0] - lo[0]] = kpa
     rng = rules.colour_range(kpa if kpa.size else np.zeros(1), floor=0.0)
-    span = (hi - lo) * pitch_mm
-    fig, ax = rules.new_figure(10, float(np.clip(8.8 * span[1] / span[0] + 2.4, 3.6, 9.0)))
+    fig, ax = _plan_figure((hi - lo) * pitch_mm)
     im = ax.imshow(
         np.ma.masked_invalid(img),
         origin="lower",
@@ -168,9 +176,7 @@ def sensor_png(cells: np.ndarray, kpa: np.ndarray, pitch_mm: float, out: Path) -
         vmax=rng.vmax,
         interpolation="nearest",
     )
-    ax.set_facecolor(rules.NO_DATA_COLOUR)
-    ax.set(xlabel="forward from the heel support point (mm)", ylabel="medial (mm)")
-    rules.colour_bar(fig, im, ax, rng, "pressure", "kPa", location="bottom", shrink=0.8)
+    _plan_axes(fig, ax, im, rng)
     ax.set_title(
         f"pressure-plate readout ({pitch_mm:g} mm cells): peak {kpa.max(initial=0.0):.0f} kPa, "
         f"{int((kpa > 2.0).sum())} loaded cells"
