@@ -93,22 +93,12 @@ STIFF_RATIO = 100.0
 def stiff_region_modes(model: Model, points: np.ndarray) -> np.ndarray:
     """Rigid-body modes (N, 6 k) of each stiff region (bones in soft tissue), zero elsewhere.
 
-    Added to the global modes as the AMG near-nullspace: where a bone 7300 MPa sits in
-    0.45 MPa tissue the low-energy modes of the system are piecewise rigid motions of the
-    bones, which the global six modes do not span on aggregates crossing a bone's surface.
+    Added to the global modes as the AMG near-nullspace (``[solver] region_modes``): where a
+    bone 7300 MPa sits in 0.45 MPa tissue the low-energy modes of the system are piecewise
+    rigid motions of the bones, which the global six modes do not span on aggregates crossing
+    a bone's surface. Dense form of :func:`stiff_region_modes_sparse`.
     """
-    mesh = model.mesh
-    cols = []
-    soft = float(model.E.min())
-    for rid in sorted(set(mesh.region_names.values())):
-        sel = mesh.region == rid
-        if not sel.any() or float(model.E[sel].min()) < STIFF_RATIO * soft:
-            continue
-        nodes = np.unique(mesh.elements[sel])
-        Bk = np.zeros((len(points), 3, 6))
-        Bk[nodes] = rigid_modes(points[nodes]).reshape(len(nodes), 3, 6)
-        cols.append(Bk.reshape(-1, 6))
-    return np.hstack(cols) if cols else np.zeros((3 * len(points), 0))
+    return stiff_region_modes_sparse(model, points).toarray()
 
 
 def coarse_contact_start(model, K, S_fixed, fixed, transfer, c_active, active, max_iter):
@@ -231,8 +221,9 @@ def set_reactions(
 
 
 def stiff_region_modes_sparse(model: Model, points: np.ndarray) -> sp.csc_matrix:
-    """:func:`stiff_region_modes` as a sparse (3 N, 6 k) matrix (non-zero on each region's
-    nodes only): the deflation space of ``[solver] deflate``."""
+    """Rigid-body modes of each stiff region (E >= ``STIFF_RATIO`` x the softest material) as
+    a sparse (3 N, 6 k) matrix, non-zero on the region's nodes only: the deflation space of
+    ``[solver] deflate`` (and, dense, the extra near-nullspace of ``region_modes``)."""
     mesh = model.mesh
     soft = float(model.E.min())
     rows, cols, vals = [], [], []
@@ -483,8 +474,8 @@ def solve(model: Model, solver: str | None = None) -> Result:
                 break
             tight = True  # confirm the active set at the case's tolerance
             if changed_since:
-                # the long solve: a hierarchy of today's matrix (setup ~1 % of a stale one's
-                # extra iterations; real foot 167 -> see docs/foot_model.md)
+                # the long solve gets a hierarchy of its own matrix (a few seconds of setup;
+                # measured on the real foot: no fewer iterations, docs/foot_model.md)
                 cache.clear()
                 changed_since = 0
             continue
