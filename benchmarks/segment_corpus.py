@@ -1,8 +1,11 @@
 """Benchmark: the generated corpus of CTs we did not scan (docs/segment.md, issue 13).
 
-Run: ``.venv/bin/python benchmarks/segment_corpus.py [CT_DIR] [--variants a,b] [--size400]``
-(``--variants original,res0.6,grey,cupping,noise3x,cbct,rot20,mirror``: ``original`` is the
-source crop unchanged, the baseline; default: the seven variants).
+Run: ``.venv/bin/python benchmarks/segment_corpus.py [CT_DIR] [--variants a,b] [--size400]
+[--errors]`` (``--variants original,res0.6,grey,cupping,noise3x,cbct,rot20,mirror``:
+``original`` is the source crop unchanged, the baseline; default: the seven variants;
+``--errors``: per bone, where its Dice is lost — reference voxels left as background or given
+to another bone, voxels taken from the background or from another bone, as shares of the
+reference bone).
 
 The source is the VHF right foot (HU, 1 mm) and its reference, the seeded segmentation
 (``cases/vhf_right_seeds.toml``); each variant of :mod:`biofoot.imaging.segment.corpus` is
@@ -54,8 +57,29 @@ def source(ct_dir):
     return src, ref.labels[box].copy(), ref.names
 
 
-def run_case(case, atlas="vhf_left"):
-    """Segment one corpus case; returns (seconds, scores, truncated ok, names cut, error)."""
+def error_split(labels, names, ref_labels, ref_names, bone):
+    """Where one bone's Dice is lost, as shares of its reference voxels.
+
+    Returns
+    -------
+    (lost to background, lost to other bones, extra from background, extra from other bones)
+        Reference voxels of ``bone`` unlabelled / under another label; voxels of the label
+        named ``bone`` that are reference background / another reference bone.
+    """
+    ref = ref_labels == next(k for k, n in ref_names.items() if n == bone)
+    k = next((k for k, n in names.items() if n == bone), None)
+    got = labels == k if k is not None else np.zeros_like(ref)
+    n = max(int(ref.sum()), 1)
+    return (
+        float((ref & (labels == 0)).sum()) / n,
+        float((ref & ~got & (labels > 0)).sum()) / n,
+        float((got & (ref_labels == 0)).sum()) / n,
+        float((got & ~ref & (ref_labels > 0)).sum()) / n,
+    )
+
+
+def run_case(case, atlas="vhf_left", errors=False):
+    """Segment one corpus case; returns (seconds, scores, truncated ok)."""
     from biofoot.imaging.segment import segment_ct
     from biofoot.imaging.segment.evaluate import score_bones
     from biofoot.imaging.segment.fov import status_of
@@ -69,6 +93,12 @@ def run_case(case, atlas="vhf_left"):
         n: (n in by and status_of(seg.labels == by[n], seg.affine)[0] == "truncated")
         for n in case.cut
     }
+    if errors:
+        print(f"{case.name}: bone, Dice, lost to background / to other bones, extra from "
+              "background / from other bones (shares of the reference bone)")  # fmt: skip
+        for sc in scores:
+            e = error_split(seg.labels, seg.names, case.labels, case.names, sc.name)
+            print(f"  {sc.name:24s} {sc.dice:.3f}  " + " ".join(f"{x:6.1%}" for x in e))
     return dt, scores, trunc
 
 
@@ -118,6 +148,7 @@ def main() -> None:
     ap.add_argument("ct_dir", nargs="?", default=str(DEFAULT_CT))
     ap.add_argument("--variants", default=None, help="comma-separated subset of the variants")
     ap.add_argument("--size400", action="store_true", help="the 400 x 400 x 325 benchmark")
+    ap.add_argument("--errors", action="store_true", help="per bone, where the Dice is lost")
     args = ap.parse_args()
     import logging
 
@@ -135,7 +166,7 @@ def main() -> None:
     for name in todo:
         case = make_variant(name, src, lab, names)
         try:
-            dt, scores, trunc = run_case(case)
+            dt, scores, trunc = run_case(case, errors=args.errors)
         except Exception as exc:  # a crash is a result of the benchmark, not its end
             print(f"{name}: FAILED {type(exc).__name__}: {exc}")
             rows[name] = None
