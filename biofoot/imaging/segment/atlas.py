@@ -488,6 +488,36 @@ def atlas_seeds(
     return out, med, sd
 
 
+def atlas_labels(filled, affine, side, atlas, within) -> tuple[np.ndarray, dict]:
+    """The reference's labels carried onto every voxel of ``within`` by the fit of
+    :func:`atlas_seeds` to ``filled`` (the same fit: cached).
+
+    Parameters
+    ----------
+    filled : (planes, rows, cols) bool
+        The bone mask the fit was made to.
+    affine : (4, 4) float
+        Block voxel -> patient LPS mm.
+    side : str or None
+    atlas : str or Atlas
+    within : (planes, rows, cols) bool
+        Voxels to label (e.g. the skin: bone the threshold missed).
+
+    Returns
+    -------
+    labels : (planes, rows, cols) uint8
+    names : dict
+        label -> bone name.
+    """
+    a = np.asarray(affine, float)
+    target = _surface_points(filled, affine)
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    corners = (corners * (np.array(filled.shape) - 1)) @ a[:3, :3].T + a[:3, 3]
+    box = (corners.min(axis=0), corners.max(axis=0))
+    (_, rot, s, t), _, m, ref = _register(filled, a, target, box, side, atlas)
+    return transfer_labels(ref, within, a, rot, s, t, m)
+
+
 _CACHE: dict = {}
 
 

@@ -10,7 +10,13 @@ import numpy as np
 from scipy import ndimage
 
 from biofoot.errors import InputError
-from biofoot.imaging.segment.atlas import ATLASES, DEFAULT_ATLAS, atlas_seeds, resolve_atlas
+from biofoot.imaging.segment.atlas import (
+    ATLASES,
+    DEFAULT_ATLAS,
+    atlas_labels,
+    atlas_seeds,
+    resolve_atlas,
+)
 from biofoot.imaging.segment.atlas import MAX_RESIDUAL_MM as ATLAS_MAX_RESIDUAL_MM
 from biofoot.imaging.segment.calibrate import Levels, calibrate, denoise
 from biofoot.imaging.segment.feet import Foot, split_feet
@@ -20,6 +26,7 @@ from biofoot.imaging.segment.naming import name_regions
 from biofoot.imaging.segment.regions import (
     JOINT_SHEET,
     MERGE_SHEET,
+    fill_region_holes,
     ray_markers,
     refine_surface,
     seeded_flood,
@@ -183,6 +190,9 @@ def _one_foot(
             side = fit_side
         if ok:
             seeds = got
+            # bone interior the threshold missed, where the reference has deep bone
+            full = atlas_labels(filled, sub_affine, foot.side, name, skin)
+            filled, sheet = complete_from_prior(hu, filled, sheet, skin, full, volume.spacing)
         else:
             prior = None
         lap("atlas")
@@ -211,6 +221,7 @@ def _one_foot(
         regions = separate(
             filled, sheet, volume.spacing, seeds=hints, joint=joint, merge=merge, core=solid
         )
+    regions = fill_region_holes(regions, skin)
     regions = refine_surface(regions, hu, volume.spacing, bone_hu=bone_hu)
     lap("separate")
     forced = {}
@@ -280,6 +291,58 @@ def prior_markers(hints, seeds, forced_at, prior, filled, sheet, spacing):
         sub = out[box]
         sub[mk] = ids[name]
     return out
+
+
+#: The transferred atlas labels add to the bone mask the voxels this deep inside them (mm):
+#: deeper than the registration error (median surface distance 1.2-1.5 mm on the VHF corpus).
+PRIOR_FILL_MM = 2.5
+#: ... and above this (calibrated HU): not fat.
+PRIOR_FILL_MIN_HU = -50.0
+
+
+def complete_from_prior(hu, filled, sheet, skin, prior, spacing, depth_mm=PRIOR_FILL_MM):
+    """The bone mask completed by the interior of the transferred atlas labels.
+
+    Where blur lowers a thin cortex under the bone threshold the shell opens and hole filling
+    leaves the cancellous interior out (the osteopenic calcaneus of the VHF resampled to
+    0.6 mm: 77 % of it in the mask). The voxels at least ``depth_mm`` inside a transferred
+    reference bone, in the skin and above :data:`PRIOR_FILL_MIN_HU`, are bone interior
+    whatever the threshold says; the flood then reaches them and
+    :func:`.regions.fill_region_holes` closes each bone around them.
+
+    Parameters
+    ----------
+    hu : (planes, rows, cols) float
+        Calibrated HU block.
+    filled, skin : (planes, rows, cols) bool
+    sheet : (planes, rows, cols) float
+        Gated sheetness (computed on ``filled``): computed on the added voxels too.
+    prior : (labels (planes, rows, cols) uint8, names dict)
+        Reference labels carried onto the skin (:func:`.atlas.atlas_labels`).
+    spacing : (3,) float
+        mm.
+    depth_mm : float
+
+    Returns
+    -------
+    filled : (planes, rows, cols) bool
+    sheet : (planes, rows, cols) float32
+    """
+    lab, names = prior
+    deep = np.zeros(filled.shape, bool)
+    boxes = ndimage.find_objects(lab)
+    for k in names:
+        if k > len(boxes) or boxes[k - 1] is None:
+            continue
+        box = tuple(slice(max(b.start - 1, 0), b.stop + 1) for b in boxes[k - 1])
+        d = ndimage.distance_transform_edt(lab[box] == k, sampling=spacing)
+        deep[box] |= d >= depth_mm
+    new = deep & skin & ~filled & (np.asarray(hu) > PRIOR_FILL_MIN_HU)
+    log.info("segment: %d voxels of bone interior from the atlas labels", int(new.sum()))
+    if not new.any():
+        return filled, sheet
+    _, extra = sheetness(hu, spacing, mask=new)
+    return filled | new, np.where(new, extra, sheet).astype(np.float32)
 
 
 def check_seeds_inside(volume: Volume, seeds: list[Seed] | None) -> None:

@@ -295,6 +295,53 @@ def refine_surface(regions: np.ndarray, hu: np.ndarray, spacing, *, bone_hu: flo
     return np.where(keep_piece[lab], out, 0).astype(np.int32)
 
 
+def fill_region_holes(regions: np.ndarray, skin: np.ndarray, *, rounds: int = 4) -> np.ndarray:
+    """Each region takes the unlabelled voxels it alone encloses.
+
+    Where blur lowers a thin cortex under the bone threshold (a resampled, rotated or
+    denoised CT) the shell opens, and the union of the slice-wise hole fillings of
+    :func:`.masks.bone_mask` leaves box-shaped parts of the cancellous interior out of the
+    bone mask (the calcaneus of the VHF resampled to 0.6 mm: 77 % of it in the mask). Filled
+    region by region (3-D, then slice-wise along the three axes, repeated to a fixed point or
+    ``rounds`` times), a bone closes on itself where the mask did not; a voxel enclosed by two
+    bones (a joint space) is enclosed by neither alone and stays out. Largest regions first; a
+    voxel already taken stays with its region.
+
+    Parameters
+    ----------
+    regions : (planes, rows, cols) int
+        Region ids, 0 = none.
+    skin : (planes, rows, cols) bool
+        Voxels a region may take.
+    rounds : int
+        Most repetitions of the 3-D + slice-wise filling per region.
+
+    Returns
+    -------
+    (planes, rows, cols) int32
+    """
+    from biofoot.imaging.segment.masks import fill_closed, fill_slices
+
+    out = np.asarray(regions, np.int32).copy()
+    boxes = ndimage.find_objects(out)
+    sizes = [0 if b is None else int(np.prod([x.stop - x.start for x in b])) for b in boxes]
+    for i in np.argsort(sizes, kind="stable")[::-1]:
+        b = boxes[i]
+        if b is None:
+            continue
+        box = tuple(slice(max(x.start - 2, 0), x.stop + 2) for x in b)
+        sub = out[box]
+        own = sub == i + 1
+        grown = own
+        for _ in range(rounds):
+            again = fill_slices(fill_closed(grown))
+            if np.array_equal(again, grown):
+                break
+            grown = again
+        sub[grown & (sub == 0) & skin[box]] = i + 1
+    return out
+
+
 #: A metatarsal's head is looked for at least this far beyond its base (mm, along heel →
 #: metatarsals): past the base's own thickness, whatever the seed's place on the bone.
 HEAD_BEYOND_BASE_MM = 25.0
