@@ -20,7 +20,8 @@ PLAUSIBLE_CM3 = {
     "calcaneus": (40.0, 90.0),
     "talus": (20.0, 50.0),
     "navicular": (5.0, 15.0),
-    # the seeded VHF cuboid is 5.3 (right) / 6.4 cm^3 (left), the intermediate cuneiform 2.4
+    # the seeded VHF cuboid is 5.5 (right) / 7.8 cm^3 (left; 5.3 / 6.4 before each region took
+    # its enclosed holes, issue 13), the intermediate cuneiform 2.4
     # on the left: a small elderly female (docs/segment.md; the right cuboid likely lost a few
     # mm to the metatarsal 4 base)
     "cuboid": (4.5, 18.0),
