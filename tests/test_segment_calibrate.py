@@ -88,6 +88,19 @@ def test_working_grid_round_trip():
     assert work_spacing((1.0, 0.9, 2.0)) == (1.0, 0.9, 2.0)  # clinical CT: as it is
 
 
+def test_working_grid_partial_volume():
+    # a 1.2 mm cortex (1040 HU in 40 HU) on a 0.4 mm grid, from 19.4 to 20.6 mm: the working
+    # voxel at 20 mm lies wholly in it, those at 19 and 21 mm hold 0.1 mm of it, so their
+    # partial-volume values are 1040 and 140 HU. (The Nyquist kernel sqrt(f^2 - 1) / 2 gave
+    # 864 and 247: every thin cortex a fine CT shows was blurred on the working grid.)
+    sp = (0.4, 0.4, 0.4)
+    z = np.arange(100) * 0.4
+    prof = np.where(np.abs(z - 20.0) < 0.61, 1040.0, 40.0).astype(np.float32)
+    img = np.broadcast_to(prof[:, None, None], (100, 8, 8)).copy()
+    w, _ = to_work(img, np.diag([0.4, 0.4, 0.4, 1.0]), sp, (1.0, 1.0, 1.0))
+    np.testing.assert_allclose(w[18:23, 1, 1], [40.0, 140.0, 1040.0, 140.0, 40.0], atol=25.0)
+
+
 def test_cut_planes_and_absent():
     m = np.zeros((20, 20, 20), bool)
     m[5:20, 8:12, 8:12] = True  # reaches the last plane only

@@ -3,8 +3,9 @@
 A cone-beam CT of 0.3–0.4 mm voxels holds 8–20 times the voxels of a 1 mm clinical CT, and
 every stage of the segmentation (hole filling, sheetness, watershed) scales with the voxel
 count. Every length of the method is in mm, so the segmentation runs on a grid whose axes
-finer than :data:`NATIVE_MIN_MM` are resampled to :data:`WORK_MM` (anti-aliased: a Gaussian
-of ``sqrt(f^2 - 1) / 2`` input voxels before linear interpolation, f the step ratio), and
+finer than :data:`NATIVE_MIN_MM` are resampled to :data:`WORK_MM` (partial-volume
+anti-aliasing, :func:`to_work`: a Gaussian of ``sqrt((f^2 - 1) / 12)`` input voxels before
+linear interpolation, f the step ratio), and
 the labels come back to the input grid by interpolating each label's indicator linearly
 (shape-based, so a boundary is placed to a fraction of a working voxel, not in steps).
 """
@@ -34,6 +35,15 @@ def _grid(shape, spacing, work):
 def to_work(grey: np.ndarray, affine: np.ndarray, spacing, work) -> tuple[np.ndarray, np.ndarray]:
     """Resample a volume onto the working grid.
 
+    A working voxel is given the partial-volume mean of the f input voxels it spans: a box
+    of f input voxels has the variance ``f^2 / 12`` (input voxels^2), an input voxel already
+    integrates over ``1 / 12`` of it, so the image is smoothed by a Gaussian of the
+    difference, ``sigma = sqrt((f^2 - 1) / 12)``, then sampled linearly. (The Nyquist rule
+    ``sqrt(f^2 - 1) / 2``, three times that variance, blurred every cortex by a further
+    0.3–0.4 mm: on the corpus a bone's surface then lay a fine voxel outside the source's,
+    res0.6 4/14 and cbct 6/14 bones at Dice >= 0.90 against 8/14 and 7/14 with this rule,
+    docs/segment.md. Noise the smaller kernel leaves is :func:`.calibrate.denoise`'s.)
+
     Parameters
     ----------
     grey : (planes, rows, cols)
@@ -52,7 +62,7 @@ def to_work(grey: np.ndarray, affine: np.ndarray, spacing, work) -> tuple[np.nda
     """
     step, shape = _grid(grey.shape, spacing, work)
     img = np.asarray(grey, np.float32)
-    sigma = np.sqrt(np.maximum(step**2 - 1.0, 0.0)) / 2.0
+    sigma = np.sqrt(np.maximum(step**2 - 1.0, 0.0) / 12.0)
     if np.any(sigma > 0):
         img = ndimage.gaussian_filter(img, sigma, mode="nearest")
     out = ndimage.affine_transform(
