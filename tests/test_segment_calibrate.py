@@ -8,7 +8,7 @@ import pytest
 from biofoot.errors import InputError
 from biofoot.imaging import Volume
 from biofoot.imaging.segment import segment_ct
-from biofoot.imaging.segment.calibrate import calibrate
+from biofoot.imaging.segment.calibrate import calibrate, soft_noise
 from biofoot.imaging.segment.corpus import other_anatomy
 from biofoot.imaging.segment.fov import absent_bones, cut_planes
 from biofoot.imaging.segment.resample import labels_to_grid, to_work, work_spacing
@@ -113,3 +113,13 @@ def test_cut_planes_and_absent():
     gone = absent_bones(["tibia", "talus"], ("right",))
     assert "tibia" not in gone and "phalanges_1" in gone and "calcaneus" in gone
     assert "left_calcaneus" in absent_bones([], ("right", "left"))
+
+
+def test_noise_from_neighbour_differences():
+    # two soft tissues (20 and 70 HU, in slabs) with white noise of sd 50 HU: the estimate is
+    # the noise, not the width of the tissue peak (the mixture reads sqrt(50^2 + 25^2) = 56)
+    rng = np.random.default_rng(3)
+    hu = np.where((np.arange(48) // 6 % 2 == 0)[:, None, None], 20.0, 70.0) * np.ones((48, 48, 48))
+    noisy = (hu + rng.normal(0.0, 50.0, hu.shape)).astype(np.float32)
+    assert abs(soft_noise(noisy, 45.0) - 50.0) < 2.5
+    assert soft_noise(hu.astype(np.float32), 45.0) < 1.0

@@ -228,14 +228,37 @@ def calibrate(grey: np.ndarray, *, source: str = "the CT") -> Levels:
 
 
 #: A working volume whose soft-tissue noise (sd, calibrated HU) exceeds this is smoothed down
-#: to it: the VHF (a clinical CT) reads 21 HU; the thresholds and the sheetness were tuned there.
+#: to it: the VHF (a clinical CT) reads 17 HU; the thresholds and the sheetness were tuned there.
 NOISE_TARGET_HU = 25.0
 
 
+#: Soft tissue for the noise estimate: voxels within this of the soft-tissue level (HU).
+NOISE_WINDOW_HU = 250.0
+
+
 def soft_noise(hu: np.ndarray, soft: float) -> float:
-    """Soft-tissue sd (HU) of a calibrated volume, from the upper flank of its peak."""
-    v = samples(hu)
-    return _upper_sd(v, float(soft), 150.0)
+    """Noise sd (HU) of a calibrated volume, from neighbour differences in soft tissue.
+
+    The difference of two neighbouring voxels holds twice the noise variance and little of
+    the tissue's own variation, so ``sd = 1.4826 MAD(d) / sqrt(2)`` over the neighbour pairs
+    (all three axes) whose two voxels lie within :data:`NOISE_WINDOW_HU` of ``soft``; the
+    MAD ignores the pairs across an edge. (The width of the soft-tissue histogram peak, used
+    before, also holds the spread of fat, muscle and tendon and the shift of a noisy peak's
+    mode: it read 93 HU on the VHF with noise of 62 HU added, and the denoising Gaussian was
+    0.68 voxel instead of 0.53; the VHF itself reads 16-17 HU either way.)
+    """
+    a = np.asarray(hu, np.float32)
+    step = max(1, a.size // MAX_SAMPLES)
+    ds = []
+    for ax in range(3):
+        m = np.moveaxis(a, ax, 0)
+        x, y = m[:-1].ravel()[::step], m[1:].ravel()[::step]
+        keep = (np.abs(x - soft) < NOISE_WINDOW_HU) & (np.abs(y - soft) < NOISE_WINDOW_HU)
+        ds.append(y[keep] - x[keep])
+    d = np.concatenate(ds)
+    if d.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
 def denoise(hu: np.ndarray, spacing, soft: float = SOFT_HU) -> tuple[np.ndarray, float]:
