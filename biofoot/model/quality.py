@@ -51,6 +51,30 @@ def scaled_jacobian(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
     return _SJ_SCALE * six_v / np.maximum(worst, 1e-300)
 
 
+#: Tets whose scaled Jacobian is below this also get the sliver repairs (5x the default
+#: threshold): a cap or needle tet can keep its dihedral angles above
+#: :data:`PUSH_BELOW_DEG` while its scaled Jacobian fails (VHF right foot after the session-8
+#: segmentation: 0.104 deg, scaled Jacobian < 1e-4).
+REPAIR_BELOW_SJ = 5e-4
+
+
+def _star_quality(nodes: np.ndarray, tets: np.ndarray, dih_ref: float) -> float:
+    """The worst of the smallest dihedral angle (over ``dih_ref`` deg) and the smallest scaled
+    Jacobian (over :data:`REPAIR_BELOW_SJ`) of ``tets``: the quantity the repairs raise;
+    -inf when a tet inverts."""
+    sj = scaled_jacobian(nodes, tets).min()
+    if sj <= 0:
+        return -np.inf
+    return float(min(dihedral_angles(nodes, tets).min() / dih_ref, sj / REPAIR_BELOW_SJ))
+
+
+def _bad(nodes: np.ndarray, tets: np.ndarray, below_deg: float) -> np.ndarray:
+    """Tets under either repair threshold."""
+    return (dihedral_angles(nodes, tets).min(axis=1) < below_deg) | (
+        scaled_jacobian(nodes, tets) < REPAIR_BELOW_SJ
+    )
+
+
 def relocate_slivers(
     nodes: np.ndarray,
     tets: np.ndarray,
@@ -96,7 +120,7 @@ def relocate_slivers(
     )
     moved = 0
     for _ in range(passes):
-        bad = np.flatnonzero(dihedral_angles(nodes, t4).min(axis=1) < min_dihedral_deg)
+        bad = np.flatnonzero(_bad(nodes, t4, min_dihedral_deg))
         cand = np.unique(t4[bad])
         cand = cand[~fixed[cand]]
         if len(cand) == 0:
@@ -105,14 +129,12 @@ def relocate_slivers(
             star = star_of.indices[star_of.indptr[v] : star_of.indptr[v + 1]]
             nb = np.setdiff1d(np.unique(t4[star]), [v])
             old = nodes[v].copy()
-            q0 = dihedral_angles(nodes, t4[star]).min()
-            best, best_q = None, q0
+            best, best_q = None, _star_quality(nodes, t4[star], min_dihedral_deg)
             for w in (1.0, 0.5, 0.25):
                 nodes[v] = old + w * (nodes[nb].mean(axis=0) - old)
-                if scaled_jacobian(nodes, t4[star]).min() > 0:
-                    q = dihedral_angles(nodes, t4[star]).min()
-                    if q > best_q:
-                        best, best_q = nodes[v].copy(), q
+                q = _star_quality(nodes, t4[star], min_dihedral_deg)
+                if q > best_q:
+                    best, best_q = nodes[v].copy(), q
             nodes[v] = old if best is None else best
             moved += best is not None
     return nodes, moved
@@ -177,11 +199,11 @@ def push_slivers(
         locked[np.asarray(frozen, np.int64)] = True
     moved = 0
     for _ in range(passes):
-        bad = np.flatnonzero(dihedral_angles(nodes, t4).min(axis=1) < below_deg)
+        bad = np.flatnonzero(_bad(nodes, t4, below_deg))
         if len(bad) == 0:
             break
         for e in bad:
-            if dihedral_angles(nodes, t4[[e]]).min() >= below_deg:
+            if not _bad(nodes, t4[[e]], below_deg)[0]:
                 continue  # fixed by an earlier move
             for j in range(4):
                 v = int(t4[e, j])
@@ -198,19 +220,18 @@ def push_slivers(
                 n /= norm
                 star = star_of.indices[star_of.indptr[v] : star_of.indptr[v + 1]]
                 old = nodes[v].copy()
-                best, best_q = None, dihedral_angles(nodes, t4[star]).min()
+                best, best_q = None, _star_quality(nodes, t4[star], below_deg)
                 for f in PUSH_STEPS:
                     cand = old + f * max_move_mm * n
                     if np.linalg.norm(cand - start[v]) > max_move_mm:
                         continue
                     nodes[v] = cand
-                    if scaled_jacobian(nodes, t4[star]).min() > 0:
-                        q = dihedral_angles(nodes, t4[star]).min()
-                        if q > best_q:
-                            best, best_q = cand, q
+                    q = _star_quality(nodes, t4[star], below_deg)
+                    if q > best_q:
+                        best, best_q = cand, q
                 nodes[v] = old if best is None else best
                 moved += best is not None
-                if dihedral_angles(nodes, t4[[e]]).min() >= below_deg:
+                if not _bad(nodes, t4[[e]], below_deg)[0]:
                     break
     max_move = float(np.linalg.norm(nodes - start, axis=1).max(initial=0.0))
     return nodes, moved, max_move
