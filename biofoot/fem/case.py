@@ -100,7 +100,7 @@ def read_case(path: str | os.PathLike[str]) -> Case:
         st.number("maxiter", 1000, integer=True, check=lambda v: v > 0, expect="> 0"),
         st.boolean("nullspace", True),
         st.boolean("region_modes", False),
-        st.boolean("deflate", True),
+        st.boolean("deflate", False),
     )
     st.done()
     ot = top.table("output", {})

@@ -95,8 +95,9 @@ class SolverOptions:
     region_modes: bool = False
     #: p-multigrid CG: deflate each stiff region's six rigid-body modes (a coarse space of
     #: piecewise rigid bones solved exactly at every iteration, A-DEF2 of Tang et al. 2009;
-    #: real foot: 167 -> 68 CG iterations for the confirming solve, docs/foot_model.md)
-    deflate: bool = True
+    #: real foot: 167 -> 68 CG iterations for the confirming solve, docs/foot_model.md; off by
+    #: default: two runs then differ at round-off, 8e-10 mm, cause not found yet)
+    deflate: bool = False
 
 
 @dataclass(frozen=True)
