@@ -451,11 +451,7 @@ def atlas_seeds(
         Only with ``labels=True``.
     """
     a = np.asarray(affine, float)
-    target = _surface_points(filled, affine)
-    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    corners = (corners * (np.array(filled.shape) - 1)) @ a[:3, :3].T + a[:3, 3]
-    box = (corners.min(axis=0), corners.max(axis=0))
-    (med, rot, s, t), sd, m, ref = _register(filled, a, target, box, side, atlas)
+    ((med, rot, s, t), sd, m, ref), target, box = _register_block(filled, a, side, atlas)
     if labels:
         prior = transfer_labels(ref, filled, a, rot, s, t, m)
     inv = np.linalg.inv(a)
@@ -510,15 +506,21 @@ def atlas_labels(filled, affine, side, atlas, within) -> tuple[np.ndarray, dict]
         label -> bone name.
     """
     a = np.asarray(affine, float)
-    target = _surface_points(filled, affine)
-    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    corners = (corners * (np.array(filled.shape) - 1)) @ a[:3, :3].T + a[:3, 3]
-    box = (corners.min(axis=0), corners.max(axis=0))
-    (_, rot, s, t), _, m, ref = _register(filled, a, target, box, side, atlas)
+    ((_, rot, s, t), _, m, ref), _, _ = _register_block(filled, a, side, atlas)
     return transfer_labels(ref, within, a, rot, s, t, m)
 
 
 _CACHE: dict = {}
+
+
+def _register_block(filled, a, side, atlas):
+    """:func:`_register` of the filled bone mask's surface, the block's corners as the box;
+    returns its result, the surface points and the box."""
+    target = _surface_points(filled, a)
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    corners = (corners * (np.array(filled.shape) - 1)) @ a[:3, :3].T + a[:3, 3]
+    box = (corners.min(axis=0), corners.max(axis=0))
+    return _register(filled, a, target, box, side, atlas), target, box
 
 
 def _register(filled, affine, target, box, side, atlas):
