@@ -20,6 +20,7 @@ from biofoot.imaging.segment.atlas import (
 from biofoot.imaging.segment.atlas import MAX_RESIDUAL_MM as ATLAS_MAX_RESIDUAL_MM
 from biofoot.imaging.segment.calibrate import Levels, calibrate, denoise, edge_sigma_mm
 from biofoot.imaging.segment.feet import Foot, split_feet
+from biofoot.imaging.segment.finegrid import refine_on_input
 from biofoot.imaging.segment.joints import sheetness
 from biofoot.imaging.segment.masks import (
     BONE_HU,
@@ -455,6 +456,7 @@ def segment_ct(
     levels: Levels | None = None,
     hollow: bool | None = None,
     deform: bool = False,
+    surface_on_input: bool = True,
 ) -> Segmentation:
     """Segment the feet of a CT into named bones and skin.
 
@@ -492,6 +494,9 @@ def segment_ct(
     deform : bool
         Carry the atlas seeds by a smooth deformation after the similarity fit
         (:mod:`.deform`).
+    surface_on_input : bool
+        For a CT segmented on a coarser working grid, grow each bone's outer surface to the
+        cortical edge of the input image (:func:`.finegrid.refine_on_input`; default on).
 
     Returns
     -------
@@ -565,6 +570,18 @@ def segment_ct(
         t0 = time.perf_counter()
         labels = labels_to_grid(labels, volume.shape, volume.spacing, work.spacing)
         skin = mask_to_grid(skin, volume.shape, volume.spacing, work.spacing)
+        if surface_on_input:
+            labels = refine_on_input(
+                labels,
+                volume.hu,
+                volume.spacing,
+                work.spacing,
+                bone_hu=thr,
+                to_hu=None if levels.calibrated else levels.to_hu,
+                tissue_hu=float(levels.to_hu(levels.soft)),
+                skin=skin,
+                deblur_mm=deblur,
+            )
         timings["input grid"] = time.perf_counter() - t0
     return Segmentation(
         labels=labels,
