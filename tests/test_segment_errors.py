@@ -62,6 +62,28 @@ def test_seed_file_round_trip(tmp_path):
     assert seeds[0].radius_mm == 3.0
 
 
+def test_seed_file_several_points_per_bone(tmp_path):
+    from biofoot.imaging.segment.seeds import seed_markers
+
+    p = tmp_path / "seeds.toml"
+    p.write_text(
+        "[points]\ntalus = [5.0, 5.0, 5.0]\ncalcaneus = [[2.0, 2.0, 2.0], [12.0, 12.0, 12.0]]\n"
+    )
+    seeds, _ = read_seeds(p)
+    assert [(s.name, s.point) for s in seeds] == [
+        ("talus", (5.0, 5.0, 5.0)),
+        ("calcaneus", (2.0, 2.0, 2.0)),
+        ("calcaneus", (12.0, 12.0, 12.0)),
+    ]
+    # the points of one bone are one marker: one id, two balls
+    hints, forced = seed_markers((16, 16, 16), np.eye(4), (1.0,) * 3, seeds, None, None)
+    assert hints[2, 2, 2] == hints[12, 12, 12] == 2 and hints[5, 5, 5] == 1
+    assert [n for _, n in forced] == ["talus", "calcaneus", "calcaneus"]
+    p.write_text("[points]\ncalcaneus = [[2.0, 2.0, 2.0], [1.0, 2.0]]\n")
+    with pytest.raises(ConfigError, match=r"calcaneus\[1\]' must be a list of 3"):
+        read_seeds(p)
+
+
 def test_fill_closed_caps_block_faces():
     # a tube open at both ends of the block is filled (capped by its own cross-section)
     m = np.zeros((6, 9, 9), bool)

@@ -8,10 +8,13 @@ Seed file (TOML, paths and units as everywhere in biofoot: patient LPS mm)::
     [points]                       # bone name = [x, y, z] in patient LPS mm
     talus = [-40.0, 262.0, 150.0]
     navicular = [-32.0, 240.0, 118.0]
+    calcaneus = [[-45.0, 290.0, 110.0], [-38.0, 275.0, 122.0]]   # or several points
 
-Names are those of :data:`biofoot.imaging.segment.naming.ALL_NAMES`. Each seed becomes one
-watershed marker (a small ball), regions of different seeds never merge, and the region
-holding a seed gets the seed's name.
+Names are those of :data:`biofoot.imaging.segment.naming.ALL_NAMES`. Each seed becomes a
+watershed marker (a small ball); the seeds of one bone are one marker, regions of different
+bones never merge, and the region holding a bone's seeds gets its name. A second point
+holds a part of a bone that the flood from the first would lose to a neighbour across a
+joint that does not show.
 """
 
 from __future__ import annotations
@@ -52,8 +55,13 @@ def read_seeds(path: str | os.PathLike[str]) -> tuple[list[Seed], str | None]:
             raise ConfigError(
                 f"{path} [points]: unknown bone {name!r}; expected one of {', '.join(ALL_NAMES)}"
             )
-        p = pts.vector(name, 3)
-        seeds.append(Seed(name, tuple(float(v) for v in p), float(radius)))
+        v = pts.raw(name)
+        if isinstance(v, list) and v and all(isinstance(x, list) for x in v):
+            many = Table({f"{name}[{i}]": x for i, x in enumerate(v)}, pts.where, pts.base)
+            points = [many.vector(f"{name}[{i}]", 3) for i in range(len(v))]
+        else:
+            points = [pts.vector(name, 3)]
+        seeds += [Seed(name, tuple(float(c) for c in p), float(radius)) for p in points]
     pts.done()
     t.done()
     return seeds, side
