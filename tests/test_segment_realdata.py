@@ -165,6 +165,26 @@ def test_seeded_right_all_14(seeded_right):
 
 @pytest.mark.realdata
 @pytest.mark.slow
+def test_seeded_right_sustentaculum_is_calcaneus(seeded_right):
+    """The sustentaculum tali (the calcaneus's medial shelf under the talar neck) is calcaneus,
+    the talar body above the posterior facet talus: from one seed per bone the talus's flood
+    took the sustentaculum across the middle facet (3.8 cm^3), and a second calcaneus seed
+    alone took 6.8 cm^3 of the talar body back across the posterior facet; the seed file now
+    holds two points for each (docs/segment.md)."""
+    import numpy as np
+
+    by = {n: k for k, n in seeded_right.names.items()}
+    inv = np.linalg.inv(seeded_right.affine)
+    for point, name in (((228.0, 287.0, 121.0), "calcaneus"), ((226.0, 295.0, 147.0), "talus")):
+        ijk = np.rint(inv[:3, :3] @ point + inv[:3, 3]).astype(int)
+        assert seeded_right.labels[tuple(ijk)] == by[name], name
+    cm3 = float(np.prod(seeded_right.spacing)) * 1e-3
+    talus, calc = ((seeded_right.labels == by[n]).sum() * cm3 for n in ("talus", "calcaneus"))
+    assert 28.0 <= talus <= 35.0 and 55.0 <= calc <= 66.0, (talus, calc)  # 31.3, 60.5
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".nrrd", ".nii.gz"])
 def test_label_map_file_round_trip(seeded_right, tmp_path, suffix):
     """Label map -> Slicer-readable file -> back onto the CT grid: identical labels."""
