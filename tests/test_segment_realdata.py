@@ -163,24 +163,43 @@ def test_seeded_right_all_14(seeded_right):
     assert got == set(PLAUSIBLE_CM3), sorted(set(PLAUSIBLE_CM3) - got)
 
 
+#: Points (patient LPS mm) the one-seed-per-bone race gave to the wrong bone, checked on three
+#: orthogonal slices (docs/segment.md), and the bone they lie in.
+DISPUTED = {
+    "right": [
+        ((228.0, 287.0, 121.0), "calcaneus"),  # sustentaculum tali (it was talus)
+        ((226.0, 295.0, 147.0), "talus"),  # talar body (a calcaneus seed alone took it)
+        ((191.0, 289.0, 162.0), "tibia"),  # fibular notch of the tibia (it was fibula)
+    ],
+    "left": [
+        ((283.0, 285.0, 143.0), "calcaneus"),  # above the posterior facet (it was talus)
+        ((286.0, 281.0, 156.0), "talus"),
+    ],
+}
+
+
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_seeded_right_sustentaculum_is_calcaneus(seeded_right):
-    """The sustentaculum tali (the calcaneus's medial shelf under the talar neck) is calcaneus,
-    the talar body above the posterior facet talus: from one seed per bone the talus's flood
-    took the sustentaculum across the middle facet (3.8 cm^3), and a second calcaneus seed
-    alone took 6.8 cm^3 of the talar body back across the posterior facet; the seed file now
-    holds two points for each (docs/segment.md)."""
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_seeded_borders_on_the_joints(seeded_right, seeded_left, side):
+    """Where no joint space shows, a seeded border is the race of two floods: from one seed per
+    bone the talus's flood took the sustentaculum tali across the middle facet (right, 3.8
+    cm^3) and the top of the calcaneus across the posterior facet (left, 3.4 cm^3), the
+    fibula's the lateral rim of the tibia (right, 2.5 cm^3); a second calcaneus seed alone then
+    took 6.8 cm^3 of the talar body. The seed files hold two points for those bones."""
     import numpy as np
 
-    by = {n: k for k, n in seeded_right.names.items()}
-    inv = np.linalg.inv(seeded_right.affine)
-    for point, name in (((228.0, 287.0, 121.0), "calcaneus"), ((226.0, 295.0, 147.0), "talus")):
+    seg = seeded_right if side == "right" else seeded_left
+    by = {n: k for k, n in seg.names.items()}
+    inv = np.linalg.inv(seg.affine)
+    for point, name in DISPUTED[side]:
         ijk = np.rint(inv[:3, :3] @ point + inv[:3, 3]).astype(int)
-        assert seeded_right.labels[tuple(ijk)] == by[name], name
-    cm3 = float(np.prod(seeded_right.spacing)) * 1e-3
-    talus, calc = ((seeded_right.labels == by[n]).sum() * cm3 for n in ("talus", "calcaneus"))
-    assert 28.0 <= talus <= 35.0 and 55.0 <= calc <= 66.0, (talus, calc)  # 31.3, 60.5
+        assert seg.labels[tuple(ijk)] == by[name], (point, name)
+    cm3 = float(np.prod(seg.spacing)) * 1e-3
+    vol = {n: (seg.labels == by[n]).sum() * cm3 for n in ("talus", "calcaneus", "fibula")}
+    # measured right / left: talus 31.3 / 30.7, calcaneus 60.5 / 61.3, fibula 13.5 / 12.4 cm^3
+    assert 28.0 <= vol["talus"] <= 35.0 and 55.0 <= vol["calcaneus"] <= 66.0, vol
+    assert 11.0 <= vol["fibula"] <= 15.0, vol
 
 
 @pytest.mark.realdata
