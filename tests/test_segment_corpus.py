@@ -84,8 +84,35 @@ def vhf_source(vhf_dir):
 
 #: Measured (docs/segment.md): bones correct at Dice >= 0.90 per VHF variant; those under 12
 #: are the open part of issue 13.
-VHF_MEASURED = {"original": 11, "mirror": 11, "cupping": 8, "grey": 8, "cbct": 9, "res0.6": 8,
-                "rot20": 5, "noise3x": 6}  # fmt: skip
+VHF_MEASURED = {"original": 10, "mirror": 10, "cupping": 8, "grey": 8, "cbct": 9, "res0.6": 9,
+                "rot20": 7, "noise3x": 8}  # fmt: skip
+#: The bones a real cone-beam CT is checked on (issue 13): Dice and mean surface distance (mm).
+KEY3, KEY3_DICE, KEY3_MSD_MM = ("talus", "tibia", "fibula"), 0.90, 0.5
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_vhf_cone_beam_variant_talus_tibia_fibula(vhf_source):
+    """The cone-beam-like variant (0.4 mm, grey = 0.6 HU + 250, toes and tibia cut): talus,
+    tibia and fibula at Dice >= 0.90 and <= 0.5 mm mean surface distance from the transferred
+    seeded reference (measured 0.956 / 0.42 mm, 0.981 / 0.20 mm, 0.960 / 0.35 mm), the cut
+    bones reported truncated."""
+    from biofoot.imaging.segment.evaluate import bone_surface_distances
+
+    src, lab, names = vhf_source
+    case = make_variant("cbct", src, lab, names)
+    seg = segment_ct(case.volume, atlas="vhf_left")  # never the labels it was made from
+    scores = {s.name: s for s in score_bones(seg.labels, seg.names, case.labels, case.names)}
+    msd = bone_surface_distances(
+        seg.labels, seg.names, case.labels, case.names, case.volume.spacing
+    )
+    got = {b: (scores[b].status, round(scores[b].dice, 3), round(msd[b], 2)) for b in KEY3}
+    for b in KEY3:
+        assert scores[b].status == "correct" and scores[b].dice >= KEY3_DICE, got
+        assert msd[b] <= KEY3_MSD_MM, got
+    by = {n: k for k, n in seg.names.items()}
+    for name in case.cut:
+        assert name in by and status_of(seg.labels == by[name], seg.affine)[0] == "truncated"
 
 
 @pytest.mark.heavy

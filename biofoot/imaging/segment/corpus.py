@@ -12,7 +12,9 @@ by the same transform (nothing is committed; everything is generated):
 - ``cbct``: a cone-beam-like scan: 0.4 mm, field of view cut distally through the metatarsal
   shafts (toes and heads out) and proximally 40 mm above the talar dome, grey values
   ``a * HU + b``, as a weight-bearing cone-beam CT gives;
-- ``rot20``: the foot dorsiflexed by 20 degrees about the medio-lateral axis through the ankle;
+- ``rot20``: the foot dorsiflexed by 20 degrees about the medio-lateral axis through the ankle
+  (what the rotation brings in from beyond the source's faces is their nearest value, as a
+  scan's block face caps a cut shaft: air there opened the tibia's medullary canal);
 - ``mirror``: the left/right mirror (a left foot from a right one).
 
 ``original`` (the source unchanged) is the baseline each variant is compared with.
@@ -130,7 +132,8 @@ def _cbct(vol: Volume, labels: np.ndarray, names: dict, seed: int):
 
 
 def _rotated(vol: Volume, labels: np.ndarray, names: dict):
-    """Dorsiflexion by :data:`ROTATION_DEG` about the patient x axis through the talus."""
+    """Dorsiflexion by :data:`ROTATION_DEG` about the patient x axis through the talus (values
+    beyond the source's faces: the nearest face voxel's)."""
     centre = _patient(vol, _by_name(labels, names, "talus")).mean(axis=0)
     t = np.deg2rad(ROTATION_DEG)
     # patient LPS: +y posterior, +z superior; dorsiflexion lifts the toes (anterior = -y)
@@ -141,9 +144,9 @@ def _rotated(vol: Volume, labels: np.ndarray, names: dict):
     m = inv @ rot.T @ a[:3, :3]
     off = inv @ (rot.T @ (a[:3, 3] - centre) + centre - a[:3, 3])
     hu = ndimage.affine_transform(
-        np.asarray(vol.hu, np.float32), m, offset=off, order=1, mode="constant", cval=-1000.0
+        np.asarray(vol.hu, np.float32), m, offset=off, order=1, mode="nearest"
     )
-    lab = ndimage.affine_transform(labels, m, offset=off, order=0, mode="constant", cval=0)
+    lab = ndimage.affine_transform(labels, m, offset=off, order=0, mode="nearest")
     return Volume(hu, vol.spacing, vol.affine), lab
 
 
