@@ -174,6 +174,7 @@ DISPUTED = {
     "left": [
         ((283.0, 285.0, 143.0), "calcaneus"),  # above the posterior facet (it was talus)
         ((286.0, 281.0, 156.0), "talus"),
+        ((291.0, 239.0, 110.0), "intermediate_cuneiform"),  # it was navicular
     ],
 }
 
@@ -185,8 +186,10 @@ def test_seeded_borders_on_the_joints(seeded_right, seeded_left, side):
     """Where no joint space shows, a seeded border is the race of two floods: from one seed per
     bone the talus's flood took the sustentaculum tali across the middle facet (right, 3.8
     cm^3) and the top of the calcaneus across the posterior facet (left, 3.4 cm^3), the
-    fibula's the lateral rim of the tibia (right, 2.5 cm^3); a second calcaneus seed alone then
-    took 6.8 cm^3 of the talar body. The seed files hold two points for those bones."""
+    fibula's the lateral rim of the tibia (right, 2.5 cm^3), the left navicular's the base of
+    the intermediate cuneiform across the naviculocuneiform joint; a second calcaneus seed
+    alone then took 6.8 cm^3 of the talar body. The seed files hold two points for those
+    bones."""
     import numpy as np
 
     seg = seeded_right if side == "right" else seeded_left
