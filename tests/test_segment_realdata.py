@@ -95,10 +95,10 @@ def seeded_left(vhf):
 
 
 #: Correct bones (of 14; Dice >= 0.8 vs the seeded reference) of the default route, the
-#: contralateral VHF atlas with 4 seeds per bone: measured 14 right, 12 left (left cuboid 0.71,
-#: intermediate cuneiform 0.78; docs/segment.md); the issue asks >= 10, the floors keep one
-#: bone of slack.
-DEFAULT_CORRECT = {"right": 13, "left": 11}
+#: contralateral VHF atlas: measured 14 right, 14 left (issue 13, seventh session: 13 and 14 of
+#: them at Dice >= 0.90; docs/segment.md); the issue asks right 14, left >= 12, the floors keep
+#: one bone of slack.
+DEFAULT_CORRECT = {"right": 13, "left": 13}
 
 
 @pytest.mark.realdata
