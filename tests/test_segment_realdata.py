@@ -170,7 +170,7 @@ DISPUTED = {
         ((228.0, 287.0, 121.0), "calcaneus"),  # sustentaculum tali (it was talus)
         ((226.0, 295.0, 147.0), "talus"),  # talar body (a calcaneus seed alone took it)
         ((191.0, 289.0, 162.0), "tibia"),  # fibular notch of the tibia (it was fibula)
-        ((204.0, 273.0, 94.0), "cuboid"),  # its distal part (it was metatarsal 4 / none)
+        ((203.0, 269.0, 83.0), "cuboid"),  # its distal cortex (it was metatarsal 4)
     ],
     "left": [
         ((283.0, 285.0, 143.0), "calcaneus"),  # above the posterior facet (it was talus)
