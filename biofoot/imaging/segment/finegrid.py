@@ -25,7 +25,7 @@ import numpy as np
 from scipy import ndimage
 
 from biofoot.imaging.segment.calibrate import denoise
-from biofoot.imaging.segment.regions import EDGE_FRACTION, PEAK_MM, SOFT_HU
+from biofoot.imaging.segment.regions import EDGE_FRACTION, PEAK_MM, SOFT_HU, sharpened
 
 log = logging.getLogger(__name__)
 
@@ -124,8 +124,7 @@ def refine_on_input(
     if to_hu is not None:
         img = np.asarray(to_hu(img), np.float32)
     img, _ = denoise(img, tuple(sp), tissue_hu)
-    if deblur_mm > 0:  # as on the working grid (:func:`.regions.refine_surface`)
-        img = 2.0 * img - ndimage.gaussian_filter(img, deblur_mm / sp, mode="nearest")
+    img = sharpened(img, deblur_mm, sp)  # as on the working grid (refine_surface)
     size = tuple(int(2 * np.ceil(PEAK_MM / s) + 1) for s in sp)
     peak = ndimage.maximum_filter(img, size=size)
     strong = img >= np.maximum(SOFT_HU + EDGE_FRACTION * (peak - SOFT_HU), bone_hu)

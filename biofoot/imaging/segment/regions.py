@@ -248,6 +248,16 @@ PEAK_MM = 2.0
 PEEL_LAYERS = 2
 
 
+def sharpened(hu: np.ndarray, deblur_mm: float, spacing) -> np.ndarray:
+    """``2 hu - G(hu)``, the first-order inverse of a Gaussian of ``deblur_mm`` (mm); ``hu`` as
+    it is for 0."""
+    if deblur_mm <= 0:
+        return hu
+    hu = np.asarray(hu, np.float32)
+    sigma = deblur_mm / np.asarray(spacing, float)
+    return 2.0 * hu - ndimage.gaussian_filter(hu, sigma, mode="nearest")
+
+
 def refine_surface(
     regions: np.ndarray,
     hu: np.ndarray,
@@ -277,9 +287,7 @@ def refine_surface(
         Refined regions, each reduced to its largest connected piece.
     """
     sp = np.asarray(spacing, float)
-    if deblur_mm > 0:
-        hu = np.asarray(hu, np.float32)
-        hu = 2.0 * hu - ndimage.gaussian_filter(hu, deblur_mm / sp, mode="nearest")
+    hu = sharpened(hu, deblur_mm, sp)
     size = tuple(int(2 * np.ceil(PEAK_MM / s) + 1) for s in sp)
     peak = ndimage.maximum_filter(hu, size=size)
     weak = hu < np.maximum(SOFT_HU + EDGE_FRACTION * (peak - SOFT_HU), bone_hu)
