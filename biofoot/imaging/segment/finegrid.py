@@ -113,12 +113,11 @@ def refine_on_input(
     if layers < 1 or not lab.any():
         return out
     # the labels' bounding box, grown by the layers and the peak's reach
-    idx = np.nonzero(lab.any(axis=(1, 2))), np.nonzero(lab.any(axis=(0, 2)))
-    idx = (*idx, np.nonzero(lab.any(axis=(0, 1))))
+    (bb,) = ndimage.find_objects((lab > 0).astype(np.int8))
     reach = layers + np.ceil(PEAK_MM / sp).astype(int) + 1
     box = tuple(
-        slice(max(int(i[0][0]) - r, 0), min(int(i[0][-1]) + 1 + r, n))
-        for i, r, n in zip(idx, reach, lab.shape, strict=True)
+        slice(max(b.start - r, 0), min(b.stop + r, n))
+        for b, r, n in zip(bb, reach, lab.shape, strict=True)
     )
     img = np.asarray(hu[box], np.float32)
     if to_hu is not None:
