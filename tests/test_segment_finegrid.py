@@ -55,3 +55,15 @@ def test_fine_grid_growth_leaves_joints_and_the_outside_alone():
     assert np.all(out[:, :, 14] == 0)  # the joint voxel touches both
     assert not out[:, 20:][lab[:, 20:] == 0].any()  # outside the skin
     assert not out[hu < 250].any()
+
+
+def test_fine_grid_growth_is_one_working_voxel_per_axis():
+    # 1 mm slices, 0.4 mm pixels (only the pixels were resampled): bright bone all around the
+    # label grows it by 3 pixels (1.2 mm) in-plane but by 1 slice (1 mm) across the slices
+    hu = np.full((20, 30, 30), 1200.0, np.float32)
+    lab = np.zeros(hu.shape, np.uint8)
+    lab[8:12, 12:18, 12:18] = 1
+    out = refine_on_input(lab, hu, (1.0, 0.4, 0.4), WORK, bone_hu=250.0)
+    z, y, x = np.nonzero(out)
+    assert (z.min(), z.max()) == (7, 12)
+    assert (y.min(), y.max()) == (9, 20) and (x.min(), x.max()) == (9, 20)

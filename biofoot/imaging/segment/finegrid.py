@@ -30,8 +30,8 @@ from biofoot.imaging.segment.regions import EDGE_FRACTION, PEAK_MM, SOFT_HU, sha
 log = logging.getLogger(__name__)
 
 
-def _neighbours(lab: np.ndarray):
-    """Largest and smallest non-zero label among each voxel's 6 neighbours.
+def _neighbours(lab: np.ndarray, axes=(0, 1, 2)):
+    """Largest and smallest non-zero label among each voxel's neighbours along ``axes``.
 
     Voxels beyond the block count as the voxel's own label.
 
@@ -42,7 +42,7 @@ def _neighbours(lab: np.ndarray):
     """
     hi = np.zeros_like(lab)
     lo = np.full_like(lab, 255)
-    for ax in range(3):
+    for ax in axes:
         for sh in (1, -1):
             nb = lab.copy()
             dst = [slice(None)] * 3
@@ -71,8 +71,9 @@ def refine_on_input(
 ) -> np.ndarray:
     """Each bone label grown to the cortical edge of the input image.
 
-    Up to ``n = ceil(max(work / spacing))`` times (one working voxel), a background voxel at
-    or above the edge level whose labelled 6-neighbours all hold one label joins that label
+    Up to ``ceil(work / spacing)`` times along each axis (one working voxel), a background
+    voxel at or above the edge level whose labelled 6-neighbours all hold one label joins that
+    label
     (a voxel touching two labels, a joint, stays out). The edge level is
     ``max(40 + EDGE_FRACTION * (peak - 40), bone_hu)`` (calibrated HU), ``peak`` the maximum
     within :data:`.regions.PEAK_MM` (mm). A noisy image is first smoothed to a clinical CT's
@@ -108,7 +109,10 @@ def refine_on_input(
     if lab.dtype != np.uint8:
         raise ValueError(f"labels must be uint8, got {lab.dtype}")
     sp = np.asarray(spacing, float)
-    layers = int(np.ceil(np.max(np.asarray(work, float) / sp) - 1e-9))
+    # layers per axis: one working voxel (an axis segmented as it is, e.g. the 1.25 mm slices
+    # of a CT with 0.4 mm pixels, grows by one voxel only)
+    per_axis = np.ceil(np.asarray(work, float) / sp - 1e-9).astype(int)
+    layers = int(per_axis.max())
     out = lab.copy()
     if layers < 1 or not lab.any():
         return out
@@ -132,8 +136,8 @@ def refine_on_input(
     before = int(np.count_nonzero(sub))
     allowed = strong if skin is None else strong & np.asarray(skin[box], bool)
     added = 0
-    for _ in range(layers):
-        hi, lo = _neighbours(sub)
+    for step in range(layers):
+        hi, lo = _neighbours(sub, tuple(ax for ax in range(3) if step < per_axis[ax]))
         add = (sub == 0) & allowed & (hi > 0) & (hi == lo)
         if not add.any():
             break
