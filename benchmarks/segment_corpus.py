@@ -171,6 +171,7 @@ def main() -> None:
 
     logging.basicConfig(format="%(message)s")
     logging.getLogger("biofoot.imaging.segment.pipeline").setLevel(logging.INFO)
+    logging.getLogger("biofoot.imaging.segment.local").setLevel(logging.INFO)
     from biofoot.anatomy import BONE_NAMES
     from biofoot.imaging.segment.corpus import VARIANTS, make_variant
 

@@ -84,8 +84,8 @@ def vhf_source(vhf_dir):
 
 #: Measured (docs/segment.md): bones correct at Dice >= 0.90 per VHF variant; those under 12
 #: are the open part of issue 13.
-VHF_MEASURED = {"original": 12, "mirror": 12, "cupping": 9, "grey": 11, "cbct": 10, "res0.6": 9,
-                "rot20": 8, "noise3x": 8}  # fmt: skip
+VHF_MEASURED = {"original": 13, "mirror": 13, "cupping": 12, "grey": 11, "cbct": 9, "res0.6": 11,
+                "rot20": 8, "noise3x": 9}  # fmt: skip
 #: The bones a real cone-beam CT is checked on (issue 13): Dice and mean surface distance (mm).
 KEY3, KEY3_DICE, KEY3_MSD_MM = ("talus", "tibia", "fibula"), 0.90, 0.5
 
@@ -95,7 +95,7 @@ KEY3, KEY3_DICE, KEY3_MSD_MM = ("talus", "tibia", "fibula"), 0.90, 0.5
 def test_vhf_cone_beam_variant_talus_tibia_fibula(vhf_source):
     """The cone-beam-like variant (0.4 mm, grey = 0.6 HU + 250, toes and tibia cut): talus,
     tibia and fibula at Dice >= 0.90 and <= 0.5 mm mean surface distance from the transferred
-    seeded reference (measured 0.958 / 0.39 mm, 0.980 / 0.21 mm, 0.959 / 0.38 mm), the cut
+    seeded reference (measured 0.954 / 0.44 mm, 0.980 / 0.21 mm, 0.959 / 0.39 mm), the cut
     bones reported truncated."""
     from biofoot.imaging.segment.evaluate import bone_surface_distances
 

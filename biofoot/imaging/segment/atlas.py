@@ -9,6 +9,9 @@ uniform scale in :data:`SCALE_RANGE`, trimmed to the closest :data:`TRIM` of the
 mapped seed points, each moved to the deepest bone voxel within :data:`SNAP_MM`, then drive
 :func:`.regions.seeded_flood`. A fit whose median surface distance exceeds
 :data:`MAX_RESIDUAL_MM` is rejected (the caller falls back to the automatic markers).
+An accepted fit is then refined bone by bone (:mod:`.local`: each reference bone's free
+surface by its own point-to-plane rigid ICP, within a few mm and degrees), and the seeds and
+the transferred labels of a refined bone follow its own transform.
 
 References (:data:`ATLASES`, data in the package file
 ``biofoot/imaging/segment/data/atlases.json``, made by :mod:`.atlas_build`):
@@ -38,6 +41,9 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from biofoot.errors import InputError
+from biofoot.imaging.segment.local import apply as apply_move
+from biofoot.imaging.segment.local import refine_bones
+from biofoot.imaging.segment.local import undo as undo_move
 from biofoot.imaging.segment.seeds import Seed
 
 #: Uniform scale range of the fit (new foot / reference).
@@ -77,6 +83,9 @@ CACHE_SIZE = 16
 MAX_TARGET_POINTS = 40000
 #: Surface points stored per reference.
 ATLAS_POINTS = 4000
+#: After the whole-foot fit, each reference bone is refined by its own rigid fit
+#: (:mod:`.local`).
+LOCAL_REFINE = True
 #: Default reference: the VHF foot of the other side (see the module docstring).
 DEFAULT_ATLAS = "contralateral"
 #: Seed points per bone in a reference (at most): the deepest voxel, then farthest-point
@@ -451,9 +460,9 @@ def atlas_seeds(
         Only with ``labels=True``.
     """
     a = np.asarray(affine, float)
-    ((med, rot, s, t), sd, m, ref), target, box = _register_block(filled, a, side, atlas)
+    ((med, rot, s, t), sd, m, ref, local), target, box = _register_block(filled, a, side, atlas)
     if labels:
-        prior = transfer_labels(ref, filled, a, rot, s, t, m)
+        prior = transfer_labels(ref, filled, a, rot, s, t, m, local=local)
     inv = np.linalg.inv(a)
     depth = ndimage.distance_transform_edt(filled, sampling=spacing)
     r = np.ceil(SNAP_MM / np.asarray(spacing, float)).astype(int)
@@ -470,6 +479,8 @@ def atlas_seeds(
             q = s * rot @ (p * m) + t
             if warp is not None:
                 q = warp[0](q, warp[1], warp[2])[0]
+            elif name in local:
+                q = apply_move(q[None], local[name])[0]
             c = np.rint(q @ inv[:3, :3].T + inv[:3, 3]).astype(int)
             lo = np.clip(c - r, 0, np.array(filled.shape) - 1)
             hi = np.clip(c + r + 1, 1, np.array(filled.shape))
@@ -506,8 +517,8 @@ def atlas_labels(filled, affine, side, atlas, within) -> tuple[np.ndarray, dict]
         label -> bone name.
     """
     a = np.asarray(affine, float)
-    ((_, rot, s, t), _, m, ref), _, _ = _register_block(filled, a, side, atlas)
-    return transfer_labels(ref, within, a, rot, s, t, m)
+    ((_, rot, s, t), _, m, ref, local), _, _ = _register_block(filled, a, side, atlas)
+    return transfer_labels(ref, within, a, rot, s, t, m, local=local)
 
 
 _CACHE: dict = {}
@@ -526,7 +537,9 @@ def _register_block(filled, a, side, atlas):
 def _register(filled, affine, target, box, side, atlas):
     """The similarity fit of :func:`atlas_seeds`, cached per process on the inputs' bytes.
 
-    Returns ((median mm, R (3, 3), scale, t (3,)), side, mirror (3,), Atlas).
+    Returns ((median mm, R (3, 3), scale, t (3,)), side, mirror (3,), Atlas, local): ``local``
+    holds the bone-by-bone rigid corrections of :func:`.local.refine_bones` (name -> (R, c,
+    t); empty for a rejected fit or with :data:`LOCAL_REFINE` off).
     """
     h = hashlib.sha1()
     for arr in (np.packbits(np.asarray(filled, bool)), np.asarray(filled.shape), affine):
@@ -540,8 +553,8 @@ def _register(filled, affine, target, box, side, atlas):
     key = h.hexdigest()
     hit = _CACHE.get(key)
     if hit is not None and (not isinstance(atlas, Atlas) or hit[3] is atlas):
-        (med, rot, s, t), sd, m, ref = hit
-        return (med, rot.copy(), s, t.copy()), sd, m.copy(), ref
+        (med, rot, s, t), sd, m, ref, local = hit
+        return (med, rot.copy(), s, t.copy()), sd, m.copy(), ref, dict(local)
     tries = [side] if side else ["right", "left"]
     best = None
     for sd in tries:
@@ -555,18 +568,27 @@ def _register(filled, affine, target, box, side, atlas):
         x = s * (ref.points * m) @ rot.T + t
         if _inside(x, box).mean() < COMPLETE_VIEW:  # (a view of the whole foot: none)
             best = (fit(ref.points * m, target, box=box, start=best[0]), sd, m, ref)
+    (med, rot, s, t), sd, m, ref = best
+    local = {}
+    if LOCAL_REFINE and med <= MAX_RESIDUAL_MM:
+        local = refine_bones(ref, m, rot, s, t, target, box)
+    best = (*best, local)
     if len(_CACHE) >= CACHE_SIZE:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = best
-    (med, rot, s, t), sd, m, ref = best
-    return (med, rot.copy(), s, t.copy()), sd, m.copy(), ref
+    return (med, rot.copy(), s, t.copy()), sd, m.copy(), ref, dict(local)
 
 
-def transfer_labels(ref: Atlas, filled, affine, rot, scale, t, mirror) -> tuple[np.ndarray, dict]:
+def transfer_labels(
+    ref: Atlas, filled, affine, rot, scale, t, mirror, *, local=None
+) -> tuple[np.ndarray, dict]:
     """The reference's label map carried onto a foot block by the fit ``x = s R (m p) + t``.
 
     Each voxel of the target's filled bone mask takes the label of the reference voxel its
-    position maps back to (nearest voxel; 0 outside the reference's bones).
+    position maps back to (nearest voxel; 0 outside the reference's bones). A bone with a
+    correction in ``local`` (:func:`.local.refine_bones`: name -> (R, c, t)) is carried by
+    the fit followed by its correction instead: its voxels are those that map back into it
+    through its own transform; a voxel two bones claim that way stays 0 (unknown).
 
     Returns
     -------
@@ -579,12 +601,47 @@ def transfer_labels(ref: Atlas, filled, affine, rot, scale, t, mirror) -> tuple[
     if ref.labels is None:
         return out, {}
     a = np.asarray(affine, float)
+    inv = np.linalg.inv(np.asarray(ref.label_affine, float))
+    shape = np.asarray(ref.labels.shape)
+
+    def back(x, move=None):
+        """Target points (k, 3) mm -> reference voxel indices (k, 3) and in-bounds flags."""
+        x = undo_move(x, move)
+        p = ((x - t) @ np.asarray(rot)) / scale * mirror  # rows: R^T (x - t) / s, then m
+        q = np.rint(p @ inv[:3, :3].T + inv[:3, 3]).astype(np.int64)
+        return q, np.all((q >= 0) & (q < shape), axis=1)
+
     idx = np.argwhere(filled)
     x = idx @ a[:3, :3].T + a[:3, 3]
-    p = ((x - t) @ np.asarray(rot)) / scale * mirror  # rows: R^T (x - t) / s, then m
-    inv = np.linalg.inv(np.asarray(ref.label_affine, float))
-    q = np.rint(p @ inv[:3, :3].T + inv[:3, 3]).astype(np.int64)
-    shape = np.asarray(ref.labels.shape)
-    ok = np.all((q >= 0) & (q < shape), axis=1)
-    out[tuple(idx[ok].T)] = ref.labels[tuple(q[ok].T)]
+    q, ok = back(x)
+    got = np.zeros(len(idx), np.uint8)
+    got[ok] = ref.labels[tuple(q[ok].T)]
+    local = local or {}
+    moved = {k for k, n in ref.label_names.items() if n in local}
+    if moved:
+        got[np.isin(got, list(moved))] = 0
+        claims = np.zeros(len(idx), np.uint8)
+        boxes = ndimage.find_objects(ref.labels.astype(np.int32))
+        for k in sorted(moved):
+            if k > len(boxes) or boxes[k - 1] is None:
+                continue
+            # the bone's reference box, carried to the target: the voxels to look at
+            ends = [(bb.start - 1, bb.stop) for bb in boxes[k - 1]]
+            corners = np.array([[i, j, m] for i in ends[0] for j in ends[1] for m in ends[2]])
+            la = np.asarray(ref.label_affine, float)
+            move = local[ref.label_names[k]]
+            pc = corners @ la[:3, :3].T + la[:3, 3]
+            xc = apply_move(scale * (pc * mirror) @ np.asarray(rot).T + t, move)
+            near = np.all((x >= xc.min(axis=0) - 1.0) & (x <= xc.max(axis=0) + 1.0), axis=1)
+            sel = np.flatnonzero(near)
+            qk, okk = back(x[sel], move)
+            hit = np.zeros(len(sel), bool)
+            hit[okk] = ref.labels[tuple(qk[okk].T)] == k
+            sel = sel[hit]
+            claims[sel] += 1
+            got[sel] = np.where(got[sel] == 0, k, got[sel])
+        # a voxel claimed by a moved bone and by another bone: unknown
+        clash = (claims > 1) | ((claims == 1) & ~np.isin(got, list(moved)) & (got > 0))
+        got[clash] = 0
+    out[tuple(idx.T)] = got
     return out, dict(ref.label_names)

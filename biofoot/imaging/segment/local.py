@@ -1,0 +1,232 @@
+"""Bone-by-bone rigid refinement of an atlas fit.
+
+One similarity transform (:func:`.atlas.fit`) carries a whole reference foot onto a new one,
+but two feet differ by more than that: the toes, the tibia and the forefoot bones move at
+their joints (standing against lying, another person's arch). After the whole-foot fit each
+reference bone's *free* surface — its surface points farther than :data:`FREE_MM` from every
+other bone, i.e. not a joint face, which a tight joint hides in the new foot's bone mask —
+is refined by its own trimmed rigid ICP onto the new foot's bone surface, within
+:data:`MAX_SHIFT_MM` and :data:`MAX_TURN_DEG` of the whole-foot fit (a farther move is a
+slide onto a neighbour's surface: refused, the bone keeps the whole-foot fit). A refinement
+is kept only where it lowers the bone's median surface distance.
+
+Units: millimetres, patient LPS.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+#: A reference bone's surface point counts as free surface this far from every other bone (mm).
+FREE_MM = 2.0
+#: Free surface points per bone used in its fit (at most, evenly strided).
+BONE_POINTS = 1500
+#: Fewest free surface points inside the field of view for a bone to be refined.
+MIN_POINTS = 60
+#: ICP iterations per bone (at most); stops when no point moves by CONVERGED_MM.
+ITERATIONS = 40
+CONVERGED_MM = 0.01
+#: Neighbours of a target point that give its normal.
+NORMAL_K = 12
+#: Share of the closest pairs that pull, and the farthest pair that may (mm).
+TRIM = 0.8
+MAX_PAIR_MM = 4.0
+#: Largest accepted move of a bone from the whole-foot fit: centroid shift (mm), rotation (deg).
+MAX_SHIFT_MM = 4.0
+MAX_TURN_DEG = 15.0
+
+log = logging.getLogger(__name__)
+
+_POINTS: dict = {}
+
+
+def free_surface(labels: np.ndarray, names: dict, affine: np.ndarray) -> dict[str, np.ndarray]:
+    """Free surface points of each bone of a reference label map.
+
+    Parameters
+    ----------
+    labels : (planes, rows, cols) int
+        Reference labels (0 = background).
+    names : dict
+        label -> bone name.
+    affine : (4, 4) float
+        Voxel -> patient LPS mm.
+
+    Returns
+    -------
+    dict
+        bone name -> (n, 3) float points (mm): surface voxels of the bone farther than
+        :data:`FREE_MM` from any other bone.
+    """
+    a = np.asarray(affine, float)
+    sp = np.linalg.norm(a[:3, :3], axis=0)
+    lab = np.asarray(labels)
+    boxes = ndimage.find_objects(lab.astype(np.int32))
+    pad = int(np.ceil(FREE_MM / sp.min())) + 2
+    out = {}
+    for k, name in sorted(names.items()):
+        if k > len(boxes) or boxes[k - 1] is None:
+            continue
+        box = tuple(
+            slice(max(b.start - pad, 0), min(b.stop + pad, n))
+            for b, n in zip(boxes[k - 1], lab.shape, strict=True)
+        )
+        sub = lab[box]
+        m = sub == k
+        surf = m & ~ndimage.binary_erosion(m)
+        other = (sub > 0) & ~m
+        if other.any():
+            surf &= ndimage.distance_transform_edt(~other, sampling=sp) > FREE_MM
+        idx = np.argwhere(surf) + [b.start for b in box]
+        if len(idx) > BONE_POINTS:
+            idx = idx[np.linspace(0, len(idx) - 1, BONE_POINTS).astype(int)]
+        out[name] = idx @ a[:3, :3].T + a[:3, 3]
+    return out
+
+
+def reference_free_surface(ref) -> dict[str, np.ndarray]:
+    """:func:`free_surface` of an :class:`.atlas.Atlas` (kept per process)."""
+    key = (ref.name, id(ref.labels))
+    if key not in _POINTS:
+        _POINTS[key] = free_surface(ref.labels, ref.label_names, ref.label_affine)
+    return _POINTS[key]
+
+
+def _angle_deg(r: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def surface_normals(
+    points: np.ndarray, tree: cKDTree | None = None, k: int = NORMAL_K
+) -> np.ndarray:
+    """Unit normals (m, 3) of a surface point set: the least-variance direction of each
+    point's ``k`` nearest neighbours (sign arbitrary: point-to-plane distances do not need it).
+    """
+    tree = cKDTree(points) if tree is None else tree
+    _, j = tree.query(points, k=min(k, len(points)))
+    nb = points[j] - points[j].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    return np.linalg.eigh(cov)[1][:, :, 0]
+
+
+def refine_bone(
+    x: np.ndarray, tree: cKDTree, normals: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Trimmed point-to-plane rigid ICP of one bone's mapped points onto the target surface.
+
+    Point-to-plane (each pair pulls along the target's normal only), because a bone slid along
+    its own long axis is held only by its ends: point-to-point pairs on the sides pull it back
+    and stall the fit short of the move.
+
+    Parameters
+    ----------
+    x : (n, 3) float
+        The bone's free surface points after the whole-foot fit (mm).
+    tree : cKDTree
+        Of the target's bone-surface points (mm).
+    normals : (m, 3) float
+        The target points' unit normals (:func:`surface_normals`).
+
+    Returns
+    -------
+    (R (3, 3), c (3,), t (3,)) or None
+        ``x -> R (x - c) + c + t``; None where the refinement is refused or does not lower
+        the median distance.
+    """
+    c = x.mean(axis=0)
+    rot = np.eye(3)
+    t = np.zeros(3)
+    before = float(np.median(tree.query(x)[0]))
+    for _ in range(ITERATIONS):
+        y = (x - c) @ rot.T + c + t
+        d, j = tree.query(y)
+        ok = (d <= np.quantile(d, TRIM)) & (d <= MAX_PAIR_MM)
+        if ok.sum() < MIN_POINTS:
+            return None
+        a, b, n = y[ok], tree.data[j[ok]], normals[j[ok]]
+        ca = a.mean(axis=0)
+        # small rotation w about ca and shift v: minimise sum(((a - ca) x w + v + a - b) . n)^2
+        m = np.hstack([np.cross(a - ca, n), n])
+        r = ((b - a) * n).sum(axis=1)
+        sol = np.linalg.lstsq(m, r, rcond=None)[0]
+        w, v = sol[:3], sol[3:]
+        step = Rotation.from_rotvec(w).as_matrix()
+        # y' = step (y - ca) + ca + v, y = rot (x - c) + c + t
+        rot = step @ rot
+        t = step @ (c + t - ca) + ca + v - c
+        if np.linalg.norm(v) + np.linalg.norm(w) * 50.0 < CONVERGED_MM:
+            break
+    if np.linalg.norm(t) > MAX_SHIFT_MM or _angle_deg(rot) > MAX_TURN_DEG:
+        return None
+    after = float(np.median(tree.query((x - c) @ rot.T + c + t)[0]))
+    if after >= before:
+        return None
+    return rot, c, t
+
+
+def refine_bones(ref, mirror, rot, scale, t, target: np.ndarray, box=None) -> dict:
+    """Per-bone rigid corrections of the whole-foot fit ``x = s R (m p) + t``.
+
+    Parameters
+    ----------
+    ref : Atlas
+        With a label map (else no corrections).
+    mirror : (3,) float
+    rot : (3, 3) float
+    scale : float
+    t : (3,) float
+    target : (m, 3) float
+        The new foot's bone-surface points (mm).
+    box : (lo (3,), hi (3,)) or None
+        The target's field of view (mm): points mapped outside take no part.
+
+    Returns
+    -------
+    dict
+        bone name -> (R, c, t) of :func:`refine_bone` (bones left at the whole-foot fit are
+        absent).
+    """
+    if ref.labels is None:
+        return {}
+    target = np.asarray(target, float)
+    tree = cKDTree(target)
+    normals = surface_normals(target, tree)
+    out = {}
+    for name, p in reference_free_surface(ref).items():
+        x = scale * (p * mirror) @ np.asarray(rot).T + t
+        if box is not None:
+            x = x[np.all((x >= box[0]) & (x <= box[1]), axis=1)]
+        if len(x) < MIN_POINTS:
+            continue
+        got = refine_bone(x, tree, normals)
+        if got is not None:
+            out[name] = got
+    log.info(
+        "segment: %d bones refined by their own rigid fit (%s)",
+        len(out),
+        ", ".join(
+            f"{n} {np.linalg.norm(m[2]):.1f} mm {_angle_deg(m[0]):.0f} deg" for n, m in out.items()
+        ),
+    )
+    return out
+
+
+def apply(points: np.ndarray, move) -> np.ndarray:
+    """Points (k, 3) mm moved by one bone's correction ``(R, c, t)`` (None: unchanged)."""
+    if move is None:
+        return np.asarray(points, float)
+    r, c, t = move
+    return (np.asarray(points, float) - c) @ r.T + c + t
+
+
+def undo(points: np.ndarray, move) -> np.ndarray:
+    """The inverse of :func:`apply`."""
+    if move is None:
+        return np.asarray(points, float)
+    r, c, t = move
+    return (np.asarray(points, float) - c - t) @ r + c
