@@ -214,6 +214,10 @@ def _one_foot(
             # bone interior the threshold missed, where the reference has deep bone
             full = atlas_labels(filled, sub_affine, foot.side, name, skin)
             filled, sheet = complete_from_prior(hu, filled, sheet, skin, full, volume.spacing)
+            if PRIOR_ON_COMPLETED:
+                # the markers from the labels on the completed mask: a hollow bone's interior
+                # (not in the thresholded mask) is its own, not a race for its neighbours
+                prior = (np.where(filled, full[0], 0).astype(np.uint8), full[1])
         else:
             prior = None
         lap("atlas")
@@ -258,6 +262,9 @@ def _one_foot(
         _check_hindfoot(filled, volume.spacing, names, resid)
     return labels, names, detach_objects(skin, volume.spacing), side
 
+
+#: The prior markers come from the atlas labels on the completed bone mask.
+PRIOR_ON_COMPLETED = True
 
 #: A transferred atlas label becomes its bone's marker where it lies this deep inside the
 #: label (mm): deeper than the registration error, so a marker stays in its own bone.
