@@ -2,7 +2,8 @@
 
 Run: ``.venv/bin/python benchmarks/segment_corpus.py [CT_DIR] [--variants a,b] [--size400]
 [--errors] [--save DIR]`` (``--variants original,res0.6,grey,cupping,noise3x,cbct,rot20,mirror``:
-``original`` is the source crop unchanged, the baseline; default: the seven variants;
+``original`` is the source crop unchanged, the baseline; default: the seven variants and
+``cbct_hollow``, beyond the issue's list: cancellous bone barely above soft tissue;
 ``--errors``: per bone, where its Dice is lost — reference voxels left as background or given
 to another bone, voxels taken from the background or from another bone, as shares of the
 reference bone).
@@ -173,13 +174,13 @@ def main() -> None:
     logging.getLogger("biofoot.imaging.segment.pipeline").setLevel(logging.INFO)
     logging.getLogger("biofoot.imaging.segment.local").setLevel(logging.INFO)
     from biofoot.anatomy import BONE_NAMES
-    from biofoot.imaging.segment.corpus import VARIANTS, make_variant
+    from biofoot.imaging.segment.corpus import EXTRA_VARIANTS, VARIANTS, make_variant
 
     if args.size400:
         size400(args.ct_dir)
         return
     src, lab, names = source(args.ct_dir)
-    todo = VARIANTS if args.variants is None else tuple(args.variants.split(","))
+    todo = VARIANTS + EXTRA_VARIANTS if args.variants is None else tuple(args.variants.split(","))
     rows = {}
     for name in todo:
         case = make_variant(name, src, lab, names)

@@ -15,7 +15,11 @@ by the same transform (nothing is committed; everything is generated):
 - ``rot20``: the foot dorsiflexed by 20 degrees about the medio-lateral axis through the ankle
   (what the rotation brings in from beyond the source's faces is their nearest value, as a
   scan's block face caps a cut shaft: air there opened the tibia's medullary canal);
-- ``mirror``: the left/right mirror (a left foot from a right one).
+- ``mirror``: the left/right mirror (a left foot from a right one);
+- ``cbct_hollow`` (beyond the issue's list, its cone-beam class): ``cbct`` after the bones'
+  interior (every voxel at least :data:`HOLLOW_DEPTH_MM` inside the reference bones) is
+  brought toward soft tissue, ``40 + HOLLOW_K (HU - 40)`` — cancellous bone barely above soft
+  tissue under a bright cortical shell, as a weight-bearing cone-beam CT shows it.
 
 ``original`` (the source unchanged) is the baseline each variant is compared with.
 
@@ -35,6 +39,11 @@ from biofoot.imaging.volume import Volume
 
 #: The variants of :func:`make_variant`.
 VARIANTS = ("res0.6", "grey", "cupping", "noise3x", "cbct", "rot20", "mirror")
+#: Variants beyond the issue's list (:func:`make_variant` makes them too).
+EXTRA_VARIANTS = ("cbct_hollow",)
+#: ``cbct_hollow``: interior depth (mm) and the contrast left to it over soft tissue (40 HU).
+HOLLOW_DEPTH_MM = 1.5
+HOLLOW_K = 0.3
 #: Grey-value maps of the ``grey`` and ``cbct`` variants (``a * HU + b``).
 GREY_A, GREY_B = 1.7, -280.0
 CBCT_A, CBCT_B = 0.6, 250.0
@@ -195,6 +204,10 @@ def make_variant(name: str, vol: Volume, labels: np.ndarray, names: dict, *, see
                    vol.affine)  # fmt: skip
     elif name == "cbct":
         v, lab, cut = _cbct(vol, lab, names, seed)
+    elif name == "cbct_hollow":
+        inner = ndimage.distance_transform_edt(lab > 0, sampling=vol.spacing) >= HOLLOW_DEPTH_MM
+        hollow = np.where(inner, 40.0 + HOLLOW_K * (hu - 40.0), hu).astype(np.float32)
+        v, lab, cut = _cbct(Volume(hollow, vol.spacing, vol.affine), lab, names, seed)
     elif name == "rot20":
         v, lab = _rotated(vol, lab, names)
     elif name == "mirror":
@@ -202,7 +215,9 @@ def make_variant(name: str, vol: Volume, labels: np.ndarray, names: dict, *, see
         v = Volume(np.flip(hu, axis=ax).copy(), vol.spacing, vol.affine)
         lab = np.flip(lab, axis=ax).copy()
     else:
-        raise ValueError(f"unknown corpus variant {name!r}; expected one of {VARIANTS}")
+        raise ValueError(
+            f"unknown corpus variant {name!r}; expected one of {VARIANTS + EXTRA_VARIANTS}"
+        )
     present = {k: n for k, n in names.items() if (lab == k).any()}
     return Case(name, v, lab.astype(np.uint8), present, cut)
 
