@@ -90,6 +90,21 @@ VHF_MEASURED = {"original": 13, "mirror": 13, "cupping": 12, "grey": 11, "cbct":
 KEY3, KEY3_DICE, KEY3_MSD_MM = ("talus", "tibia", "fibula"), 0.90, 0.5
 
 
+def _scored_variant(vhf_source, variant):
+    """A variant segmented with the other foot's atlas (never the labels it was made from),
+    its bones' scores by name and their mean surface distances (mm)."""
+    from biofoot.imaging.segment.evaluate import bone_surface_distances
+
+    src, lab, names = vhf_source
+    case = make_variant(variant, src, lab, names)
+    seg = segment_ct(case.volume, atlas="vhf_left")
+    scores = {s.name: s for s in score_bones(seg.labels, seg.names, case.labels, case.names)}
+    msd = bone_surface_distances(
+        seg.labels, seg.names, case.labels, case.names, case.volume.spacing
+    )
+    return case, seg, scores, msd
+
+
 @pytest.mark.realdata
 @pytest.mark.slow
 def test_vhf_cone_beam_variant_talus_tibia_fibula(vhf_source):
@@ -97,15 +112,7 @@ def test_vhf_cone_beam_variant_talus_tibia_fibula(vhf_source):
     tibia and fibula at Dice >= 0.90 and <= 0.5 mm mean surface distance from the transferred
     seeded reference (measured 0.954 / 0.44 mm, 0.980 / 0.21 mm, 0.959 / 0.39 mm), the cut
     bones reported truncated."""
-    from biofoot.imaging.segment.evaluate import bone_surface_distances
-
-    src, lab, names = vhf_source
-    case = make_variant("cbct", src, lab, names)
-    seg = segment_ct(case.volume, atlas="vhf_left")  # never the labels it was made from
-    scores = {s.name: s for s in score_bones(seg.labels, seg.names, case.labels, case.names)}
-    msd = bone_surface_distances(
-        seg.labels, seg.names, case.labels, case.names, case.volume.spacing
-    )
+    case, seg, scores, msd = _scored_variant(vhf_source, "cbct")
     got = {b: (scores[b].status, round(scores[b].dice, 3), round(msd[b], 2)) for b in KEY3}
     for b in KEY3:
         assert scores[b].status == "correct" and scores[b].dice >= KEY3_DICE, got
@@ -129,16 +136,7 @@ HOLLOW_TALUS_MSD_MM = 0.8
 def test_vhf_hollow_cone_beam_variant_hindfoot(vhf_source):
     """Hollow bones (``cbct_hollow``): calcaneus and talus whole and apart, tibia and fibula
     at the hidden check's Dice and surface distance."""
-    from biofoot.imaging.segment import segment_ct
-    from biofoot.imaging.segment.evaluate import bone_surface_distances
-
-    src, lab, names = vhf_source
-    case = make_variant("cbct_hollow", src, lab, names)
-    seg = segment_ct(case.volume, atlas="vhf_left")  # never the labels it was made from
-    scores = {s.name: s for s in score_bones(seg.labels, seg.names, case.labels, case.names)}
-    msd = bone_surface_distances(
-        seg.labels, seg.names, case.labels, case.names, case.volume.spacing
-    )
+    _, _, scores, msd = _scored_variant(vhf_source, "cbct_hollow")
     got = {b: (round(scores[b].dice, 3), round(msd[b], 2)) for b in (*KEY3, "calcaneus")}
     for b in ("calcaneus", "talus"):
         assert scores[b].status == "correct" and scores[b].dice >= HOLLOW_HINDFOOT_DICE, got
