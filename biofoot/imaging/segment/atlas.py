@@ -622,13 +622,13 @@ def transfer_labels(
         got[np.isin(got, list(moved))] = 0
         claims = np.zeros(len(idx), np.uint8)
         boxes = ndimage.find_objects(ref.labels.astype(np.int32))
+        la = np.asarray(ref.label_affine, float)
         for k in sorted(moved):
             if k > len(boxes) or boxes[k - 1] is None:
                 continue
             # the bone's reference box, carried to the target: the voxels to look at
             ends = [(bb.start - 1, bb.stop) for bb in boxes[k - 1]]
             corners = np.array([[i, j, m] for i in ends[0] for j in ends[1] for m in ends[2]])
-            la = np.asarray(ref.label_affine, float)
             move = local[ref.label_names[k]]
             pc = corners @ la[:3, :3].T + la[:3, 3]
             xc = apply_move(scale * (pc * mirror) @ np.asarray(rot).T + t, move)

@@ -195,8 +195,8 @@ def _one_foot(
     lap("joint sheetness")
     if atlas and not seeds and label_map is None:
         name = DEFAULT_ATLAS if atlas is True else atlas
-        got, resid, fit_side, prior = atlas_seeds(
-            filled, sub_affine, volume.spacing, foot.side, atlas=name, deform=deform, labels=True
+        got, resid, fit_side = atlas_seeds(
+            filled, sub_affine, volume.spacing, foot.side, atlas=name, deform=deform
         )
         if resid > NO_FOOT_MM:
             _check_foot(filled, sub_affine, volume.spacing, foot.side, resid)
@@ -214,12 +214,9 @@ def _one_foot(
             # bone interior the threshold missed, where the reference has deep bone
             full = atlas_labels(filled, sub_affine, foot.side, name, skin)
             filled, sheet = complete_from_prior(hu, filled, sheet, skin, full, volume.spacing)
-            if PRIOR_ON_COMPLETED:
-                # the markers from the labels on the completed mask: a hollow bone's interior
-                # (not in the thresholded mask) is its own, not a race for its neighbours
-                prior = (np.where(filled, full[0], 0).astype(np.uint8), full[1])
-        else:
-            prior = None
+            # the markers from the labels on the completed mask: a hollow bone's interior
+            # (not in the thresholded mask) is its own, not a race for its neighbours
+            prior = (np.where(filled, full[0], 0).astype(np.uint8), full[1])
         lap("atlas")
     hints, forced_at = seed_markers(filled.shape, sub_affine, volume.spacing, seeds, label_map, box)
     if prior is not None and hints is not None:
@@ -262,9 +259,6 @@ def _one_foot(
         _check_hindfoot(filled, volume.spacing, names, resid)
     return labels, names, detach_objects(skin, volume.spacing), side
 
-
-#: The prior markers come from the atlas labels on the completed bone mask.
-PRIOR_ON_COMPLETED = True
 
 #: A transferred atlas label becomes its bone's marker where it lies this deep inside the
 #: label (mm): deeper than the registration error, so a marker stays in its own bone.
