@@ -9,7 +9,13 @@ from scipy import ndimage
 from biofoot.errors import InputError
 from biofoot.imaging import Volume
 from biofoot.imaging.segment import segment_ct
-from biofoot.imaging.segment.calibrate import calibrate, edge_sigma_mm, soft_noise
+from biofoot.imaging.segment.calibrate import (
+    MAP_AIR_HU,
+    MAP_SOFT_HU,
+    calibrate,
+    edge_sigma_mm,
+    soft_noise,
+)
 from biofoot.imaging.segment.corpus import other_anatomy
 from biofoot.imaging.segment.fov import absent_bones, cut_planes
 from biofoot.imaging.segment.regions import refine_surface
@@ -33,11 +39,24 @@ def test_linear_grey_map_is_recovered(phantom, a, b):
     grey = a * np.asarray(phantom.volume.hu, np.float32) + b
     lv = calibrate(grey)
     assert not lv.calibrated
-    assert abs(lv.scale / a - 1) <= LEVEL_TOL
-    # the calibrated scale puts the phantom's soft tissue and cortex where they are in HU
-    assert abs(float(lv.to_hu(a * 40 + b)) - 40) <= LEVEL_TOL * 1040
-    assert abs(float(lv.to_hu(a * 1500 + b)) - 1500) <= 2 * LEVEL_TOL * 1500
+    # the map puts the phantom's air (-1000 HU) and soft tissue (40 HU) where the VHF CT
+    # reads them: hu = MAP_AIR + (HU + 1000) * k, k = (MAP_SOFT - MAP_AIR) / 1040
+    k = (MAP_SOFT_HU - MAP_AIR_HU) / 1040.0
+    assert abs(lv.scale * k / a - 1) <= LEVEL_TOL
+    assert abs(float(lv.to_hu(a * 40 + b)) - MAP_SOFT_HU) <= LEVEL_TOL * 1040
+    assert abs(float(lv.to_hu(a * -1000 + b)) - MAP_AIR_HU) <= LEVEL_TOL * 1040
+    want = MAP_AIR_HU + 2500 * k  # the phantom's 1500 HU cortex
+    assert abs(float(lv.to_hu(a * 1500 + b)) - want) <= 2 * LEVEL_TOL * 1500
     assert "soft" in lv.describe()
+
+
+def test_map_levels_are_the_vhf_ct_levels(vhf_dir):
+    # a CT not in HU is mapped to the levels of the scan every threshold was set on
+    from biofoot.imaging import read_ct
+
+    lv = calibrate(read_ct(vhf_dir).hu)
+    assert lv.calibrated  # the VHF itself is left as it is
+    assert abs(lv.air - MAP_AIR_HU) <= 2.0 and abs(lv.soft - MAP_SOFT_HU) <= 2.0
 
 
 def test_constant_series_refused():

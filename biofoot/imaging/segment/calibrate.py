@@ -3,9 +3,14 @@
 A cone-beam CT's grey values are not Hounsfield units (soft tissue may read 150–200 below its
 HU value, cortex anywhere from 400 to 1700), so no threshold of the segmentation may assume HU.
 The levels are found from the volume itself and every threshold is applied on the *calibrated*
-scale ``hu = (grey - offset) / scale``, the linear map that puts the air level at -1000 HU and
-the soft-tissue level at +40 HU (the two levels every foot CT holds; water is 0, muscle and
-tendon 40–60, Hounsfield's scale is linear in the attenuation):
+scale ``hu = (grey - offset) / scale``, the linear map that puts the air and soft-tissue levels
+(the two levels every foot CT holds; Hounsfield's scale is linear in the attenuation) where
+the *VHF CT* reads them, :data:`MAP_AIR_HU` and :data:`MAP_SOFT_HU` (-968 and +61 HU): every
+level and threshold of the segmentation was set on that scan, so they sit where they sat
+relative to its tissues. (The nominal -1000 / +40 HU put a mapped CT's soft tissue 21 HU
+below the VHF's and moved every threshold by as much relative to it: the corpus's ``grey``
+and ``cupping`` variants, the VHF under a linear map and under a beam-hardening dip, read
+11 and 12 bones correct against 12 and 13, docs/segment.md.) The levels are found as:
 
 1. a three-class Otsu split of the histogram (:func:`skimage.filters.threshold_multiotsu`)
    gives air | the rest (its upper limit is often between a cushion and the tissue);
@@ -34,9 +39,16 @@ from biofoot.errors import InputError
 
 log = logging.getLogger(__name__)
 
-#: HU of the two reference levels of the linear map (air, soft tissue).
+#: Nominal HU of air and soft tissue: a CT whose levels sit near them is taken as calibrated.
 AIR_HU = -1000.0
 SOFT_HU = 40.0
+#: Where the linear map of a CT not in HU puts its air and soft-tissue levels: the levels
+#: :func:`calibrate` finds on the VHF feet CT (``shared/data/ct/vhf-feet``, -968.5 and
+#: +61.5 HU), the scan every threshold was set on.
+MAP_AIR_HU = -968.0
+MAP_SOFT_HU = 61.0
+#: ... and its fat level when it holds no air (nominal HU).
+MAP_FAT_HU = -100.0
 #: A CT is taken as calibrated HU when its levels are this close to the HU values.
 HU_AIR_TOL = 80.0
 HU_SOFT_TOL = 60.0
@@ -205,14 +217,14 @@ def calibrate(grey: np.ndarray, *, source: str = "the CT") -> Levels:
     if bone.size >= MIN_BONE_FRACTION * max(body, 1):
         canc, cort = (float(x) for x in np.percentile(bone, [50, 90]))
     if air is not None:
-        scale = (soft - air) / (SOFT_HU - AIR_HU)
+        scale = (soft - air) / (MAP_SOFT_HU - MAP_AIR_HU)
     elif fat is not None:
-        scale = (soft - fat) / (SOFT_HU + 100.0)
+        scale = (soft - fat) / (MAP_SOFT_HU - MAP_FAT_HU)
     else:
         scale = 1.0
     if scale <= 0:
         raise InputError(f"{source}: soft tissue {soft:g} is not above air {air:g}")
-    offset = soft - scale * SOFT_HU
+    offset = soft - scale * MAP_SOFT_HU
     calibrated = (
         air is not None and abs(air - AIR_HU) <= HU_AIR_TOL and abs(soft - SOFT_HU) <= HU_SOFT_TOL
     )
