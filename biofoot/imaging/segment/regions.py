@@ -246,10 +246,6 @@ PEAK_MM = 2.0
 #: Voxel layers peeled from each region's outside at most (1 mm voxels: the partial-volume
 #: rim of a low threshold plus the closing).
 PEEL_LAYERS = 2
-#: ... of which this many where the region meets another region (a joint, or a border of two
-#: floods): two from each side carved the whole 5-7 voxel wide low-density interior of a
-#: metatarsal base a flood border ran through (docs/segment.md).
-PEEL_LAYERS_BETWEEN = 1
 
 
 def sharpened(hu: np.ndarray, deblur_mm: float, spacing) -> np.ndarray:
@@ -275,9 +271,7 @@ def refine_surface(
     Up to :data:`PEEL_LAYERS` times, the voxels on a region's outside (a 6-neighbour is
     background or another region) are removed when their HU is below half way between soft
     tissue and the local cortical peak (maximum within :data:`PEAK_MM`) — the usual
-    half-maximum edge of a thin cortex. Where two regions meet only the first
-    :data:`PEEL_LAYERS_BETWEEN` layers are peeled: the gap they leave does not count as
-    background for the later layers. Peeling stops at the cortex, so the low-HU
+    half-maximum edge of a thin cortex. Peeling stops at the cortex, so the low-HU
     cancellous interior under it is never exposed; it removes the partial-volume rim the
     low threshold and the closing add, and the joint-space voxels between two bones.
 
@@ -298,29 +292,17 @@ def refine_surface(
     peak = ndimage.maximum_filter(hu, size=size)
     weak = hu < np.maximum(SOFT_HU + EDGE_FRACTION * (peak - SOFT_HU), bone_hu)
     out = regions.astype(np.int32)
-    gap = np.zeros(out.shape, bool)  # voxels peeled where two regions met
-    for layer in range(PEEL_LAYERS):
+    for _ in range(PEEL_LAYERS):
         border = np.zeros(out.shape, bool)
-        between = np.zeros(out.shape, bool)
         for ax in range(3):
+            d = np.diff(out, axis=ax) != 0
             lo = [slice(None)] * 3
             hi = [slice(None)] * 3
             lo[ax] = slice(None, -1)
             hi[ax] = slice(1, None)
-            a, b = out[tuple(lo)], out[tuple(hi)]
-            ga, gb = gap[tuple(lo)], gap[tuple(hi)]
-            d = a != b
-            if layer < PEEL_LAYERS_BETWEEN:  # any neighbour but a gap left between two regions
-                border[tuple(lo)] |= d & ~((b == 0) & gb)
-                border[tuple(hi)] |= d & ~((a == 0) & ga)
-            else:  # true background only
-                border[tuple(lo)] |= d & (b == 0) & ~gb
-                border[tuple(hi)] |= d & (a == 0) & ~ga
-            between[tuple(lo)] |= d & (b > 0)
-            between[tuple(hi)] |= d & (a > 0)
-        peel = border & weak & (out > 0)
-        gap |= peel & between
-        out = np.where(peel, 0, out)
+            border[tuple(lo)] |= d
+            border[tuple(hi)] |= d
+        out = np.where(border & weak & (out > 0), 0, out)
     # keep the largest piece of every region
     lab, n = ndimage.label(out > 0, structure=np.ones((3, 3, 3), bool))
     if n == 0:
