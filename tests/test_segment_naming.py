@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from biofoot.imaging.segment.naming import split_fragments, toe_rays
+from biofoot.imaging.segment.naming import _cut_shaft_pieces, split_fragments, toe_rays
 
 
 def _rod(a, b, r=2.0, step=0.5):
@@ -66,3 +66,17 @@ def test_split_fragments_gives_detached_parts_new_ids():
     assert set(np.unique(split_fragments(lab2))) == {0, 4}
     # the input is not modified
     assert (lab[15:17, 15:17, 15:17] == 1).all()
+
+
+def test_a_piece_at_the_face_beside_a_metatarsal_is_its_cut_shaft_not_a_toe():
+    # a metatarsal (4) running to the block's face at row 0 with a detached piece (7) of
+    # shaft between it and the face; a toe (8) beyond a head inside the view; a piece (9) at
+    # the face that touches no metatarsal
+    lab = np.zeros((20, 30, 20), np.int32)
+    lab[8:12, 4:20, 8:12] = 4
+    lab[8:12, 0:4, 8:12] = 7
+    lab[2:5, 0:3, 2:5] = 9
+    lab[8:12, 22:28, 14:18] = 8  # two voxels from the metatarsal: beyond a joint space
+    lab[8:12, 20:22, 14:18] = 0
+    assert _cut_shaft_pieces(lab, [7, 8, 9], {4}) == {7}
+    assert _cut_shaft_pieces(lab, [7, 8, 9], set()) == set()

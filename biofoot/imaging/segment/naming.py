@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 
 from biofoot.anatomy import BONE_NAMES, LEG_BONES, PHALANX_GROUPS
@@ -306,6 +307,31 @@ def toe_rays(pieces: dict[int, np.ndarray], mts: dict[int, tuple]) -> dict[int, 
     return {k: rays[int(src[r + i])] for i, k in enumerate(ids)}
 
 
+def _cut_shaft_pieces(labels, ids, metatarsals) -> set:
+    """The pieces of ``ids`` that reach a face of the block and touch a metatarsal.
+
+    In a view that cuts the metatarsals (a cone-beam CT: heads and toes out of view) such a
+    piece is the end of a shaft the flood left detached at the face, not a toe; it is merged
+    into its neighbour like any other unnamed piece. (A toe the view cuts right beyond its
+    metatarsal head would be merged too: the issue's cone-beam views hold no toes.)
+    """
+    lab = np.asarray(labels)
+    on_face = set()
+    for ax in range(3):
+        for end in (0, lab.shape[ax] - 1):
+            on_face |= {int(v) for v in np.unique(np.take(lab, end, axis=ax))}
+    want = [k for k in ids if k in on_face]
+    if not want or not metatarsals:
+        return set()
+    out = set()
+    mt = np.isin(lab, list(metatarsals))
+    near_mt = ndimage.binary_dilation(mt)
+    for k in want:
+        if np.any(near_mt & (lab == k)):
+            out.add(k)
+    return out
+
+
 def _leftovers(labels, feat, named, basis) -> dict[int, str]:
     """Phalanges by ray, and other unnamed pieces merged into their best named neighbour."""
     out = dict(named)
@@ -319,10 +345,13 @@ def _leftovers(labels, feat, named, basis) -> dict[int, str]:
             p = feat[k]["points"]
             _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
             axes[int(n.split("_")[1])] = (p, vt[0] if vt[0] @ fwd > 0 else -vt[0])
+        cut = _cut_shaft_pieces(labels, left, set(mts.values()))
         toes = {
             k: feat[k]["points"]
             for k in left
-            if feat[k]["centroid"] @ fwd > base and feat[k]["volume"] >= MIN_TOE_PIECE_MM3
+            if feat[k]["centroid"] @ fwd > base
+            and feat[k]["volume"] >= MIN_TOE_PIECE_MM3
+            and k not in cut
         }
         for k, ray in toe_rays(toes, axes).items():
             out[k] = f"phalanges_{ray}"
