@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from biofoot.imaging.segment.naming import _cut_shaft_pieces, split_fragments, toe_rays
+from biofoot.imaging.segment.regions import border_stats
 
 
 def _rod(a, b, r=2.0, step=0.5):
@@ -78,5 +79,6 @@ def test_a_piece_at_the_face_beside_a_metatarsal_is_its_cut_shaft_not_a_toe():
     lab[2:5, 0:3, 2:5] = 9
     lab[8:12, 22:28, 14:18] = 8  # two voxels from the metatarsal: beyond a joint space
     lab[8:12, 20:22, 14:18] = 0
-    assert _cut_shaft_pieces(lab, [7, 8, 9], {4}) == {7}
-    assert _cut_shaft_pieces(lab, [7, 8, 9], set()) == set()
+    contacts = lambda: border_stats(lab, np.ones(lab.shape, np.float32))  # noqa: E731
+    assert _cut_shaft_pieces(lab, [7, 8, 9], {4}, contacts) == {7}
+    assert _cut_shaft_pieces(lab, [7, 8, 9], set(), contacts) == set()

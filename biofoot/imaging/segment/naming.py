@@ -24,7 +24,6 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 
 from biofoot.anatomy import BONE_NAMES, LEG_BONES, PHALANX_GROUPS
@@ -307,35 +306,42 @@ def toe_rays(pieces: dict[int, np.ndarray], mts: dict[int, tuple]) -> dict[int, 
     return {k: rays[int(src[r + i])] for i, k in enumerate(ids)}
 
 
-def _cut_shaft_pieces(labels, ids, metatarsals) -> set:
+def _cut_shaft_pieces(labels, ids, metatarsals, contacts) -> set:
     """The pieces of ``ids`` that reach a face of the block and touch a metatarsal.
 
     In a view that cuts the metatarsals (a cone-beam CT: heads and toes out of view) such a
     piece is the end of a shaft the flood left detached at the face, not a toe; it is merged
     into its neighbour like any other unnamed piece. (A toe the view cuts right beyond its
     metatarsal head would be merged too: the issue's cone-beam views hold no toes.)
+    ``contacts()`` gives the shared borders of ``labels`` (:func:`.regions.border_stats`).
     """
     lab = np.asarray(labels)
     on_face = set()
     for ax in range(3):
         for end in (0, lab.shape[ax] - 1):
             on_face |= {int(v) for v in np.unique(np.take(lab, end, axis=ax))}
-    want = [k for k in ids if k in on_face]
+    want = {k for k in ids if k in on_face}
     if not want or not metatarsals:
         return set()
-    out = set()
-    mt = np.isin(lab, list(metatarsals))
-    near_mt = ndimage.binary_dilation(mt)
-    for k in want:
-        if np.any(near_mt & (lab == k)):
-            out.add(k)
-    return out
+    return {
+        k
+        for a, b in contacts()
+        for k, other in ((a, b), (b, a))
+        if k in want and other in metatarsals
+    }
 
 
 def _leftovers(labels, feat, named, basis) -> dict[int, str]:
     """Phalanges by ray, and other unnamed pieces merged into their best named neighbour."""
     out = dict(named)
     fwd = basis[0]
+    stats: dict = {}
+
+    def contacts():  # the shared borders of the regions, computed once when first needed
+        if not stats:
+            stats.update(border_stats(labels, np.ones(labels.shape, np.float32)))
+        return stats
+
     mts = {n: k for k, n in named.items() if n.startswith("metatarsal_")}
     left = [k for k in feat if k not in named]
     if mts and left:
@@ -345,7 +351,7 @@ def _leftovers(labels, feat, named, basis) -> dict[int, str]:
             p = feat[k]["points"]
             _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
             axes[int(n.split("_")[1])] = (p, vt[0] if vt[0] @ fwd > 0 else -vt[0])
-        cut = _cut_shaft_pieces(labels, left, set(mts.values()))
+        cut = _cut_shaft_pieces(labels, left, set(mts.values()), contacts)
         toes = {
             k: feat[k]["points"]
             for k in left
@@ -357,10 +363,9 @@ def _leftovers(labels, feat, named, basis) -> dict[int, str]:
             out[k] = f"phalanges_{ray}"
     rest = [k for k in feat if k not in out]
     if rest:
-        stats = border_stats(labels, np.ones(labels.shape, np.float32))
         for k in sorted(rest, key=lambda k: -feat[k]["volume"]):
             best, share = None, 0
-            for (a, b), (_, c) in stats.items():
+            for (a, b), (_, c) in contacts().items():
                 other = b if a == k else a if b == k else None
                 if other is not None and other in out and c > share:
                     best, share = other, c
