@@ -1,12 +1,15 @@
 """Benchmark: the generated corpus of CTs we did not scan (docs/segment.md, issue 13).
 
 Run: ``.venv/bin/python benchmarks/segment_corpus.py [CT_DIR] [--variants a,b] [--size400]
-[--errors] [--save DIR]`` (``--variants original,res0.6,grey,cupping,noise3x,cbct,rot20,mirror``:
+[--errors] [--save DIR] [--ceiling]``
+(``--variants original,res0.6,grey,cupping,noise3x,cbct,rot20,mirror``:
 ``original`` is the source crop unchanged, the baseline; default: the seven variants and
 ``cbct_hollow``, beyond the issue's list: cancellous bone barely above soft tissue;
 ``--errors``: per bone, where its Dice is lost — reference voxels left as background or given
 to another bone, voxels taken from the background or from another bone, as shares of the
-reference bone).
+reference bone; ``--ceiling``: instead of segmenting, the Dice the method's edge rule reaches
+on each variant's image when every bone's interior is given, ``evaluate.edge_ceiling``: what
+is left to the races between bones is the difference).
 
 The source is the VHF right foot (HU, 1 mm) and its reference, the seeded segmentation
 (``cases/vhf_right_seeds.toml``); each variant of :mod:`biofoot.imaging.segment.corpus` is
@@ -160,6 +163,23 @@ def size400(ct_dir) -> None:
     print(f"peak RSS {rss:.2f} GB (includes the reference segmentation of the source)")
 
 
+def ceiling(case):
+    """:func:`biofoot.imaging.segment.evaluate.edge_ceiling` of a corpus case, on the image the
+    segmentation decides on (its levels, denoising and sharpening)."""
+    from biofoot.imaging.segment.calibrate import calibrate, denoise
+    from biofoot.imaging.segment.evaluate import edge_ceiling
+    from biofoot.imaging.segment.pipeline import BONE_HU, deblur_sigma, working_volume
+
+    vol = case.volume
+    levels = calibrate(vol.hu)
+    hu = np.asarray(vol.hu if levels.calibrated else levels.to_hu(vol.hu), np.float32)
+    hu, _ = denoise(hu, vol.spacing, float(levels.to_hu(levels.soft)))
+    work, _ = working_volume(vol, levels)
+    deblur, _ = deblur_sigma(work, levels)
+    return edge_ceiling(hu, vol.spacing, case.labels, case.names, bone_hu=BONE_HU,
+                        deblur_mm=deblur)  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("ct_dir", nargs="?", default=str(DEFAULT_CT))
@@ -167,6 +187,7 @@ def main() -> None:
     ap.add_argument("--size400", action="store_true", help="the 400 x 400 x 325 benchmark")
     ap.add_argument("--errors", action="store_true", help="per bone, where the Dice is lost")
     ap.add_argument("--save", default=None, help="folder: labels and reference per variant (npz)")
+    ap.add_argument("--ceiling", action="store_true", help="the edge rule's Dice, interiors given")
     args = ap.parse_args()
     import logging
 
@@ -182,6 +203,18 @@ def main() -> None:
     src, lab, names = source(args.ct_dir)
     todo = VARIANTS + EXTRA_VARIANTS if args.variants is None else tuple(args.variants.split(","))
     rows = {}
+    if args.ceiling:
+        for name in todo:
+            rows[name] = ceiling(make_variant(name, src, lab, names))
+            print(f"{name}: edge ceiling computed", flush=True)
+        print("\nDice of the edge rule with every interior given (evaluate.edge_ceiling)")
+        print("| bone | " + " | ".join(rows) + " |")
+        print("|---|" + "---|" * len(rows))
+        for b in BONE_NAMES:
+            print(f"| {b} | " + " | ".join(f"{r[b]:.3f}" for r in rows.values()) + " |")
+        good = [sum(r[b] >= DICE_CORPUS for b in BONE_NAMES) for r in rows.values()]
+        print("| >= 0.90 | " + " | ".join(f"{g}/14" for g in good) + " |")
+        return
     for name in todo:
         case = make_variant(name, src, lab, names)
         try:

@@ -160,3 +160,27 @@ def test_vhf_corpus(vhf_source, variant):
     if len(good) < MIN_CORRECT:
         pytest.xfail(f"issue 13 open: {len(good)}/14 at Dice >= 0.90 (measured "
                      f"{VHF_MEASURED.get(variant)})")  # fmt: skip
+
+
+def test_rotated_labels_carry_each_label_by_its_indicator():
+    """``corpus._rotated_labels``: identity gives the labels back; a 20-degree rotation moves an
+    off-centre ball's centroid where the map sends it and keeps its volume."""
+    from biofoot.imaging.segment.corpus import _rotated_labels
+
+    z, y, x = np.mgrid[:40, :40, :40]
+    lab = np.zeros((40, 40, 40), np.uint8)
+    lab[(z - 20) ** 2 + (y - 20) ** 2 + (x - 20) ** 2 <= 25] = 1
+    c2 = np.array([20.0, 28.0, 20.0])
+    lab[(z - c2[0]) ** 2 + (y - c2[1]) ** 2 + (x - c2[2]) ** 2 <= 16] = 2
+    assert np.array_equal(_rotated_labels(lab, np.eye(3), np.zeros(3)), lab)
+    t = np.deg2rad(20.0)
+    m = np.array([[1, 0, 0], [0, np.cos(t), np.sin(t)], [0, -np.sin(t), np.cos(t)]])
+    centre = np.full(3, 20.0)
+    off = centre - m @ centre  # source = m @ (out - c) + c
+    out = _rotated_labels(lab, m, off)
+    for k in (1, 2):
+        a, b = lab == k, out == k
+        assert abs(int(b.sum()) - int(a.sum())) <= 0.05 * a.sum()  # the volume kept
+        src_c = np.argwhere(a).mean(axis=0)
+        want = np.linalg.solve(m, src_c - off)  # the output point whose source is src_c
+        assert np.abs(np.argwhere(b).mean(axis=0) - want).max() < 0.25

@@ -7,6 +7,7 @@ import numpy as np
 from biofoot.imaging.segment.evaluate import (
     bone_surface_distances,
     count_correct,
+    edge_ceiling,
     format_scores,
     score_bones,
     surface_distance,
@@ -80,3 +81,29 @@ def test_bone_surface_distance_of_a_slab_shifted_along_a_coarse_axis():
     assert bone_surface_distances(ref, NAMES, ref, NAMES, (1, 1, 2), bones=("talus",)) == {
         "talus": 0.0
     }
+
+
+def _ball_ct():
+    """A 700 HU ball (radius 8 mm) in 40 HU tissue, blurred like a CT (sigma 0.7 mm)."""
+    from scipy import ndimage
+
+    z, y, x = np.mgrid[:32, :32, :32]
+    r = np.sqrt((z - 15.6) ** 2 + (y - 16.2) ** 2 + (x - 15.9) ** 2)
+    return ndimage.gaussian_filter(np.where(r <= 8.0, 700.0, 40.0), 0.7).astype(np.float32)
+
+
+def test_edge_ceiling_is_one_for_the_rules_own_decision_and_lower_a_voxel_off():
+    from scipy import ndimage
+
+    from biofoot.imaging.segment.regions import EDGE_FRACTION, SOFT_HU
+
+    hu = _ball_ct()
+    peak = ndimage.maximum_filter(hu, size=5)  # PEAK_MM 2 mm at 1 mm
+    own = (hu >= np.maximum(SOFT_HU + EDGE_FRACTION * (peak - SOFT_HU), 250.0)).astype(np.uint8)
+    names = {1: "talus"}
+    assert edge_ceiling(hu, (1.0, 1.0, 1.0), own, names, bone_hu=250.0)["talus"] == 1.0
+    # a reference one voxel too large: the rule does not take its outer layer
+    big = ndimage.binary_dilation(own, ndimage.generate_binary_structure(3, 1)).astype(np.uint8)
+    d = edge_ceiling(hu, (1.0, 1.0, 1.0), big, names, bone_hu=250.0)["talus"]
+    n, m = int(own.sum()), int(big.sum())
+    assert abs(d - 2 * n / (n + m)) < 1e-9 and d < 0.9

@@ -14,7 +14,8 @@ by the same transform (nothing is committed; everything is generated):
   ``a * HU + b``, as a weight-bearing cone-beam CT gives;
 - ``rot20``: the foot dorsiflexed by 20 degrees about the medio-lateral axis through the ankle
   (what the rotation brings in from beyond the source's faces is their nearest value, as a
-  scan's block face caps a cut shaft: air there opened the tibia's medullary canal);
+  scan's block face caps a cut shaft: air there opened the tibia's medullary canal; labels
+  by their linear indicator);
 - ``mirror``: the left/right mirror (a left foot from a right one);
 - ``cbct_hollow`` (beyond the issue's list, its cone-beam class): ``cbct`` after the bones'
   interior (every voxel at least :data:`HOLLOW_DEPTH_MM` inside the reference bones) is
@@ -155,8 +156,45 @@ def _rotated(vol: Volume, labels: np.ndarray, names: dict):
     hu = ndimage.affine_transform(
         np.asarray(vol.hu, np.float32), m, offset=off, order=1, mode="nearest"
     )
-    lab = ndimage.affine_transform(labels, m, offset=off, order=0, mode="nearest")
-    return Volume(hu, vol.spacing, vol.affine), lab
+    return Volume(hu, vol.spacing, vol.affine), _rotated_labels(labels, m, off)
+
+
+def _rotated_labels(labels: np.ndarray, m: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """Labels carried by the affine index map ``source = m @ out + off``, each label's
+    indicator interpolated linearly (the largest value above 0.5 wins), as the resampled
+    variants carry theirs: a nearest-neighbour rotation puts the 1 mm staircase of the
+    source's surfaces into the reference at a slant (the VHF's small bones: Dice 0.98 between
+    the two)."""
+    shape = np.array(labels.shape)
+    out = np.zeros(labels.shape, np.uint8)
+    best = np.zeros(labels.shape, np.float32)
+    inv = np.linalg.inv(m)
+    for k, box in enumerate(ndimage.find_objects(labels.astype(np.int32)), start=1):
+        if box is None:
+            continue
+        s0 = np.array([max(b.start - 1, 0) for b in box])
+        s1 = np.array([min(b.stop + 1, n) for b, n in zip(box, shape, strict=True)])
+        if np.any(s0 == 0) or np.any(s1 == shape):
+            # at a face of the block the rotation brings in the face's (nearest) value
+            o0, o1 = np.zeros(3, int), shape
+        else:
+            corners = np.array([[a, b, c] for a in (s0[0], s1[0]) for b in (s0[1], s1[1])
+                                for c in (s0[2], s1[2])], float)  # fmt: skip
+            o = (corners - off) @ inv.T
+            o0 = np.clip(np.floor(o.min(axis=0)).astype(int) - 1, 0, shape)
+            o1 = np.clip(np.ceil(o.max(axis=0)).astype(int) + 2, 0, shape)
+        if np.any(o1 <= o0):
+            continue
+        ind = labels[tuple(slice(a, b) for a, b in zip(s0, s1, strict=True))] == k
+        val = ndimage.affine_transform(
+            ind.astype(np.float32), m, offset=m @ o0 + off - s0,
+            output_shape=tuple(int(v) for v in o1 - o0), order=1, mode="nearest",
+        )  # fmt: skip
+        sl = tuple(slice(a, b) for a, b in zip(o0, o1, strict=True))
+        win = (val > 0.5) & (val > best[sl])
+        out[sl][win] = k
+        best[sl][win] = val[win]
+    return out
 
 
 def make_variant(name: str, vol: Volume, labels: np.ndarray, names: dict, *, seed: int = 0) -> Case:

@@ -237,3 +237,63 @@ def format_scores(scores: list[BoneScore]) -> str:
         )
     lines.append(f"correct: {count_correct(scores)}/{len(scores)}")
     return "\n".join(lines)
+
+
+def edge_ceiling(
+    hu: np.ndarray, spacing, ref_labels, ref_names: dict, *, bone_hu: float, deblur_mm: float = 0.0
+) -> dict[str, float]:
+    """Dice an edge decision reaches with every reference bone's interior given (the ceiling).
+
+    Each reference bone keeps its interior (the bone eroded by one voxel, 6-connected); of
+    the voxels within one voxel of its surface (its own or background in the reference) it
+    takes those the surface rule of :func:`.regions.refine_surface` keeps: at or above
+    ``max(SOFT_HU + EDGE_FRACTION (peak - SOFT_HU), bone_hu)`` on ``hu`` sharpened by
+    ``deblur_mm``. No race between two bones and no flood is left to go wrong, so the Dice of
+    this against the reference is the most the method's edge rule can give on that image.
+    A reference made by the rule on the same grid reads ~1 (the VHF: 0.95–0.99); one carried
+    to another grid by its indicator (a resampled or rotated variant) reads lower, by the
+    half-voxel steps of the source grid that the new grid's image does not show.
+
+    Parameters
+    ----------
+    hu : (planes, rows, cols) float
+        The image the segmentation decides on (calibrated HU, denoised as it does).
+    spacing : (3,) float
+        mm.
+    ref_labels : (planes, rows, cols) int
+    ref_names : dict
+        label -> bone name.
+    bone_hu : float
+        The bone threshold (HU).
+    deblur_mm : float
+        Sharpening of the decision (mm, :func:`.regions.sharpened`).
+
+    Returns
+    -------
+    dict
+        bone name -> Dice.
+    """
+    from biofoot.imaging.segment.regions import EDGE_FRACTION, PEAK_MM, SOFT_HU, sharpened
+
+    sp = np.asarray(spacing, float)
+    img = sharpened(np.asarray(hu, np.float32), deblur_mm, sp)
+    size = tuple(int(2 * np.ceil(PEAK_MM / s) + 1) for s in sp)
+    peak = ndimage.maximum_filter(img, size=size)
+    strong = img >= np.maximum(SOFT_HU + EDGE_FRACTION * (peak - SOFT_HU), bone_hu)
+    ref = np.asarray(ref_labels)
+    cross = ndimage.generate_binary_structure(3, 1)
+    out = {}
+    boxes = ndimage.find_objects(ref.astype(np.int32))
+    for k, name in ref_names.items():
+        if k > len(boxes) or boxes[k - 1] is None:
+            continue
+        sl = tuple(
+            slice(max(b.start - 2, 0), min(b.stop + 2, n))
+            for b, n in zip(boxes[k - 1], ref.shape, strict=True)
+        )
+        a = ref[sl] == k
+        inner = ndimage.binary_erosion(a, cross)
+        band = ndimage.binary_dilation(a, cross) & ((ref[sl] == 0) | a) & ~inner
+        got = inner | (band & strong[sl])
+        out[name] = float(2.0 * (a & got).sum() / max(int(a.sum() + got.sum()), 1))
+    return out
