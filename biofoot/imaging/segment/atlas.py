@@ -42,7 +42,7 @@ from scipy.spatial import cKDTree
 
 from biofoot.errors import InputError
 from biofoot.imaging.segment.local import apply as apply_move
-from biofoot.imaging.segment.local import refine_bones
+from biofoot.imaging.segment.local import refine_bones, refit_to_labels
 from biofoot.imaging.segment.local import undo as undo_move
 from biofoot.imaging.segment.seeds import Seed
 
@@ -426,6 +426,7 @@ def atlas_seeds(
     radius_mm: float = 2.0,
     deform: bool = False,
     labels: bool = False,
+    local: dict | None = None,
 ) -> tuple:
     """Seeds for a foot block from a registered reference.
 
@@ -448,6 +449,8 @@ def atlas_seeds(
     labels : bool
         Also return the reference's label map carried onto the block by the similarity fit
         (:func:`transfer_labels`).
+    local : dict, optional
+        Per-bone corrections to use instead of the fit's own (:func:`refit`).
 
     Returns
     -------
@@ -460,7 +463,8 @@ def atlas_seeds(
         Only with ``labels=True``.
     """
     a = np.asarray(affine, float)
-    ((med, rot, s, t), sd, m, ref, local), target, box = _register_block(filled, a, side, atlas)
+    ((med, rot, s, t), sd, m, ref, own), target, box = _register_block(filled, a, side, atlas)
+    local = own if local is None else local
     if labels:
         prior = transfer_labels(ref, filled, a, rot, s, t, m, local=local)
     inv = np.linalg.inv(a)
@@ -495,7 +499,7 @@ def atlas_seeds(
     return out, med, sd
 
 
-def atlas_labels(filled, affine, side, atlas, within) -> tuple[np.ndarray, dict]:
+def atlas_labels(filled, affine, side, atlas, within, local=None) -> tuple[np.ndarray, dict]:
     """The reference's labels carried onto every voxel of ``within`` by the fit of
     :func:`atlas_seeds` to ``filled`` (the same fit: cached).
 
@@ -509,6 +513,8 @@ def atlas_labels(filled, affine, side, atlas, within) -> tuple[np.ndarray, dict]
     atlas : str or Atlas
     within : (planes, rows, cols) bool
         Voxels to label (e.g. the skin: bone the threshold missed).
+    local : dict, optional
+        Per-bone corrections to use instead of the fit's own (:func:`refit`).
 
     Returns
     -------
@@ -517,8 +523,17 @@ def atlas_labels(filled, affine, side, atlas, within) -> tuple[np.ndarray, dict]
         label -> bone name.
     """
     a = np.asarray(affine, float)
+    ((_, rot, s, t), _, m, ref, own), _, _ = _register_block(filled, a, side, atlas)
+    return transfer_labels(ref, within, a, rot, s, t, m, local=own if local is None else local)
+
+
+def refit(filled, affine, side, atlas, labels, names) -> dict:
+    """Per-bone corrections of the fit of :func:`atlas_seeds` to ``filled``, refitted onto a
+    first segmentation of the block (``labels``, ``names``: :func:`.local.refit_to_labels`).
+    Pass the result as ``local`` to :func:`atlas_seeds` and :func:`atlas_labels`."""
+    a = np.asarray(affine, float)
     ((_, rot, s, t), _, m, ref, local), _, _ = _register_block(filled, a, side, atlas)
-    return transfer_labels(ref, within, a, rot, s, t, m, local=local)
+    return refit_to_labels(ref, m, rot, s, t, local, labels, names, a)
 
 
 _CACHE: dict = {}

@@ -230,3 +230,117 @@ def undo(points: np.ndarray, move) -> np.ndarray:
         return np.asarray(points, float)
     r, c, t = move
     return (np.asarray(points, float) - c - t) @ r + c
+
+
+#: Surface points per bone used in the refit to a first segmentation (at most, strided).
+REFIT_POINTS = 3000
+
+_SURFACE: dict = {}
+
+
+def reference_surface(ref) -> dict[str, np.ndarray]:
+    """Every surface point (mm) of each bone of an :class:`.atlas.Atlas`'s label map, joint
+    faces included (at most :data:`REFIT_POINTS` per bone, evenly strided; kept per process).
+    """
+    key = (ref.name, id(ref.labels))
+    if key not in _SURFACE:
+        lab = np.asarray(ref.labels)
+        a = np.asarray(ref.label_affine, float)
+        boxes = ndimage.find_objects(lab.astype(np.int32))
+        out = {}
+        for k, name in sorted(ref.label_names.items()):
+            if k > len(boxes) or boxes[k - 1] is None:
+                continue
+            box = tuple(
+                slice(max(b.start - 1, 0), min(b.stop + 1, n))
+                for b, n in zip(boxes[k - 1], lab.shape, strict=True)
+            )
+            m = lab[box] == k
+            idx = np.argwhere(m & ~ndimage.binary_erosion(m)) + [b.start for b in box]
+            if len(idx) > REFIT_POINTS:
+                idx = idx[np.linspace(0, len(idx) - 1, REFIT_POINTS).astype(int)]
+            out[name] = idx @ a[:3, :3].T + a[:3, 3]
+        _SURFACE[key] = out
+    return _SURFACE[key]
+
+
+def compose(first, then) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The correction ``(R, c, t)`` that applies ``first`` (None: none) and then ``then``."""
+    r1, c1, t1 = first if first is not None else (np.eye(3), np.zeros(3), np.zeros(3))
+    r2, c2, t2 = then
+    return r2 @ r1, np.zeros(3), r2 @ (c1 + t1 - r1 @ c1 - c2) + c2 + t2
+
+
+def refit_to_labels(
+    ref, mirror, rot, scale, t, local: dict, labels: np.ndarray, names: dict, affine
+) -> dict:
+    """Per-bone rigid corrections refitted onto a first segmentation of the new foot.
+
+    :func:`refine_bones` fits each reference bone's free surface to the new foot's whole bone
+    surface, because a tight joint hides the joint faces there. Once the foot is segmented
+    (the joints decided by the image and the first corrections), each bone has a surface of
+    its own: every surface point of the reference bone (joint faces included), carried by the
+    fit and its first correction, is fitted by :func:`refine_bone` (same trims and limits) to
+    the surface of the label of the same name. The labels' faces on the block's faces (a cut
+    of the view) and the reference points carried outside the block take no part.
+
+    Parameters
+    ----------
+    ref : Atlas
+    mirror : (3,) float
+    rot : (3, 3) float
+    scale : float
+    t : (3,) float
+        The whole-foot fit ``x = s R (m p) + t``.
+    local : dict
+        The first corrections (name -> (R, c, t)).
+    labels : (planes, rows, cols) int
+        The first segmentation of the block.
+    names : dict
+        label -> bone name.
+    affine : (4, 4) float
+        Block voxel -> patient LPS mm.
+
+    Returns
+    -------
+    dict
+        name -> (R, c, t): ``local`` with each refitted bone's correction composed with its
+        refit (:func:`compose`).
+    """
+    if ref.labels is None:
+        return dict(local)
+    a = np.asarray(affine, float)
+    lab = np.asarray(labels)
+    shape = np.array(lab.shape)
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    corners = (corners * (shape - 1)) @ a[:3, :3].T + a[:3, 3]
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    surf = reference_surface(ref)
+    boxes = ndimage.find_objects(lab.astype(np.int32))
+    out = dict(local)
+    moved = []
+    for k, name in sorted(names.items()):
+        if name not in surf or k > len(boxes) or boxes[k - 1] is None:
+            continue
+        box = tuple(
+            slice(max(b.start - 1, 0), min(b.stop + 1, n))
+            for b, n in zip(boxes[k - 1], lab.shape, strict=True)
+        )
+        m = lab[box] == k
+        idx = np.argwhere(m & ~ndimage.binary_erosion(m, border_value=1))
+        idx += [b.start for b in box]
+        if len(idx) < 2 * MIN_POINTS:
+            continue
+        target = idx @ a[:3, :3].T + a[:3, 3]
+        x = apply(scale * (surf[name] * mirror) @ np.asarray(rot).T + t, local.get(name))
+        x = x[np.all((x >= lo) & (x <= hi), axis=1)]
+        if len(x) < MIN_POINTS:
+            continue
+        tree = cKDTree(target)
+        got = refine_bone(x, tree, surface_normals(target, tree))
+        if got is not None:
+            out[name] = compose(local.get(name), got)
+            moved.append(f"{name} {np.linalg.norm(got[2]):.1f} mm {_angle_deg(got[0]):.0f} deg")
+    log.info("segment: %d bones refitted to the first segmentation (%s)", len(moved),
+             ", ".join(moved))  # fmt: skip
+    return out

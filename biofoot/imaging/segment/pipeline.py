@@ -15,6 +15,7 @@ from biofoot.imaging.segment.atlas import (
     DEFAULT_ATLAS,
     atlas_labels,
     atlas_seeds,
+    refit,
     resolve_atlas,
 )
 from biofoot.imaging.segment.atlas import MAX_RESIDUAL_MM as ATLAS_MAX_RESIDUAL_MM
@@ -169,7 +170,6 @@ def _one_foot(
     deblur_mm=0.0,
 ):
     t = time.perf_counter()
-    prior = None
     resid = None
 
     def lap(name):
@@ -193,6 +193,7 @@ def _one_foot(
     img = fill_cavities(hu, shell, solid, volume.spacing) if hollow else hu
     _, sheet = sheetness(img, volume.spacing, mask=filled)  # the two-sided (gated) response
     lap("joint sheetness")
+    fitted = None
     if atlas and not seeds and label_map is None:
         name = DEFAULT_ATLAS if atlas is True else atlas
         got, resid, fit_side = atlas_seeds(
@@ -211,54 +212,75 @@ def _one_foot(
             side = fit_side
         if ok:
             seeds = got
+            fitted = name
+        lap("atlas")
+
+    def label_foot(seeds, local=None):
+        """Markers, flood, holes, surface and names of the foot (the atlas's prior with its
+        per-bone corrections ``local`` on the atlas route)."""
+        mask, relief, prior = filled, sheet, None
+        if fitted is not None:
             # bone interior the threshold missed, where the reference has deep bone
-            full = atlas_labels(filled, sub_affine, foot.side, name, skin)
-            filled, sheet = complete_from_prior(hu, filled, sheet, skin, full, volume.spacing)
+            full = atlas_labels(filled, sub_affine, foot.side, fitted, skin, local=local)
+            mask, relief = complete_from_prior(hu, filled, sheet, skin, full, volume.spacing)
             # the markers from the labels on the completed mask: a hollow bone's interior
             # (not in the thresholded mask) is its own, not a race for its neighbours
-            prior = (np.where(filled, full[0], 0).astype(np.uint8), full[1])
-        lap("atlas")
-    hints, forced_at = seed_markers(filled.shape, sub_affine, volume.spacing, seeds, label_map, box)
-    if prior is not None and hints is not None:
-        hints = prior_markers(hints, seeds, forced_at, prior, filled, sheet, volume.spacing)
-    if seeds and label_map is None and len({n for _, n in forced_at}) >= SEED_FLOOD_MIN:
-        # one seed per bone: the seeds are the markers (see regions.seeded_flood)
-        got = {name for _, name in forced_at}
-        by_bone: dict[str, list] = {}
-        for s in seeds:  # several atlas seeds of a bone: their mean (~ mid-shaft)
-            if s.name in got:
-                by_bone.setdefault(s.name, []).append(s.point)
-        pts = {n: np.mean(p, axis=0) for n, p in by_bone.items()}
-        # a first flood of the seeds alone: each metatarsal runs on through its toe, and the
-        # toe markers are the automatic ones beyond the metatarsal head
-        first = seeded_flood(filled, sheet, volume.spacing, hints)
-        rays = {n: int(first[tuple(p)]) for p, n in forced_at if n.startswith("metatarsal_")}
-        shafts, toes = ray_markers(
-            solid & filled, sheet, volume.spacing, sub_affine, pts, first=first, rays=rays
+            prior = (np.where(mask, full[0], 0).astype(np.uint8), full[1])
+        hints, forced_at = seed_markers(
+            mask.shape, sub_affine, volume.spacing, seeds, label_map, box
         )
-        if shafts is not None:
-            hints = np.where(hints > 0, hints, shafts)
-        regions = seeded_flood(filled, sheet, volume.spacing, hints, extra=toes)
-    else:
-        regions = separate(
-            filled, sheet, volume.spacing, seeds=hints, joint=joint, merge=merge, core=solid
-        )
-    regions = fill_region_holes(regions, skin)
-    regions = refine_surface(regions, hu, volume.spacing, bone_hu=bone_hu, deblur_mm=deblur_mm)
+        if prior is not None and hints is not None:
+            hints = prior_markers(hints, seeds, forced_at, prior, mask, relief, volume.spacing)
+        if seeds and label_map is None and len({n for _, n in forced_at}) >= SEED_FLOOD_MIN:
+            # one seed per bone: the seeds are the markers (see regions.seeded_flood)
+            got = {name for _, name in forced_at}
+            by_bone: dict[str, list] = {}
+            for sd in seeds:  # several atlas seeds of a bone: their mean (~ mid-shaft)
+                if sd.name in got:
+                    by_bone.setdefault(sd.name, []).append(sd.point)
+            pts = {n: np.mean(p, axis=0) for n, p in by_bone.items()}
+            # a first flood of the seeds alone: each metatarsal runs on through its toe, and
+            # the toe markers are the automatic ones beyond the metatarsal head
+            first = seeded_flood(mask, relief, volume.spacing, hints)
+            rays = {n: int(first[tuple(p)]) for p, n in forced_at if n.startswith("metatarsal_")}
+            shafts, toes = ray_markers(
+                solid & mask, relief, volume.spacing, sub_affine, pts, first=first, rays=rays
+            )
+            if shafts is not None:
+                hints = np.where(hints > 0, hints, shafts)
+            regions = seeded_flood(mask, relief, volume.spacing, hints, extra=toes)
+        else:
+            regions = separate(
+                mask, relief, volume.spacing, seeds=hints, joint=joint, merge=merge, core=solid
+            )
+        regions = fill_region_holes(regions, skin)
+        regions = refine_surface(regions, hu, volume.spacing, bone_hu=bone_hu, deblur_mm=deblur_mm)
+        forced = {}
+        for p, name in forced_at:
+            k = int(regions[tuple(p)])
+            if k:
+                forced[k] = name
+        return name_regions(regions, sub_affine, volume.spacing, side=side, forced=forced)
+
+    labels, names, got_side = label_foot(seeds)
     lap("separate")
-    forced = {}
-    for p, name in forced_at:
-        k = int(regions[tuple(p)])
-        if k:
-            forced[k] = name
-    labels, names, side = name_regions(
-        regions, sub_affine, volume.spacing, side=side, forced=forced
-    )
-    lap("naming")
+    if fitted is not None and REFIT_TO_LABELS:
+        # the atlas bones refitted one by one onto the bones just found, whose joint faces
+        # the image decided: a better prior, and the foot labelled again from it
+        local = refit(filled, sub_affine, foot.side, fitted, labels, names)
+        seeds = atlas_seeds(filled, sub_affine, volume.spacing, foot.side, atlas=fitted,
+                            deform=deform, local=local)[0]  # fmt: skip
+        labels, names, got_side = label_foot(seeds, local)
+        lap("refit")
+    side = got_side
     if resid is not None and resid > ATLAS_MAX_RESIDUAL_MM:
         _check_hindfoot(filled, volume.spacing, names, resid)
     return labels, names, detach_objects(skin, volume.spacing), side
 
+
+#: On the atlas route, refit the atlas bones one by one onto the first segmentation and
+#: segment again from that prior (:func:`.local.refit_to_labels`; issue 13, tenth session).
+REFIT_TO_LABELS = True
 
 #: A transferred atlas label becomes its bone's marker where it lies this deep inside the
 #: label (mm): deeper than the registration error, so a marker stays in its own bone.
