@@ -84,8 +84,8 @@ def vhf_source(vhf_dir):
 
 #: Measured (docs/segment.md): bones correct at Dice >= 0.90 per VHF variant; those under 12
 #: are the open part of issue 13.
-VHF_MEASURED = {"original": 13, "mirror": 13, "cupping": 13, "grey": 12, "cbct": 10, "res0.6": 11,
-                "rot20": 8, "noise3x": 9, "cbct_hollow": 7}  # fmt: skip
+VHF_MEASURED = {"original": 13, "mirror": 13, "cupping": 12, "grey": 13, "cbct": 11, "res0.6": 11,
+                "rot20": 9, "noise3x": 9, "cbct_hollow": 8}  # fmt: skip
 #: The bones a real cone-beam CT is checked on (issue 13): Dice and mean surface distance (mm).
 KEY3, KEY3_DICE, KEY3_MSD_MM = ("talus", "tibia", "fibula"), 0.90, 0.5
 
@@ -110,7 +110,7 @@ def _scored_variant(vhf_source, variant):
 def test_vhf_cone_beam_variant_talus_tibia_fibula(vhf_source):
     """The cone-beam-like variant (0.4 mm, grey = 0.6 HU + 250, toes and tibia cut): talus,
     tibia and fibula at Dice >= 0.90 and <= 0.5 mm mean surface distance from the transferred
-    seeded reference (measured 0.957 / 0.41 mm, 0.981 / 0.20 mm, 0.960 / 0.38 mm), the cut
+    seeded reference (measured 0.957 / 0.39 mm, 0.980 / 0.21 mm, 0.959 / 0.39 mm), the cut
     bones reported truncated."""
     case, seg, scores, msd = _scored_variant(vhf_source, "cbct")
     got = {b: (scores[b].status, round(scores[b].dice, 3), round(msd[b], 2)) for b in KEY3}
@@ -123,8 +123,9 @@ def test_vhf_cone_beam_variant_talus_tibia_fibula(vhf_source):
 
 
 #: ``cbct_hollow`` (cancellous bone barely above soft tissue, issue 13's cone-beam class):
-#: measured (ninth session) calcaneus 0.964 / 0.43 mm, talus 0.939 / 0.63 mm, tibia 0.979 /
-#: 0.22 mm, fibula 0.956 / 0.41 mm (eighth: calcaneus 0.937 / 0.60, talus 0.928 / 0.71 mm);
+#: measured (tenth session) calcaneus 0.964, talus 0.937 / 0.65 mm, tibia 0.978 / 0.22 mm,
+#: fibula 0.955 / 0.40 mm (ninth: talus 0.939 / 0.63 mm; eighth: calcaneus 0.937 / 0.60, talus
+#: 0.928 / 0.71 mm);
 #: before the prior markers came from the completed mask the talus's flood took the hollow
 #: calcaneus's interior (calcaneus 0.874, talus 0.878 / 1.18 mm).
 HOLLOW_HINDFOOT_DICE = 0.92

@@ -78,3 +78,42 @@ def test_refine_bone_refuses_a_slide():
     far = _surface_points(lab > 0, np.eye(4)) + np.array([0.0, 0.0, 3.0 * local.MAX_SHIFT_MM])
     moves = local.refine_bones(atlas, np.ones(3), np.eye(3), 1.0, np.zeros(3), far)
     assert moves == {}
+
+
+def test_compose_applies_the_first_move_then_the_second():
+    rng = np.random.default_rng(3)
+    pts = rng.normal(size=(20, 3)) * 10
+    first = (TURN, np.array([1.0, 2.0, 3.0]), SHIFT)
+    then = (TURN.T, np.array([-4.0, 0.0, 2.0]), np.array([0.0, 1.0, -1.0]))
+    want = local.apply(local.apply(pts, first), then)
+    both = local.compose(first, then)
+    assert np.allclose(local.apply(pts, both), want)
+    assert np.allclose(local.undo(want, both), pts)
+    assert np.allclose(local.apply(pts, local.compose(None, then)), local.apply(pts, then))
+
+
+def test_refit_to_labels_follows_a_segmented_bone_its_joint_faces_included():
+    """The new foot's bones touch (no gap for the whole-surface fit of refine_bones to see);
+    once segmented, the moved bone's own label pulls the reference bone onto it."""
+    aff = np.eye(4)
+    ref_lab = _labels()
+    new_lab = _labels(move=True)
+    atlas = atlas_from_labels(
+        ref_lab, NAMES, aff, (1.0, 1.0, 1.0), side="right", name="t2", source="t"
+    )
+    eye, one, zero, mirror = np.eye(3), 1.0, np.zeros(3), np.ones(3)
+    moves = local.refit_to_labels(atlas, mirror, eye, one, zero, {}, new_lab, NAMES, aff)
+    pts = np.argwhere(ref_lab == 2).astype(float)
+    c = np.asarray(BONES[2][0])
+    truth = (pts - c) @ TURN.T + c + SHIFT
+    err = np.linalg.norm(local.apply(pts, moves["cuboid"]) - truth, axis=1)
+    assert err.mean() < 0.4 and err.max() < 1.0, (err.mean(), err.max())
+    for name in ("calcaneus", "metatarsal_4"):  # unmoved: at most a negligible correction
+        if name in moves:
+            p = np.argwhere(ref_lab == next(k for k, n in NAMES.items() if n == name))
+            assert np.linalg.norm(local.apply(p, moves[name]) - p, axis=1).max() < 0.5
+    # a first correction is kept and composed with the refit: starting from the true move of
+    # the cuboid, the refit leaves it there
+    again = local.refit_to_labels(atlas, mirror, eye, one, zero, moves, new_lab, NAMES, aff)
+    err = np.linalg.norm(local.apply(pts, again["cuboid"]) - truth, axis=1)
+    assert err.mean() < 0.4, err.mean()

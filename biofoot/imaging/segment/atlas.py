@@ -170,6 +170,7 @@ def atlas_from_labels(
     name: str,
     source: str,
     n_points: int = ATLAS_POINTS,
+    seeded=None,
 ) -> Atlas:
     """Reference foot from a label map: surface of the bones' union, seeds per bone.
 
@@ -182,13 +183,15 @@ def atlas_from_labels(
     labels : (planes, rows, cols) int
         Bone labels (0 = background).
     names : dict
-        label -> bone name; bones with these names get a seed.
+        label -> bone name: the bones of the stored label map.
     affine : (4, 4) float
         Voxel → patient LPS mm.
     spacing : (3,) float
     side, name, source : str
     n_points : int
         Surface points kept (evenly strided).
+    seeded : collection of str, optional
+        The bone names that get seeds (default: every name of ``names``).
 
     Returns
     -------
@@ -203,6 +206,8 @@ def atlas_from_labels(
     surf = surf[np.linspace(0, len(surf) - 1, min(n_points, len(surf))).astype(int)]
     seeds = {}
     for k, nm in names.items():
+        if seeded is not None and nm not in seeded:
+            continue
         m = lab == k
         if not m.any():
             continue

@@ -31,6 +31,8 @@ log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[3]
 #: Bones given a seed in a reference.
 SEEDED = BONE_NAMES
+#: Labels kept in a VHF reference's label map besides the seeded bones (name prefix).
+TOES = "phalanges_"
 
 
 def vhf_atlases(ct_dir) -> list[Atlas]:
@@ -43,13 +45,16 @@ def vhf_atlases(ct_dir) -> list[Atlas]:
     for side in ("right", "left"):
         seeds, _ = read_seeds(ROOT / "cases" / f"vhf_{side}_seeds.toml")
         seg = segment_ct(vol, side=side, seeds=seeds)
-        names = {k: n for k, n in seg.names.items() if n in SEEDED}
+        # the 14 bones get seeds; the toes are in the label map too (their transferred
+        # labels are the toe markers of the flood: pipeline.prior_toe_markers)
+        names = {k: n for k, n in seg.names.items() if n in SEEDED or n.startswith(TOES)}
         out.append(
             atlas_from_labels(
                 seg.labels,
                 names,
                 seg.affine,
                 seg.spacing,
+                seeded=SEEDED,
                 side=side,
                 name=f"vhf_{side}",
                 source=f"Visible Human Female {side} foot, seeded segmentation "

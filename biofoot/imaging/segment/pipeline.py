@@ -248,6 +248,8 @@ def _one_foot(
             )
             if shafts is not None:
                 hints = np.where(hints > 0, hints, shafts)
+            if prior is not None:  # the atlas's toes, where the automatic markers are not
+                toes = with_prior_toes(toes, prior_toe_markers(prior, relief, volume.spacing))
             regions = seeded_flood(mask, relief, volume.spacing, hints, extra=toes)
         else:
             regions = separate(
@@ -285,6 +287,85 @@ REFIT_TO_LABELS = True
 #: A transferred atlas label becomes its bone's marker where it lies this deep inside the
 #: label (mm): deeper than the registration error, so a marker stays in its own bone.
 PRIOR_DEPTH_MM = 2.5
+
+
+#: A transferred atlas toe (phalanges) label becomes a toe marker where it lies this deep
+#: inside the label (mm): a phalanx is 6-12 mm thick, so less than the bones'
+#: :data:`PRIOR_DEPTH_MM`.
+PRIOR_TOE_DEPTH_MM = 1.5
+#: Toe markers only this near the transferred metatarsals (mm): the proximal phalanges' bases.
+#: Further out the reference's toes, curled another way (the VHF's second toes), would name
+#: the new foot's toe pieces.
+PRIOR_TOE_REACH_MM = 8.0
+#: Smallest toe marker piece kept (voxels).
+PRIOR_TOE_MIN_VOXELS = 3
+
+
+def prior_toe_markers(prior, sheet, spacing) -> np.ndarray:
+    """Toe markers from the atlas's toes carried onto the foot (label transfer).
+
+    A metatarsal's seeded flood runs on through its toe wherever the joint with the proximal
+    phalanx shows weakly (a noisy or blurred CT), and the automatic toe markers beyond the
+    head (:func:`.regions.ray_markers`) start late: on the 1 mm corpus variants metatarsals
+    2 and 3 took 350-450 voxels of their phalanges. Each transferred ``phalanges_*`` label,
+    :data:`PRIOR_TOE_DEPTH_MM` deep and off the joint sheets, gives the flood a marker of the
+    toe in its pieces (:data:`PRIOR_TOE_MIN_VOXELS` or more) within
+    :data:`PRIOR_TOE_REACH_MM` of the transferred metatarsals, so the metatarsophalangeal
+    border is a race between two markers about where the reference puts it.
+
+    Parameters
+    ----------
+    prior : (labels (planes, rows, cols) uint8, names dict)
+        Reference labels carried onto the block (:func:`.atlas.atlas_labels`).
+    sheet : (planes, rows, cols) float
+        Gated sheetness.
+    spacing : (3,) float
+        mm.
+
+    Returns
+    -------
+    (planes, rows, cols) int32
+        Toe markers 1..k (0 = none).
+    """
+    lab, names = prior
+    out = np.zeros(lab.shape, np.int32)
+    n = 0
+    mts = [k for k, name in names.items() if name.startswith("metatarsal_")]
+    if not mts or not any(name.startswith("phalanges_") for name in names.values()):
+        return out
+    # the proximal phalanges only: their base is the race with the metatarsal head
+    near = ndimage.distance_transform_edt(~np.isin(lab, mts), sampling=spacing)
+    near = near <= PRIOR_TOE_REACH_MM
+    boxes = ndimage.find_objects(np.asarray(lab, np.int32))
+    for k, name in sorted(names.items()):
+        if not name.startswith("phalanges_") or k > len(boxes) or boxes[k - 1] is None:
+            continue
+        box = tuple(
+            slice(max(b.start - 1, 0), min(b.stop + 1, m))
+            for b, m in zip(boxes[k - 1], lab.shape, strict=True)
+        )
+        depth = ndimage.distance_transform_edt(lab[box] == k, sampling=spacing)
+        mk = (depth >= PRIOR_TOE_DEPTH_MM) & (sheet[box] < JOINT_SHEET) & near[box]
+        pieces, count = ndimage.label(mk)
+        if count == 0:
+            continue
+        sizes = ndimage.sum(mk, pieces, range(1, count + 1))
+        sub = out[box]
+        for i in np.flatnonzero(sizes >= PRIOR_TOE_MIN_VOXELS) + 1:
+            n += 1
+            sub[pieces == i] = n
+    return out
+
+
+def with_prior_toes(toes, prior_toes: np.ndarray):
+    """The automatic toe markers (None: none) with the atlas's toe markers added where they
+    are not (ids after theirs)."""
+    if not prior_toes.any():
+        return toes
+    if toes is None:
+        return prior_toes
+    base = int(toes.max())
+    return np.where((toes == 0) & (prior_toes > 0), prior_toes + base, toes).astype(np.int32)
 
 
 def prior_markers(hints, seeds, forced_at, prior, filled, sheet, spacing):
