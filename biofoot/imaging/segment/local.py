@@ -45,7 +45,14 @@ log = logging.getLogger(__name__)
 _POINTS: dict = {}
 
 
-def free_surface(labels: np.ndarray, names: dict, affine: np.ndarray) -> dict[str, np.ndarray]:
+def free_surface(
+    labels: np.ndarray,
+    names: dict,
+    affine: np.ndarray,
+    *,
+    free_mm: float = FREE_MM,
+    max_points: int = BONE_POINTS,
+) -> dict[str, np.ndarray]:
     """Free surface points of each bone of a reference label map.
 
     Parameters
@@ -56,12 +63,16 @@ def free_surface(labels: np.ndarray, names: dict, affine: np.ndarray) -> dict[st
         label -> bone name.
     affine : (4, 4) float
         Voxel -> patient LPS mm.
+    free_mm : float
+        Distance from every other bone (mm); 0: every surface voxel, joint faces included.
+    max_points : int
+        Points kept per bone (at most, evenly strided).
 
     Returns
     -------
     dict
         bone name -> (n, 3) float points (mm): surface voxels of the bone farther than
-        :data:`FREE_MM` from any other bone.
+        ``free_mm`` from any other bone.
     """
     a = np.asarray(affine, float)
     sp = np.linalg.norm(a[:3, :3], axis=0)
@@ -80,11 +91,11 @@ def free_surface(labels: np.ndarray, names: dict, affine: np.ndarray) -> dict[st
         m = sub == k
         surf = m & ~ndimage.binary_erosion(m)
         other = (sub > 0) & ~m
-        if other.any():
-            surf &= ndimage.distance_transform_edt(~other, sampling=sp) > FREE_MM
+        if other.any() and free_mm > 0:
+            surf &= ndimage.distance_transform_edt(~other, sampling=sp) > free_mm
         idx = np.argwhere(surf) + [b.start for b in box]
-        if len(idx) > BONE_POINTS:
-            idx = idx[np.linspace(0, len(idx) - 1, BONE_POINTS).astype(int)]
+        if len(idx) > max_points:
+            idx = idx[np.linspace(0, len(idx) - 1, max_points).astype(int)]
         out[name] = idx @ a[:3, :3].T + a[:3, 3]
     return out
 
@@ -240,27 +251,13 @@ _SURFACE: dict = {}
 
 def reference_surface(ref) -> dict[str, np.ndarray]:
     """Every surface point (mm) of each bone of an :class:`.atlas.Atlas`'s label map, joint
-    faces included (at most :data:`REFIT_POINTS` per bone, evenly strided; kept per process).
-    """
+    faces included (:func:`free_surface` with ``free_mm=0``, at most :data:`REFIT_POINTS`
+    per bone; kept per process)."""
     key = (ref.name, id(ref.labels))
     if key not in _SURFACE:
-        lab = np.asarray(ref.labels)
-        a = np.asarray(ref.label_affine, float)
-        boxes = ndimage.find_objects(lab.astype(np.int32))
-        out = {}
-        for k, name in sorted(ref.label_names.items()):
-            if k > len(boxes) or boxes[k - 1] is None:
-                continue
-            box = tuple(
-                slice(max(b.start - 1, 0), min(b.stop + 1, n))
-                for b, n in zip(boxes[k - 1], lab.shape, strict=True)
-            )
-            m = lab[box] == k
-            idx = np.argwhere(m & ~ndimage.binary_erosion(m)) + [b.start for b in box]
-            if len(idx) > REFIT_POINTS:
-                idx = idx[np.linspace(0, len(idx) - 1, REFIT_POINTS).astype(int)]
-            out[name] = idx @ a[:3, :3].T + a[:3, 3]
-        _SURFACE[key] = out
+        _SURFACE[key] = free_surface(
+            ref.labels, ref.label_names, ref.label_affine, free_mm=0.0, max_points=REFIT_POINTS
+        )
     return _SURFACE[key]
 
 
