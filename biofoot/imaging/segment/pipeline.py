@@ -368,14 +368,51 @@ def with_prior_toes(toes, prior_toes: np.ndarray):
     return np.where((toes == 0) & (prior_toes > 0), prior_toes + base, toes).astype(np.int32)
 
 
+#: A prior marker cut by the joint sheets keeps each piece of at least this volume (mm^3) ...
+PRIOR_PIECE_MM3 = 20.0
+#: ... and at least this fraction of its largest piece: a sliver across a joint (the
+#: registration a few mm off) lies in the neighbour.
+PRIOR_PIECE_FRAC = 0.2
+
+
+def marker_pieces(sizes, spacing) -> np.ndarray:
+    """Ids (1-based) of the pieces of a bone's prior marker that are kept.
+
+    A metatarsal's marker, 2.5 mm deep, runs through the medullary canal, and the sheetness
+    of the canal's walls cuts it in two or more pieces of the same bone: on the VHF corpus
+    metatarsal 2's marker came in a 190-voxel shaft and a 164-voxel base. Keeping only the
+    largest let metatarsal 3's flood take the base (434 voxels, Dice 0.897 on the original
+    variant). Every piece of :data:`PRIOR_PIECE_MM3` or more and :data:`PRIOR_PIECE_FRAC` of
+    the largest or more is kept, the largest always.
+
+    Parameters
+    ----------
+    sizes : (n,) int
+        Voxels of pieces 1..n.
+    spacing : (3,) float
+        mm.
+
+    Returns
+    -------
+    (k,) int
+        The kept piece ids.
+    """
+    sizes = np.asarray(sizes)
+    vol = sizes * float(np.prod(spacing))
+    keep = (vol >= PRIOR_PIECE_MM3) & (sizes >= PRIOR_PIECE_FRAC * sizes.max())
+    keep[np.argmax(sizes)] = True
+    return np.flatnonzero(keep) + 1
+
+
 def prior_markers(hints, seeds, forced_at, prior, filled, sheet, spacing):
     """Seed markers grown to the atlas labels carried onto the foot (label transfer).
 
     A seeded flood's borders fall where two floods meet wherever the joint does not show, so
     they move with the seeds. Each bone's marker is instead the transferred atlas label of
     that bone (:func:`.atlas.transfer_labels`) eroded by :data:`PRIOR_DEPTH_MM` and cut by
-    the joint sheets; the flood then only decides a band around each border, where the
-    sheetness shows a joint or, where it shows none, about where the atlas puts the border.
+    the joint sheets, its pieces chosen by :func:`marker_pieces`; the flood then only decides
+    a band around each border, where the sheetness shows a joint or, where it shows none,
+    about where the atlas puts the border.
 
     Parameters
     ----------
@@ -408,11 +445,9 @@ def prior_markers(hints, seeds, forced_at, prior, filled, sheet, spacing):
         box = tuple(slice(max(b.start - 1, 0), b.stop + 1) for b in boxes[k - 1])
         depth = ndimage.distance_transform_edt(lab[box] == k, sampling=spacing)
         mk = (depth >= PRIOR_DEPTH_MM) & free[box]
-        # cut by the joint sheets, the marker keeps its largest piece: a part across a joint
-        # (the registration a few mm off) lies in the neighbour
         pieces, n = ndimage.label(mk)
         if n > 1:
-            mk = pieces == (np.argmax(np.bincount(pieces.ravel())[1:]) + 1)
+            mk = np.isin(pieces, marker_pieces(np.bincount(pieces.ravel())[1:], spacing))
         sub = out[box]
         sub[mk] = ids[name]
     return out
