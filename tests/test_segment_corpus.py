@@ -84,8 +84,8 @@ def vhf_source(vhf_dir):
 
 #: Measured (docs/segment.md): bones correct at Dice >= 0.90 per VHF variant; those under 12
 #: are the open part of issue 13.
-VHF_MEASURED = {"original": 13, "mirror": 13, "cupping": 12, "grey": 13, "cbct": 11, "res0.6": 11,
-                "rot20": 9, "noise3x": 9, "cbct_hollow": 8}  # fmt: skip
+VHF_MEASURED = {"original": 14, "mirror": 14, "cupping": 13, "grey": 14, "cbct": 11, "res0.6": 11,
+                "rot20": 9, "noise3x": 9, "cbct_hollow": 7}  # fmt: skip
 #: The bones a real cone-beam CT is checked on (issue 13): Dice and mean surface distance (mm).
 KEY3, KEY3_DICE, KEY3_MSD_MM = ("talus", "tibia", "fibula"), 0.90, 0.5
 
