@@ -31,6 +31,7 @@ from __future__ import annotations
 import base64
 import hashlib
 import json
+import logging
 import zlib
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -41,10 +42,12 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from biofoot.errors import InputError
+from biofoot.imaging.segment.local import LEG, refine_bones, refit_to_labels
 from biofoot.imaging.segment.local import apply as apply_move
-from biofoot.imaging.segment.local import refine_bones, refit_to_labels
 from biofoot.imaging.segment.local import undo as undo_move
 from biofoot.imaging.segment.seeds import Seed
+
+log = logging.getLogger(__name__)
 
 #: Uniform scale range of the fit (new foot / reference).
 SCALE_RANGE = (0.8, 1.25)
@@ -554,6 +557,58 @@ def _register_block(filled, a, side, atlas):
     return _register(filled, a, target, box, side, atlas), target, box
 
 
+#: A whole-foot fit up to this median (mm) is judged again after the bones' corrections when
+#: the leg turns (:func:`.local.refine_leg`): the VHF with its leg turned 45 degrees forward
+#: over the foot fits at 2.19 mm, 1.4 mm with the leg turned back.
+LEG_RESIDUAL_MM = 3.0
+
+
+_BONES: dict = {}
+
+
+def _leg_turned(local: dict) -> bool:
+    """Whether :func:`.local.refine_leg` turned the leg (its bones' corrections beyond one
+    bone's own limit)."""
+    from biofoot.imaging.segment.local import MAX_SHIFT_MM, MAX_TURN_DEG, _angle_deg
+
+    return any(
+        n in local
+        and (_angle_deg(local[n][0]) > MAX_TURN_DEG or np.linalg.norm(local[n][2]) > MAX_SHIFT_MM)
+        for n in LEG
+    )
+
+
+def _point_bones(ref: Atlas) -> np.ndarray:
+    """The reference bone (label name, '' for none) nearest to each of ``ref.points``."""
+    key = (ref.name, id(ref.points))
+    if key not in _BONES:
+        lab = np.asarray(ref.labels)
+        la = np.asarray(ref.label_affine, float)
+        _, near = ndimage.distance_transform_edt(lab == 0, return_indices=True)
+        q = np.rint((ref.points - la[:3, 3]) @ np.linalg.inv(la[:3, :3]).T).astype(np.int64)
+        q = np.clip(q, 0, np.array(lab.shape) - 1)
+        k = lab[tuple(near[:, q[:, 0], q[:, 1], q[:, 2]])]
+        names = np.array([""] + [ref.label_names.get(i, "") for i in range(1, int(lab.max()) + 1)])
+        _BONES[key] = names[k]
+    return _BONES[key]
+
+
+def corrected_median(ref: Atlas, mirror, rot, scale, t, local: dict, target, box) -> float:
+    """Median distance (mm) of the reference's surface points to the target, each point carried
+    by the whole-foot fit and its bone's correction in ``local`` (points mapped outside the
+    box take no part)."""
+    x = scale * (ref.points * mirror) @ np.asarray(rot).T + t
+    bones = _point_bones(ref)
+    for name, move in local.items():
+        sel = bones == name
+        if sel.any():
+            x[sel] = apply_move(x[sel], move)
+    keep = _inside(x, box)
+    if not keep.any():
+        return float("inf")
+    return float(np.median(cKDTree(target).query(x[keep])[0]))
+
+
 def _register(filled, affine, target, box, side, atlas):
     """The similarity fit of :func:`atlas_seeds`, cached per process on the inputs' bytes.
 
@@ -592,7 +647,20 @@ def _register(filled, affine, target, box, side, atlas):
     local = {}
     if LOCAL_REFINE and med <= MAX_RESIDUAL_MM:
         local = refine_bones(ref, m, rot, s, t, target, box)
-    best = (*best, local)
+    elif LOCAL_REFINE and med <= LEG_RESIDUAL_MM:
+        local = refine_bones(ref, m, rot, s, t, target, box)
+    if local and _leg_turned(local):
+        # the leg at another ankle angle than the reference's pulls the whole-foot fit: the
+        # foot is fitted again without it, its bones refined from there, the fit judged again
+        foot = ~np.isin(_point_bones(ref), LEG)
+        _, rot, s, t = _icp_run(ref.points[foot] * m, target, cKDTree(target), box, rot, s, t,
+                                ITERATIONS)  # fmt: skip
+        local = refine_bones(ref, m, rot, s, t, target, box)
+        med = corrected_median(ref, m, rot, s, t, local, target, box)
+        log.info("segment: the foot fitted again without the leg: %.2f mm median", med)
+    if med > MAX_RESIDUAL_MM:
+        local = {}
+    best = ((med, rot, s, t), sd, m, ref, local)
     if len(_CACHE) >= CACHE_SIZE:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = best

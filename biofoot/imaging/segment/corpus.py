@@ -21,6 +21,11 @@ by the same transform (nothing is committed; everything is generated):
   interior (every voxel at least :data:`HOLLOW_DEPTH_MM` inside the reference bones) is
   brought toward soft tissue, ``40 + HOLLOW_K (HU - 40)`` — cancellous bone barely above soft
   tissue under a bright cortical shell, as a weight-bearing cone-beam CT shows it.
+- ``ankle30`` (beyond the issue's list): the leg (tibia, fibula and the tissue about them)
+  turned :data:`ANKLE_DEG` forward over the foot about a medio-lateral axis through the centre
+  of the talar dome (:func:`_ankle`): a lying specimen's plantar-flexed ankle (the VHF's: 120
+  degrees between the tibia and the heel-to-metatarsals line) brought toward a standing
+  foot's 90, while the foot itself stays as it is. ``rot20`` turns the foot and leg together.
 
 ``original`` (the source unchanged) is the baseline each variant is compared with.
 
@@ -41,7 +46,7 @@ from biofoot.imaging.volume import Volume
 #: The variants of :func:`make_variant`.
 VARIANTS = ("res0.6", "grey", "cupping", "noise3x", "cbct", "rot20", "mirror")
 #: Variants beyond the issue's list (:func:`make_variant` makes them too).
-EXTRA_VARIANTS = ("cbct_hollow",)
+EXTRA_VARIANTS = ("cbct_hollow", "ankle30")
 #: ``cbct_hollow``: interior depth (mm) and the contrast left to it over soft tissue (40 HU).
 HOLLOW_DEPTH_MM = 1.5
 HOLLOW_K = 0.3
@@ -59,6 +64,11 @@ TIBIA_CUT_MM = 40.0
 MT_CUT_MM = 10.0
 #: Dorsiflexion of ``rot20`` (degrees).
 ROTATION_DEG = 20.0
+#: ``ankle30``: the leg's forward turn over the foot (degrees), and the share of the distance
+#: to the leg's bones (``d_foot / (d_foot + d_leg)``) under which tissue stays with the foot
+#: and over which it turns with the leg (:func:`_ankle`).
+ANKLE_DEG = 30.0
+ANKLE_BLEND = (0.2, 0.8)
 #: Noise sd of the source (HU) when not measured (the VHF's soft tissue: 21 HU).
 SOURCE_NOISE_HU = 21.0
 
@@ -197,6 +207,99 @@ def _rotated_labels(labels: np.ndarray, m: np.ndarray, off: np.ndarray) -> np.nd
     return out
 
 
+LEG = ("tibia", "fibula")
+#: The hinge of ``ankle30`` is searched this far (mm) about the tibia's joint face, in steps.
+HINGE_SEARCH_MM, HINGE_STEP_MM = 40.0, 2.0
+
+
+def _hinge(vol: Volume, labels: np.ndarray, names: dict, rot: np.ndarray) -> np.ndarray:
+    """The point (patient mm) the leg turns about: on the grid of y, z offsets
+    (:data:`HINGE_SEARCH_MM`) from the tibia's joint face (its surface voxels within 6 mm of
+    the talus), the one whose turn ``rot`` least changes their signed distances to the talus
+    (mean absolute change; the VHF: 1.2 mm for 30 degrees, 20 mm below the face)."""
+    sp = np.asarray(vol.spacing, float)
+    a = np.asarray(vol.affine, float)
+    talus = _by_name(labels, names, "talus")
+    tibia = _by_name(labels, names, "tibia")
+    out = ndimage.distance_transform_edt(~talus, sampling=sp)
+    signed = (out - ndimage.distance_transform_edt(talus, sampling=sp)).astype(np.float32)
+    face = _patient(vol, tibia & ~ndimage.binary_erosion(tibia) & (out <= 6.0))
+    inv = np.linalg.inv(a[:3, :3])
+
+    def at(x):
+        return ndimage.map_coordinates(signed, ((x - a[:3, 3]) @ inv.T).T, order=1, cval=50.0)
+
+    d0 = at(face)
+    mean = face.mean(axis=0)
+    steps = np.arange(-HINGE_SEARCH_MM, HINGE_SEARCH_MM + 1e-9, HINGE_STEP_MM)
+    best = (np.inf, mean)
+    for dy in steps:
+        for dz in steps:
+            c = mean + np.array([0.0, dy, dz])
+            cost = float(np.mean(np.abs(at((face - c) @ rot.T + c) - d0)))
+            if cost < best[0]:
+                best = (cost, c)
+    return best[1]
+
+
+def _ankle(vol: Volume, labels: np.ndarray, names: dict):
+    """The leg turned :data:`ANKLE_DEG` forward over the foot about the ankle (``ankle30``).
+
+    The hinge axis is the patient x axis through :func:`_hinge`, where the turn keeps the
+    tibia's joint face on the talar dome. Each output point ``x`` is sampled at
+    ``(1 - w) x + w L(x)``, ``L`` the leg's inverse turn. The weight ``w`` rises from 0 to 1
+    as ``d_foot / (d_foot + d_leg)`` (the distances to the foot's reference bones and to the
+    leg's turned ones) goes through :data:`ANKLE_BLEND`: every foot bone voxel and the tissue
+    near the foot stays where it is (also where a turned leg bone overlaps it), the tibia,
+    the fibula and the tissue near them turn rigidly, and the tissue between blends (the
+    front and back of the ankle). Values beyond the source's faces: the nearest face voxel's
+    (as ``rot20``); labels by their linear indicator.
+    """
+    sp = np.asarray(vol.spacing, float)
+    a = np.asarray(vol.affine, float)
+    leg = np.isin(labels, [k for k, n in names.items() if n in LEG])
+    foot = (labels > 0) & ~leg
+    t = np.deg2rad(ANKLE_DEG)
+    # the leg's forward (toward -y, anterior) turn about +x: the inverse of rot20's rotation
+    rot = np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]])
+    centre = _hinge(vol, labels, names, rot)
+    inv = np.linalg.inv(a[:3, :3])
+    # L in index space: source index = m @ out index + off
+    m = inv @ rot.T @ a[:3, :3]
+    off = inv @ (rot.T @ (a[:3, 3] - centre) + centre - a[:3, 3])
+    # the weight on the output grid: the foot's bones where they are, the leg's turned
+    moved = ndimage.affine_transform(leg.astype(np.float32), m, offset=off, order=1) > 0.5
+    d_foot = ndimage.distance_transform_edt(~foot, sampling=sp).astype(np.float32)
+    d_leg = ndimage.distance_transform_edt(~moved, sampling=sp).astype(np.float32)
+    r = d_foot / np.maximum(d_foot + d_leg, 1e-6)
+    w = np.clip((r - ANKLE_BLEND[0]) / (ANKLE_BLEND[1] - ANKLE_BLEND[0]), 0.0, 1.0).reshape(-1)
+    del d_foot, d_leg, moved
+    idx = np.indices(labels.shape, dtype=np.float32).reshape(3, -1)
+    lx = m.astype(np.float32) @ idx + off.astype(np.float32)[:, None]
+    p = (1.0 - w) * idx + w * lx
+    del lx, idx, w
+    # beyond the source's faces: the nearest face voxel, for the labels as for the values
+    p = np.clip(p, 0.0, (np.array(labels.shape, np.float32) - 1.0)[:, None])
+    hu = ndimage.map_coordinates(np.asarray(vol.hu, np.float32), p, order=1, mode="nearest")
+    out = np.zeros(labels.size, np.uint8)
+    best = np.zeros(labels.size, np.float32)
+    for k, box in enumerate(ndimage.find_objects(labels.astype(np.int32)), start=1):
+        if box is None:
+            continue
+        lo = np.array([b.start - 1 for b in box], np.float32)
+        hi = np.array([b.stop for b in box], np.float32)
+        sel = np.flatnonzero(np.all((p >= lo[:, None]) & (p <= hi[:, None]), axis=0))
+        if len(sel) == 0:
+            continue
+        ind = (labels == k).astype(np.float32)
+        val = ndimage.map_coordinates(ind, p[:, sel], order=1, mode="nearest")
+        win = (val > 0.5) & (val > best[sel])
+        out[sel[win]] = k
+        best[sel[win]] = val[win]
+    shape = labels.shape
+    return Volume(hu.reshape(shape), vol.spacing, vol.affine), out.reshape(shape)
+
+
 def make_variant(name: str, vol: Volume, labels: np.ndarray, names: dict, *, seed: int = 0) -> Case:
     """One corpus variant of a source foot CT (HU) with its reference labels.
 
@@ -248,6 +351,8 @@ def make_variant(name: str, vol: Volume, labels: np.ndarray, names: dict, *, see
         v, lab, cut = _cbct(Volume(hollow, vol.spacing, vol.affine), lab, names, seed)
     elif name == "rot20":
         v, lab = _rotated(vol, lab, names)
+    elif name == "ankle30":
+        v, lab = _ankle(vol, lab, names)
     elif name == "mirror":
         ax = _axis_of(vol, (1, 0, 0))
         v = Volume(np.flip(hu, axis=ax).copy(), vol.spacing, vol.affine)

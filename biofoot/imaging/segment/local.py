@@ -39,6 +39,8 @@ MAX_PAIR_MM = 4.0
 #: Largest accepted move of a bone from the whole-foot fit: centroid shift (mm), rotation (deg).
 MAX_SHIFT_MM = 4.0
 MAX_TURN_DEG = 15.0
+#: Fit the tibia and fibula together about the ankle first (:func:`refine_leg`).
+REFINE_LEG = True
 
 log = logging.getLogger(__name__)
 
@@ -149,11 +151,26 @@ def refine_bone(
         ``x -> R (x - c) + c + t``; None where the refinement is refused or does not lower
         the median distance.
     """
+    got = _icp(x, tree, normals)
+    if got is None:
+        return None
+    rot, c, t = got
+    if np.linalg.norm(t) > MAX_SHIFT_MM or _angle_deg(rot) > MAX_TURN_DEG:
+        return None
+    before = float(np.median(tree.query(x)[0]))
+    after = float(np.median(tree.query((x - c) @ rot.T + c + t)[0]))
+    if after >= before:
+        return None
+    return rot, c, t
+
+
+def _icp(x, tree, normals, iterations=ITERATIONS):
+    """The trimmed point-to-plane ICP of :func:`refine_bone`, without its limits:
+    ``(R, c, t)``, or None where too few pairs pull."""
     c = x.mean(axis=0)
     rot = np.eye(3)
     t = np.zeros(3)
-    before = float(np.median(tree.query(x)[0]))
-    for _ in range(ITERATIONS):
+    for _ in range(iterations):
         y = (x - c) @ rot.T + c + t
         d, j = tree.query(y)
         ok = (d <= np.quantile(d, TRIM)) & (d <= MAX_PAIR_MM)
@@ -172,12 +189,61 @@ def refine_bone(
         t = step @ (c + t - ca) + ca + v - c
         if np.linalg.norm(v) + np.linalg.norm(w) * 50.0 < CONVERGED_MM:
             break
-    if np.linalg.norm(t) > MAX_SHIFT_MM or _angle_deg(rot) > MAX_TURN_DEG:
-        return None
-    after = float(np.median(tree.query((x - c) @ rot.T + c + t)[0]))
-    if after >= before:
-        return None
     return rot, c, t
+
+
+#: The leg's bones, turned together about the ankle before each is refined (:func:`refine_leg`).
+LEG = ("tibia", "fibula")
+#: Turns of the leg about the ankle tried as starts (degrees, about the fitted foot's
+#: medio-lateral axis): a lying specimen's plantar-flexed ankle against a standing foot's
+#: differ by 30-40 degrees, beyond one bone's :data:`MAX_TURN_DEG`.
+LEG_TURNS_DEG = tuple(range(-45, 50, 5))
+#: The leg's fit is kept where it lowers the median distance of its points by this much (mm).
+LEG_GAIN_MM = 0.25
+
+
+def refine_leg(x: np.ndarray, hinge, axis, tree: cKDTree, normals: np.ndarray):
+    """One rigid correction for the tibia and fibula together, turned about the ankle.
+
+    The whole-foot fit is held by the foot's many bones, so the leg comes wherever the
+    reference's ankle angle puts it (the VHF's: lying, plantar-flexed). From each turn of
+    :data:`LEG_TURNS_DEG` about ``axis`` through ``hinge`` a trimmed rigid ICP (no move limit)
+    fits the leg's free surface points to the target; the best fit (lowest median distance)
+    is kept where it lowers the median by :data:`LEG_GAIN_MM` or more.
+
+    Parameters
+    ----------
+    x : (n, 3) float
+        The leg bones' free surface points after the whole-foot fit (mm).
+    hinge : (3,) float
+        A point on the ankle axis (mm): the fitted talus's centre.
+    axis : (3,) float
+        The fitted foot's medio-lateral direction.
+    tree : cKDTree
+        Of the target's bone-surface points (mm).
+    normals : (m, 3) float
+
+    Returns
+    -------
+    (R, c, t) or None
+    """
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    before = float(np.median(tree.query(x)[0]))
+    best = (before - LEG_GAIN_MM, None)
+    for deg in LEG_TURNS_DEG:
+        start = (Rotation.from_rotvec(np.deg2rad(deg) * axis).as_matrix(), np.asarray(hinge),
+                 np.zeros(3))  # fmt: skip
+        got = _icp(apply(x, start), tree, normals, iterations=3 * ITERATIONS)
+        if got is None:
+            continue
+        move = compose(start, got)
+        med = float(np.median(tree.query(apply(x, move))[0]))
+        if med < best[0]:
+            best = (med, move)
+    if best[1] is not None:
+        log.info("segment: the leg turned %.0f deg about the ankle (median %.2f -> %.2f mm)",
+                 _angle_deg(best[1][0]), before, best[0])  # fmt: skip
+    return best[1]
 
 
 def refine_bones(ref, mirror, rot, scale, t, target: np.ndarray, box=None) -> dict:
@@ -208,15 +274,30 @@ def refine_bones(ref, mirror, rot, scale, t, target: np.ndarray, box=None) -> di
     tree = cKDTree(target)
     normals = surface_normals(target, tree)
     out = {}
-    for name, p in reference_free_surface(ref).items():
-        x = scale * (p * mirror) @ np.asarray(rot).T + t
+    surf = reference_free_surface(ref)
+
+    def mapped(name):
+        x = scale * (surf[name] * mirror) @ np.asarray(rot).T + t
         if box is not None:
             x = x[np.all((x >= box[0]) & (x <= box[1]), axis=1)]
+        return x
+
+    leg = None
+    if REFINE_LEG and all(n in surf for n in (*LEG, "talus")):
+        x = np.vstack([mapped(n) for n in LEG])
+        if len(x) >= MIN_POINTS:
+            hinge = (scale * (surf["talus"] * mirror) @ np.asarray(rot).T + t).mean(axis=0)
+            leg = refine_leg(x, hinge, np.asarray(rot) @ np.array([1.0, 0.0, 0.0]), tree, normals)
+    for name in surf:
+        x = mapped(name)
         if len(x) < MIN_POINTS:
             continue
-        got = refine_bone(x, tree, normals)
+        start = leg if name in LEG else None
+        got = refine_bone(apply(x, start), tree, normals)
         if got is not None:
-            out[name] = got
+            out[name] = compose(start, got) if start is not None else got
+        elif start is not None:
+            out[name] = start
     log.info(
         "segment: %d bones refined by their own rigid fit (%s)",
         len(out),
