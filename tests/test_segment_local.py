@@ -117,3 +117,44 @@ def test_refit_to_labels_follows_a_segmented_bone_its_joint_faces_included():
     again = local.refit_to_labels(atlas, mirror, eye, one, zero, moves, new_lab, NAMES, aff)
     err = np.linalg.norm(local.apply(pts, again["cuboid"]) - truth, axis=1)
     assert err.mean() < 0.4, err.mean()
+
+
+def _leg_surface(turn_deg, hinge, axis):
+    """Surface points (mm) of a tibia-like and a fibula-like cylinder above a hinge, turned by
+    ``turn_deg`` about ``axis`` through ``hinge``, and a flat foot plate below (unturned)."""
+    rng = np.random.default_rng(0)
+    pts = []
+    for centre, radius, length in (((0.0, 0.0, 30.0), 12.0, 50.0), ((22.0, 4.0, 25.0), 6.0, 45.0)):
+        a = rng.uniform(0, 2 * np.pi, 1500)
+        z = rng.uniform(-length / 2, length / 2, 1500)
+        pts.append(np.c_[radius * np.cos(a), radius * np.sin(a), z] + centre)
+        cap = rng.uniform(0, 1, (300, 2))  # the distal end cap (the joint face)
+        r, phi = radius * np.sqrt(cap[:, 0]), 2 * np.pi * cap[:, 1]
+        pts.append(np.c_[r * np.cos(phi), r * np.sin(phi), np.full(300, -length / 2)] + centre)
+    leg = np.vstack(pts)
+    turn = Rotation.from_rotvec(np.deg2rad(turn_deg) * np.asarray(axis)).as_matrix()
+    leg = (leg - hinge) @ turn.T + hinge
+    g = np.mgrid[-40:41:2.0, -60:61:2.0]
+    plate = np.c_[g[0].ravel(), g[1].ravel(), np.full(g[0].size, -20.0)]
+    return leg, plate
+
+
+def test_refine_leg_turns_the_leg_back_about_the_ankle():
+    """The leg turned 30 degrees over the foot (beyond one bone's 15-degree limit) is found
+    from the turns tried, to 0.3 mm; a leg in place is left alone (None)."""
+    from scipy.spatial import cKDTree
+
+    hinge, axis = np.array([0.0, 0.0, -15.0]), np.array([1.0, 0.0, 0.0])
+    ref_leg, _ = _leg_surface(0.0, hinge, axis)
+    new_leg, plate = _leg_surface(30.0, hinge, axis)
+    target = np.vstack([new_leg, plate])
+    tree = cKDTree(target)
+    normals = local.surface_normals(target, tree)
+    assert local.refine_bone(ref_leg, tree, normals) is None  # one bone's limits refuse it
+    move = local.refine_leg(ref_leg, hinge, axis, tree, normals)
+    assert move is not None
+    assert abs(local._angle_deg(move[0]) - 30.0) < 1.0
+    assert np.sqrt(np.mean(np.sum((local.apply(ref_leg, move) - new_leg) ** 2, axis=1))) < 0.3
+    same = np.vstack([ref_leg, plate])
+    tree0 = cKDTree(same)
+    assert local.refine_leg(ref_leg, hinge, axis, tree0, local.surface_normals(same, tree0)) is None

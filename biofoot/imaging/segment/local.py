@@ -200,6 +200,9 @@ LEG = ("tibia", "fibula")
 LEG_TURNS_DEG = tuple(range(-45, 50, 5))
 #: The leg's fit is kept where it lowers the median distance of its points by this much (mm).
 LEG_GAIN_MM = 0.25
+#: ICP steps from each turn tried, and the best screened turns fitted on to convergence.
+LEG_SCREEN_STEPS = 8
+LEG_KEEP = 2
 
 
 def refine_leg(x: np.ndarray, hinge, axis, tree: cKDTree, normals: np.ndarray):
@@ -208,8 +211,9 @@ def refine_leg(x: np.ndarray, hinge, axis, tree: cKDTree, normals: np.ndarray):
     The whole-foot fit is held by the foot's many bones, so the leg comes wherever the
     reference's ankle angle puts it (the VHF's: lying, plantar-flexed). From each turn of
     :data:`LEG_TURNS_DEG` about ``axis`` through ``hinge`` a trimmed rigid ICP (no move limit)
-    fits the leg's free surface points to the target; the best fit (lowest median distance)
-    is kept where it lowers the median by :data:`LEG_GAIN_MM` or more.
+    fits the leg's free surface points to the target, :data:`LEG_SCREEN_STEPS` steps; the
+    :data:`LEG_KEEP` best run on to convergence, and the best fit (lowest median distance) is
+    kept where it lowers the median by :data:`LEG_GAIN_MM` or more.
 
     Parameters
     ----------
@@ -229,14 +233,20 @@ def refine_leg(x: np.ndarray, hinge, axis, tree: cKDTree, normals: np.ndarray):
     """
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     before = float(np.median(tree.query(x)[0]))
-    best = (before - LEG_GAIN_MM, None)
-    for deg in LEG_TURNS_DEG:
+    screened = []
+    for deg in LEG_TURNS_DEG:  # a few ICP steps from each turn ...
         start = (Rotation.from_rotvec(np.deg2rad(deg) * axis).as_matrix(), np.asarray(hinge),
                  np.zeros(3))  # fmt: skip
-        got = _icp(apply(x, start), tree, normals, iterations=3 * ITERATIONS)
+        got = _icp(apply(x, start), tree, normals, iterations=LEG_SCREEN_STEPS)
+        if got is not None:
+            move = compose(start, got)
+            screened.append((float(np.median(tree.query(apply(x, move))[0])), deg, move))
+    best = (before - LEG_GAIN_MM, None)
+    for _, _, move in sorted(screened, key=lambda m: m[:2])[:LEG_KEEP]:  # ... the best on
+        got = _icp(apply(x, move), tree, normals, iterations=3 * ITERATIONS)
         if got is None:
             continue
-        move = compose(start, got)
+        move = compose(move, got)
         med = float(np.median(tree.query(apply(x, move))[0]))
         if med < best[0]:
             best = (med, move)
