@@ -80,6 +80,20 @@ def test_demo_case_runs_then_reuses_stages(tmp_path, caplog):
     assert (out / "ct" / "stage.json").stat().st_mtime_ns != mtime
 
 
+def test_other_code_reruns_a_stage(tmp_path, monkeypatch):
+    """A stage made by other biofoot code (same version number) is run again, not reused."""
+    from biofoot.pipeline import runner
+
+    case = _case(tmp_path, '[case]\nname = "t"\nstages = ["ct"]\n[stages.ct]\nspacing = 2.0\n')
+    out = tmp_path / "out"
+    run_case(case, out)
+    key = json.loads((out / "ct" / "stage.json").read_text())["key"]
+    assert len(runner.code_fingerprint()) == 40
+    monkeypatch.setattr(runner, "code_fingerprint", lambda: "0" * 40)
+    run_case(case, out)
+    assert json.loads((out / "ct" / "stage.json").read_text())["key"] != key
+
+
 def test_failed_stage_leaves_earlier_outputs_intact(tmp_path):
     case = _case(
         tmp_path, '[case]\nname = "t"\nstages = ["ct", "read"]\n[stages.ct]\nspacing = 2.0\n'

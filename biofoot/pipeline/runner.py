@@ -40,6 +40,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -183,6 +184,23 @@ def _final_paths(work: Path, final: Path) -> Iterator[None]:
             h.removeFilter(f)
 
 
+@lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """SHA-1 of the biofoot package's own files (sources and package data, by relative path).
+
+    Part of every stage's key: a stage made by other code (an update of the package that kept
+    its version number) is run again, not reused.
+    """
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha1()
+    for f in sorted(root.rglob("*")):
+        if not f.is_file() or "__pycache__" in f.parts or f.suffix in (".pyc", ".pyo"):
+            continue
+        h.update(f.relative_to(root).as_posix().encode() + b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def _key(
     name: str, options: dict[str, Any], upstream_keys: list[str], inputs: dict[str, str]
 ) -> str:
@@ -193,6 +211,7 @@ def _key(
             "inputs": inputs,
             "upstream": upstream_keys,
             "version": __version__,
+            "code": code_fingerprint(),
         },
         sort_keys=True,
         default=str,
