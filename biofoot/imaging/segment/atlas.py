@@ -559,7 +559,7 @@ def _register_block(filled, a, side, atlas):
 
 #: A whole-foot fit up to this median (mm) is judged again after the bones' corrections when
 #: the leg turns (:func:`.local.refine_leg`): the VHF with its leg turned 45 degrees forward
-#: over the foot fits at 2.19 mm, 1.4 mm with the leg turned back.
+#: over the foot fits at 2.19 mm, 1.26 mm with the leg turned back and the foot refitted.
 LEG_RESIDUAL_MM = 3.0
 
 
