@@ -42,7 +42,14 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from biofoot.errors import InputError
-from biofoot.imaging.segment.local import LEG, refine_bones, refit_to_labels
+from biofoot.imaging.segment.local import (
+    LEG,
+    MAX_SHIFT_MM,
+    MAX_TURN_DEG,
+    _angle_deg,
+    refine_bones,
+    refit_to_labels,
+)
 from biofoot.imaging.segment.local import apply as apply_move
 from biofoot.imaging.segment.local import undo as undo_move
 from biofoot.imaging.segment.seeds import Seed
@@ -569,8 +576,6 @@ _BONES: dict = {}
 def _leg_turned(local: dict) -> bool:
     """Whether :func:`.local.refine_leg` turned the leg (its bones' corrections beyond one
     bone's own limit)."""
-    from biofoot.imaging.segment.local import MAX_SHIFT_MM, MAX_TURN_DEG, _angle_deg
-
     return any(
         n in local
         and (_angle_deg(local[n][0]) > MAX_TURN_DEG or np.linalg.norm(local[n][2]) > MAX_SHIFT_MM)
