@@ -653,7 +653,7 @@ def _register(filled, affine, target, box, side, atlas):
     if LOCAL_REFINE and med <= MAX_RESIDUAL_MM:
         local = refine_bones(ref, m, rot, s, t, target, box)
     elif LOCAL_REFINE and med <= LEG_RESIDUAL_MM:
-        local = refine_bones(ref, m, rot, s, t, target, box)
+        local = refine_bones(ref, m, rot, s, t, target, box, only_if_leg=True)
     if local and _leg_turned(local):
         # the leg at another ankle angle than the reference's pulls the whole-foot fit: the
         # foot is fitted again without it, its bones refined from there, the fit judged again

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from biofoot.imaging.segment.local import LEG
 from biofoot.imaging.segment.resample import labels_to_grid, to_work
 from biofoot.imaging.volume import Volume
 
@@ -207,7 +208,6 @@ def _rotated_labels(labels: np.ndarray, m: np.ndarray, off: np.ndarray) -> np.nd
     return out
 
 
-LEG = ("tibia", "fibula")
 #: The hinge of ``ankle30`` is searched this far (mm) about the tibia's joint face, in steps.
 HINGE_SEARCH_MM, HINGE_STEP_MM = 40.0, 2.0
 

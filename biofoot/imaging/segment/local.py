@@ -256,7 +256,9 @@ def refine_leg(x: np.ndarray, hinge, axis, tree: cKDTree, normals: np.ndarray):
     return best[1]
 
 
-def refine_bones(ref, mirror, rot, scale, t, target: np.ndarray, box=None) -> dict:
+def refine_bones(
+    ref, mirror, rot, scale, t, target: np.ndarray, box=None, *, only_if_leg: bool = False
+) -> dict:
     """Per-bone rigid corrections of the whole-foot fit ``x = s R (m p) + t``.
 
     Parameters
@@ -271,6 +273,9 @@ def refine_bones(ref, mirror, rot, scale, t, target: np.ndarray, box=None) -> di
         The new foot's bone-surface points (mm).
     box : (lo (3,), hi (3,)) or None
         The target's field of view (mm): points mapped outside take no part.
+    only_if_leg : bool
+        Refine the bones only when :func:`refine_leg` turns the leg (else return {}): for a
+        fit over the acceptance limit, which only the leg's turn can bring under it.
 
     Returns
     -------
@@ -298,6 +303,8 @@ def refine_bones(ref, mirror, rot, scale, t, target: np.ndarray, box=None) -> di
         if len(x) >= MIN_POINTS:
             hinge = (scale * (surf["talus"] * mirror) @ np.asarray(rot).T + t).mean(axis=0)
             leg = refine_leg(x, hinge, np.asarray(rot) @ np.array([1.0, 0.0, 0.0]), tree, normals)
+    if only_if_leg and leg is None:
+        return {}
     for name in surf:
         x = mapped(name)
         if len(x) < MIN_POINTS:
